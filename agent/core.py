@@ -1,0 +1,152 @@
+"""Pure core of one agent: from its sensors and its supervisor's guidance to a command.
+
+No Zenoh, msgpack, asyncio or files.  The node (``agent.node``) and the
+in-process engine feed it the same messages through the handlers below and call
+:meth:`AgentCore.step` once per tick.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from supcov import control
+from supcov.field import CoverageField, coverage_gradient, normalised_potential, segment_increment
+from supcov.grid import Grid, Window
+from supcov.keys import Keys
+from supcov.messages import AgentCmd, AgentPose, AgentState, Guidance, Patch, SupervisorPose
+from supcov.scenario import Scenario
+from supcov.strategy import needs_potential, weights
+from supcov.transition import Mode
+from supcov.unicycle import feedback_linearise, saturate
+
+# Own segments kept to re-add after a patch whose epoch lags behind (s of history).
+_HISTORY_SECONDS = 30.0
+_ZERO2 = np.zeros(2)
+_ZERO2.flags.writeable = False
+
+
+def initial_guidance(team: str, agent: int) -> Guidance:
+    """What an agent assumes before its supervisor has spoken: cover, no reference."""
+    return Guidance(t=-math.inf, k=-1, team=team, agent=agent, mode=Mode.COVERAGE,
+                    t_switch=-math.inf, reference=None, patch_k=-1)
+
+
+class AgentCore:
+    def __init__(self, sc: Scenario, team: str, agent: int, strategy: str, grid: Grid, phi: np.ndarray):
+        self.sc, self.team, self.agent, self.strategy = sc, team, agent, strategy
+        self.grid, self.phi = grid, phi
+        self.field = CoverageField(grid, phi, sc.coverage, track=False)
+        self.guidance = initial_guidance(team, agent)
+        self.supervisor: SupervisorPose | None = None
+        self.physical_supervisor = sc.team(team).supervisor.physical
+        self._last: tuple[float, np.ndarray, float] | None = None  # (t, p, sense) of the previous pose
+        self._history: deque[tuple[float, np.ndarray, float, float, np.ndarray, float]] = deque()
+        self.patch_k = -1
+
+    # --- inputs -----------------------------------------------------------
+    def inputs(self, keys: Keys) -> dict:
+        """Key → handler for everything this agent listens to besides its own state."""
+        return {keys.guidance(self.team, self.agent): self.on_guidance,
+                keys.patch(self.team, self.agent): self.on_patch,
+                keys.supervisor_pose(self.team): self.on_supervisor_pose}
+
+    def on_guidance(self, msg: Guidance) -> None:
+        if msg.k >= self.guidance.k:
+            self.guidance = msg
+
+    def on_supervisor_pose(self, msg: SupervisorPose) -> None:
+        if self.supervisor is None or msg.k >= self.supervisor.k:
+            self.supervisor = msg
+
+    def on_patch(self, msg: Patch) -> None:
+        """Adopt the supervisor's A on the patch window, then re-add own sensing after its epoch."""
+        if msg.k < self.patch_k:
+            return
+        self.patch_k = msg.k
+        rows, cols = msg.a.shape
+        win = Window(msg.i0, msg.i0 + rows, msg.j0, msg.j0 + cols).intersect(self.grid.full)
+        if win.empty:
+            return
+        self.field.set(win, msg.a[win.i0 - msg.i0:win.i1 - msg.i0, win.j0 - msg.j0:win.j1 - msg.j0])
+        while self._history and self._history[0][3] <= msg.epoch:
+            self._history.popleft()
+        for ta, pa, sa, tb, pb, sb in self._history:
+            seg_win, inc = segment_increment(self.grid, pa, pb, sa, sb, tb - ta, self.sc.sensor.M, self.sc.sensor.R)
+            if inc is None:
+                continue
+            clip = seg_win.intersect(win)
+            if not clip.empty:
+                self.field.a[clip.index] += inc[clip.i0 - seg_win.i0:clip.i1 - seg_win.i0,
+                                                clip.j0 - seg_win.j0:clip.j1 - seg_win.j0]
+
+    # --- one tick ---------------------------------------------------------
+    def supervisor_position(self, t: float) -> np.ndarray | None:
+        """Latest supervisor pose extrapolated to ``t`` with its reported velocity (m)."""
+        s = self.supervisor
+        if s is None:
+            return None
+        if not (s.v[0] or s.v[1]):
+            return s.p
+        return s.p + s.v * (t - s.t)
+
+    def step(self, st: AgentState) -> tuple[AgentPose, AgentCmd]:
+        sc = self.sc
+        L = sc.robot.look_ahead
+        c, s = math.cos(st.theta), math.sin(st.theta)
+        p = np.array([st.x + L * c, st.y + L * s])
+        g = self.guidance
+        w_cov, sense = weights(self.strategy, g.mode, g.t_switch, st.t, sc.transition.tau_gamma,
+                               sc.transition.shape)
+        self._sense_own_segment(st.t, p, sense)
+
+        gains = sc.gains
+        if w_cov > 0.0 or needs_potential(self.strategy, g.mode):
+            grad, ell = coverage_gradient(self.grid, self.field.a, self.phi, p, sc.sensor.M, sc.sensor.R,
+                                          sc.coverage)
+            lhat = normalised_potential(ell, sc.sensor.M, sc.sensor.R, sc.coverage)
+            u_cov = gains.k_c * grad
+        else:
+            lhat, u_cov = math.nan, _ZERO2  # not evaluated: weight 0 and not needed (see needs_potential)
+        if g.reference is not None and w_cov < 1.0:
+            pd, vd = g.reference.at(st.t)
+            u_track = control.tracking(p, pd, vd, gains.k_t)
+        else:
+            u_track = _ZERO2  # weight 0 in the blend, or nothing to track
+        others = st.neighbours
+        ps = self.supervisor_position(st.t)
+        if self.physical_supervisor and ps is not None:
+            others = np.vstack([others, ps[None, :]]) if len(others) else ps[None, :]
+        if len(others):
+            u_avoid = control.avoidance_gradient(p, others, sc.avoidance.r_a, sc.avoidance.R_a)
+            u_avoid *= -gains.k_a
+        else:
+            u_avoid = _ZERO2
+        if ps is not None:
+            u_prox = control.proximity_gradient(p, ps, sc.proximity.r_p, sc.proximity.R_p)
+            u_prox *= -gains.k_p
+        else:
+            u_prox = _ZERO2
+        if g.mode == Mode.DONE:
+            u = np.zeros(2)
+        else:
+            u = control.blend(w_cov, u_cov, u_track, u_avoid, u_prox)
+        v, omega = feedback_linearise(u, st.theta, L)
+        v, omega = saturate(v, omega, sc.robot.v_max, sc.robot.omega_max)
+        pose = AgentPose(t=st.t, k=st.k, team=self.team, agent=self.agent, p=p, theta=st.theta, mode=g.mode,
+                         gamma=w_cov, sense=sense, u=u, lhat=lhat)
+        return pose, AgentCmd(t=st.t, k=st.k, team=self.team, agent=self.agent, v=v, omega=omega)
+
+    def _sense_own_segment(self, t: float, p: np.ndarray, sense: float) -> None:
+        """Add own sensing since the previous pose to the local copy of A."""
+        if self._last is not None:
+            ta, pa, sa = self._last
+            win, inc = segment_increment(self.grid, pa, p, sa, sense, t - ta, self.sc.sensor.M, self.sc.sensor.R)
+            if inc is not None:
+                self.field.a[win.index] += inc
+            self._history.append((ta, pa, sa, t, p, sense))
+            while self._history and self._history[0][3] < t - _HISTORY_SECONDS:
+                self._history.popleft()
+        self._last = (t, p, sense)

@@ -1,0 +1,113 @@
+"""The run log: what a run published, collected from the bus or read back from MCAP.
+
+:class:`RunLog` takes messages in any order (``add(key, msg)``) and
+:meth:`RunLog.arrays` stacks them into per-tick arrays.  Array convention:
+``K`` ticks (sorted by tick number), ``N`` agents in the scenario's global
+order, ``T`` teams in file order; missing samples (a lost agent, a dropped
+message) are NaN, and mode 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from supcov.messages import AgentCmd, AgentPose, Guidance, Status, SupervisorPose
+from supcov.scenario import Scenario
+
+
+@dataclass
+class RunArrays:
+    k: np.ndarray          # (K,) tick numbers
+    t: np.ndarray          # (K,) s
+    p: np.ndarray          # (K, N, 2) control points, m
+    theta: np.ndarray      # (K, N) rad
+    gamma: np.ndarray      # (K, N) blend weight
+    sense: np.ndarray      # (K, N) sensing intensity
+    mode: np.ndarray       # (K, N) int Mode value, 0 = no sample
+    u: np.ndarray          # (K, N, 2) m/s
+    lhat: np.ndarray       # (K, N)
+    cmd: np.ndarray        # (K, N, 2) (v, ω) in m/s, rad/s
+    ps: np.ndarray         # (K, T, 2) supervisor positions, m
+    status_t: list[np.ndarray]         # per team: times of status messages, s
+    covered: list[np.ndarray]          # per team: covered fraction
+    error: list[np.ndarray]            # per team: e
+    done_t: list[float | None]         # per team: first time it reported done
+    team_of: np.ndarray    # (N,) team index of each agent
+
+
+@dataclass
+class RunLog:
+    sc: Scenario
+    # Compact rows, not message objects: long many-agent runs stay small in memory.
+    poses: dict[tuple[str, int], list[tuple]] = field(default_factory=dict)
+    cmds: dict[tuple[str, int], list[tuple]] = field(default_factory=dict)
+    statuses: dict[str, list[Status]] = field(default_factory=dict)
+    sup_poses: dict[str, list[SupervisorPose]] = field(default_factory=dict)
+    targets: dict[tuple[str, int], list[tuple[float, tuple[float, float]]]] = field(default_factory=dict)
+    events: list[str] = field(default_factory=list)
+
+    def add(self, key: str, msg) -> None:
+        if isinstance(msg, AgentPose):
+            self.poses.setdefault((msg.team, msg.agent), []).append(
+                (msg.k, msg.t, float(msg.p[0]), float(msg.p[1]), msg.theta, msg.gamma, msg.sense, msg.lhat,
+                 int(msg.mode), float(msg.u[0]), float(msg.u[1])))
+        elif isinstance(msg, AgentCmd):
+            self.cmds.setdefault((msg.team, msg.agent), []).append((msg.k, msg.v, msg.omega))
+        elif isinstance(msg, Status):
+            self.statuses.setdefault(msg.team, []).append(msg)
+        elif isinstance(msg, SupervisorPose):
+            self.sup_poses.setdefault(msg.team, []).append(msg)
+        elif isinstance(msg, Guidance) and msg.reference is not None:
+            lst = self.targets.setdefault((msg.team, msg.agent), [])
+            tgt = tuple(float(x) for x in msg.reference.target)
+            if not lst or lst[-1][1] != tgt:
+                lst.append((msg.t, tgt))
+
+    def arrays(self) -> RunArrays:
+        sc = self.sc
+        ids = sc.agent_ids()
+        teams = [t.name for t in sc.teams]
+        ks = sorted({row[0] for lst in self.poses.values() for row in lst})
+        kpos = {k: n for n, k in enumerate(ks)}
+        K, N, T = len(ks), len(ids), len(teams)
+        t = np.array([k * sc.run.dt for k in ks], dtype=float)
+        p = np.full((K, N, 2), np.nan)
+        theta = np.full((K, N), np.nan)
+        gamma = np.full((K, N), np.nan)
+        sense = np.full((K, N), np.nan)
+        lhat = np.full((K, N), np.nan)
+        mode = np.zeros((K, N), dtype=np.int8)
+        u = np.full((K, N, 2), np.nan)
+        cmd = np.full((K, N, 2), np.nan)
+        for n, aid in enumerate(ids):
+            rows = self.poses.get(aid)
+            if rows:
+                arr = np.array(rows, dtype=float)
+                r = np.array([kpos[int(k)] for k in arr[:, 0]])
+                t[r] = arr[:, 1]
+                p[r, n] = arr[:, 2:4]
+                theta[r, n], gamma[r, n], sense[r, n], lhat[r, n] = arr[:, 4], arr[:, 5], arr[:, 6], arr[:, 7]
+                mode[r, n] = arr[:, 8].astype(np.int8)
+                u[r, n] = arr[:, 9:11]
+            for ck, v, w in self.cmds.get(aid, []):
+                r = kpos.get(ck)
+                if r is not None:
+                    cmd[r, n] = (v, w)
+        ps = np.full((K, T, 2), np.nan)
+        status_t, covered, error, done_t = [], [], [], []
+        for ti, name in enumerate(teams):
+            for m in self.sup_poses.get(name, []):
+                r = kpos.get(m.k)
+                if r is not None:
+                    ps[r, ti] = m.p
+            sts = sorted((s for s in self.statuses.get(name, []) if s.k >= 0), key=lambda s: s.k)
+            status_t.append(np.array([s.t for s in sts]))
+            covered.append(np.array([s.covered_fraction for s in sts]))
+            error.append(np.array([s.e for s in sts]))
+            done_t.append(next((s.t for s in sts if s.done), None))
+        team_of = np.array([teams.index(tm) for tm, _ in ids], dtype=int)
+        return RunArrays(k=np.array(ks), t=t, p=p, theta=theta, gamma=gamma, sense=sense, mode=mode, u=u,
+                         lhat=lhat, cmd=cmd, ps=ps, status_t=status_t, covered=covered, error=error,
+                         done_t=done_t, team_of=team_of)

@@ -1,0 +1,136 @@
+"""Run metrics (SPEC §11): the fields of ``summary.json``, documented in docs/summary.md."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from supcov.analysis.log import RunArrays
+from supcov.field import lower_bound_time
+from supcov.scenario import Scenario, make_grid, make_importance, sensing_masses
+from supcov.transition import Mode
+
+
+def min_pair_distance_per_tick(p: np.ndarray) -> np.ndarray:
+    """(K,) smallest distance between any two agents' control points at each tick (m); inf if < 2 agents."""
+    K, N, _ = p.shape
+    out = np.full(K, np.inf)
+    if N < 2:
+        return out
+    iu, ju = np.triu_indices(N, 1)
+    chunk = max(1, 2_000_000 // max(1, len(iu)))
+    for a in range(0, K, chunk):
+        d = np.linalg.norm(p[a:a + chunk, iu] - p[a:a + chunk, ju], axis=-1)
+        out[a:a + chunk] = np.nanmin(np.where(np.isnan(d), np.inf, d), axis=1)
+    return out
+
+
+def supervisor_distance(arr: RunArrays) -> np.ndarray:
+    """(K, N) distance from each agent to its own supervisor (m); NaN where either is missing."""
+    return np.linalg.norm(arr.p - arr.ps[:, arr.team_of], axis=-1)
+
+
+def max_control_rate(arr: RunArrays, dt: float) -> tuple[float, np.ndarray]:
+    """max ‖u(t+Δt) − u(t)‖/Δt over agents and consecutive ticks before DONE (m/s²), and per tick."""
+    if len(arr.t) < 2:
+        return 0.0, np.zeros(0)
+    du = np.linalg.norm(np.diff(arr.u, axis=0), axis=-1) / np.diff(arr.t)[:, None]
+    live = (arr.mode[1:] != Mode.DONE) & (arr.mode[:-1] != Mode.DONE) & (arr.mode[1:] > 0) & (arr.mode[:-1] > 0)
+    du = np.where(live & np.isfinite(du), du, 0.0)
+    per_tick = du.max(axis=1) if du.size else np.zeros(0)
+    return float(per_tick.max()) if per_tick.size else 0.0, per_tick
+
+
+def _finite(x: float | None) -> float | None:
+    return None if x is None or not math.isfinite(x) else float(x)
+
+
+def summarise(sc: Scenario, arr: RunArrays, *, strategy: str, seed: int, wall_time: float,
+              mode: str = "inprocess", extra: dict | None = None) -> dict:
+    """The summary dictionary (JSON-ready; SI units; documented in docs/summary.md)."""
+    grid = make_grid(sc)
+    phi = make_importance(sc, grid)
+    t_lb = lower_bound_time(grid, phi, sc.coverage, sensing_masses(sc))
+    done = [d for d in arr.done_t]
+    goal_reached = bool(done) and all(d is not None for d in done)
+    t_cover = max(done) if goal_reached else None
+    e0 = float((sc.coverage.c_star ** 3) * phi.sum() * grid.cell_area)
+    covered_final = min((float(c[-1]) for c in arr.covered if len(c)), default=0.0)
+    e_final = max((float(e[-1]) for e in arr.error if len(e)), default=e0)
+    pair = min_pair_distance_per_tick(arr.p)
+    min_pair = float(pair.min()) if pair.size else math.inf
+    sup_d = supervisor_distance(arr)
+    max_sup = float(np.nanmax(sup_d)) if np.isfinite(sup_d).any() else math.nan
+    max_du, _ = max_control_rate(arr, sc.run.dt)
+    ids = sc.agent_ids()
+    agents = {}
+    dt = sc.run.dt
+    for n, (team, idx) in enumerate(ids):
+        col = arr.mode[:, n]
+        agents[f"{team}/{idx}"] = {
+            "mode_time": {m.name: float(np.count_nonzero(col == m)) * dt for m in Mode},
+            "distance_travelled": float(np.nansum(np.linalg.norm(np.diff(arr.p[:, n], axis=0), axis=-1))),
+        }
+    out = {
+        "scenario": sc.name,
+        "strategy": strategy,
+        "planner": sc.policy.planner if strategy != "lawnmower" else "lanes",
+        "seed": seed,
+        "mode": mode,
+        "n_agents": sc.n_agents,
+        "n_teams": len(sc.teams),
+        "goal": sc.run.goal,
+        "goal_reached": goal_reached,
+        "t_cover": _finite(t_cover),
+        "t_lb": t_lb,
+        "ratio": _finite(t_cover / t_lb) if t_cover is not None else None,
+        "covered_fraction": covered_final,
+        "e0": e0,
+        "e_final": e_final,
+        "min_pair_distance": _finite(min_pair),
+        "r_a": sc.avoidance.r_a,
+        "collision_free": bool(min_pair > sc.avoidance.r_a),
+        "max_supervisor_distance": _finite(max_sup),
+        "R_p": sc.proximity.R_p,
+        "proximity_kept": bool(max_sup < sc.proximity.R_p),
+        "max_du_dt": max_du,
+        "sim_time": float(arr.t[-1]) if len(arr.t) else 0.0,
+        "wall_time": wall_time,
+        "realtime_factor": (float(arr.t[-1]) / wall_time) if len(arr.t) and wall_time > 0 else None,
+        "ticks": int(len(arr.t)),
+        "agents": agents,
+    }
+    if extra:
+        out.update(extra)
+    return out
+
+
+def summary_table(s: dict) -> str:
+    """A readable table of the main figures of a summary."""
+    def fmt(v, unit=""):
+        if v is None:
+            return "—"
+        if isinstance(v, bool):
+            return "yes" if v else "NO"
+        if isinstance(v, float):
+            return f"{v:.4g}{unit}"
+        return f"{v}{unit}"
+    rows = [
+        ("scenario / strategy / planner", f"{s['scenario']} / {s['strategy']} / {s['planner']} (seed {s['seed']})"),
+        ("goal reached", f"{fmt(s['goal_reached'])} (covered {s['covered_fraction']:.4f} of goal {s['goal']})"),
+        ("coverage time T_cov", fmt(s["t_cover"], " s")),
+        ("lower bound T_LB", fmt(s["t_lb"], " s")),
+        ("ratio T_cov / T_LB", fmt(s["ratio"])),
+        ("coverage error e0 → e", f"{s['e0']:.4g} → {s['e_final']:.4g}"),
+        ("min pair distance", f"{fmt(s['min_pair_distance'], ' m')} (r_a {s['r_a']} m, collision-free {fmt(s['collision_free'])})"),
+        ("max supervisor distance", f"{fmt(s['max_supervisor_distance'], ' m')} (R_p {s['R_p']} m, kept {fmt(s['proximity_kept'])})"),
+        ("max |du/dt|", fmt(s["max_du_dt"], " m/s²")),
+        ("sim time / wall time", f"{s['sim_time']:.1f} s / {s['wall_time']:.2f} s"
+                                  + (f" ({s['realtime_factor']:.0f}× real time)" if s.get("realtime_factor") else "")),
+    ]
+    for key in ("lost_agents", "deadline_misses", "invalid_messages", "dropped_messages"):
+        if key in s:
+            rows.append((key.replace("_", " "), fmt(s[key])))
+    width = max(len(r[0]) for r in rows)
+    return "\n".join(f"  {name:<{width}}  {value}" for name, value in rows)

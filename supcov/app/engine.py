@@ -1,0 +1,124 @@
+"""The in-process reference engine (DESIGN §5).
+
+The same pure cores as the distributed run, passing the same messages over an
+in-memory bus with the same keys, in lockstep order (DESIGN §4):
+
+1. the world publishes the clock and every agent's state for tick k;
+2. each agent, holding the guidance of tick k−1, publishes pose(k) and cmd(k);
+3. each supervisor integrates poses(k) (and the other teams' increments of
+   tick k−1), decides, and publishes guidance(k), patches, its pose and status;
+4. the world applies cmd(k) and integrates to tick k+1.
+
+It is the oracle the distributed lockstep run is compared against.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from agent.core import AgentCore
+from supcov.analysis.log import RunLog
+from supcov.bus import Bus
+from supcov.keys import Keys
+from supcov.messages import Status
+from supcov.scenario import Scenario, initial_poses, make_grid, make_importance
+from supervisor.core import StepOutput, SupervisorCore
+from world.core import WorldCore
+
+
+@dataclass
+class EngineResult:
+    log: RunLog
+    supervisors: list[SupervisorCore]
+    wall_time: float
+    ticks: int
+    events: list[str] = field(default_factory=list)
+
+    @property
+    def final_field(self) -> np.ndarray:
+        """The first team's A at the end (every team's A is the merged team field)."""
+        return self.supervisors[0].field.a
+
+
+def publish_step(bus: Bus, keys: Keys, out: StepOutput) -> None:
+    """Publish everything a supervisor step produced, in a fixed order."""
+    team = out.pose.team
+    bus.publish(keys.supervisor_pose(team), out.pose)
+    for p in out.patches:
+        bus.publish(keys.patch(team, p.agent), p)
+    for g in out.guidance:
+        bus.publish(keys.guidance(team, g.agent), g)
+    if out.increment is not None:
+        bus.publish(keys.coverage(team), out.increment)
+    if out.claims is not None:
+        bus.publish(keys.claims(team), out.claims)
+    bus.publish(keys.status(team), out.status)
+
+
+class Engine:
+    def __init__(self, sc: Scenario, *, seed: int | None = None, strategy: str = "supervised", run_id: str = "sim"):
+        self.sc, self.strategy = sc, strategy
+        self.seed = sc.run.seed if seed is None else seed
+        self.keys = Keys(run=run_id)
+        grid = make_grid(sc)
+        phi = make_importance(sc, grid)
+        self.bus = Bus()
+        self.log = RunLog(sc)
+        self.bus.tap(self.log.add)  # the log ignores what it does not need (states, patches)
+        self.world = WorldCore(sc, initial_poses(sc, self.seed))
+        teams = [t.name for t in sc.teams]
+        self.agents = [AgentCore(sc, team, i, strategy, grid, phi) for team, i in sc.agent_ids()]
+        self.supervisors = [SupervisorCore(sc, name, strategy, grid, phi, peers=teams) for name in teams]
+        for a in self.agents:
+            self.bus.wire(a.inputs(self.keys))
+        for s in self.supervisors:
+            self.bus.wire(s.inputs(self.keys))
+        self.bus.wire(self.world.inputs(self.keys))
+        self.events: list[str] = []
+        self._status: dict[str, Status] = {}
+        for s in self.supervisors:
+            self.bus.subscribe(self.keys.status(s.team), self._on_status)
+
+    def _on_status(self, msg: Status) -> None:
+        self._status[msg.team] = msg
+
+    @property
+    def done(self) -> bool:
+        return len(self._status) == len(self.supervisors) and all(s.done for s in self._status.values())
+
+    def run(self, progress: Callable[[float, dict[str, Status]], None] | None = None,
+            max_ticks: int | None = None) -> EngineResult:
+        sc, keys, bus = self.sc, self.keys, self.bus
+        start = time.perf_counter()
+        for s in self.supervisors:
+            publish_step(bus, keys, s.initial())
+        limit = int(round(sc.run.t_max / sc.run.dt)) if max_ticks is None else max_ticks
+        ticks = 0
+        while ticks <= limit and not self.done:
+            self.tick()
+            ticks += 1
+            if progress is not None:
+                progress(self.world.t, self._status)
+        wall = time.perf_counter() - start
+        return EngineResult(log=self.log, supervisors=self.supervisors, wall_time=wall, ticks=ticks,
+                            events=self.events)
+
+    def tick(self) -> None:
+        keys, bus, world = self.keys, self.bus, self.world
+        bus.publish(keys.clock(), world.clock())
+        for st, agent in zip(world.sense(), self.agents):
+            bus.publish(keys.state(st.team, st.agent), st)
+            pose, cmd = agent.step(st)
+            bus.publish(keys.pose(pose.team, pose.agent), pose)
+            bus.publish(keys.cmd(cmd.team, cmd.agent), cmd)
+        t, k = world.t, world.k
+        for s in self.supervisors:
+            out = s.step(t, k)
+            self.events.extend(out.events)
+            self.log.events.extend(out.events)
+            publish_step(bus, keys, out)
+        world.advance()

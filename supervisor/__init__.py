@@ -1,0 +1,1 @@
+"""The team supervisor: coverage aggregation, mode scheduling, deployment planning, team exchange."""

@@ -1,0 +1,381 @@
+"""Pure core of a team supervisor (SPEC §5, §8).
+
+It integrates its agents' sensing into the team's field A (in agent order, so
+the result does not depend on arrival order), merges other teams' increments,
+runs each agent's mode machine and the planner, moves the supervisor, and
+produces guidance, patches, its pose, status, and the increments and claims
+for the other supervisors.  No Zenoh, msgpack, asyncio or files.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from supcov.field import CoverageField, segment_increment
+from supcov.grid import Grid, Window, distance_to_polyline
+from supcov.keys import Keys
+from supcov.messages import (EMPTY2, AgentPose, Claims, CoverageIncrement, Guidance, Patch, Status,
+                             SupervisorPose)
+from supcov.reference import MinJerk, Polyline, minjerk_duration
+from supcov.scenario import Scenario
+from supcov.transition import Mode
+from supervisor import lawnmower
+from supervisor.motion import PathMotion
+from supervisor.planner import PLANNERS, PlanContext
+
+# Times are compared with this slack so that t = k·dt round-off never delays a switch by a tick.
+_EPS_T = 1e-9
+
+
+@dataclass
+class Track:
+    """What the supervisor knows and decides about one agent."""
+
+    mode: Mode = Mode.COVERAGE
+    t_switch: float = -math.inf
+    reference: MinJerk | Polyline | None = None
+    target: np.ndarray | None = None
+    stuck_since: float | None = None
+    last: tuple[float, np.ndarray, float] | None = None  # (t, p, sense) of the last integrated pose
+    lhat: float = 1.0
+    lost: bool = False
+    lost_at: float | None = None
+    next_patch: float = -math.inf
+    patch_k: int = -1
+    lanes_done: bool = False
+    timeouts: int = 0
+
+
+@dataclass
+class StepOutput:
+    guidance: list[Guidance]
+    patches: list[Patch]
+    pose: SupervisorPose
+    status: Status
+    increment: CoverageIncrement | None
+    claims: Claims | None
+    events: list[str] = field(default_factory=list)
+
+
+class SupervisorCore:
+    def __init__(self, sc: Scenario, team: str, strategy: str, grid: Grid, phi: np.ndarray,
+                 peers: list[str] | None = None):
+        self.sc, self.team, self.strategy, self.grid, self.phi = sc, team, strategy, grid, phi
+        spec = sc.team(team)
+        self.n = spec.size
+        self.peers = sorted(p for p in (peers or []) if p != team)
+        self.field = CoverageField(grid, phi, sc.coverage, track=True)
+        self.tracks = [Track() for _ in range(self.n)]
+        self.motion = PathMotion(np.asarray(spec.supervisor.path), spec.supervisor.speed, grid, phi,
+                                 reach=sc.proximity.r_p)
+        self.velocity = np.zeros(2)
+        self.done = False
+        self.planner = PLANNERS[sc.policy.planner]
+        self._poses: dict[int, AgentPose] = {}
+        self._increments: list[CoverageIncrement] = []
+        self._claims: dict[str, list[Claims]] = {p: [] for p in self.peers}
+        self._now = -math.inf
+        if strategy == "lawnmower":
+            self._lane_spacing, self._lane_speed = lawnmower.lane_design(
+                sc.sensor.M, sc.sensor.R, sc.coverage.a_star, sc.robot.v_max)
+
+    # --- inputs -----------------------------------------------------------
+    def inputs(self, keys: Keys) -> dict:
+        """Key → handler: own agents' poses, and the other supervisors' increments and claims."""
+        out = {keys.pose(self.team, i): self.on_pose for i in range(self.n)}
+        for peer in self.peers:
+            out[keys.coverage(peer)] = self.on_coverage
+            out[keys.claims(peer)] = self.on_claims
+        return out
+
+    def on_pose(self, msg: AgentPose) -> None:
+        """Buffer an own agent's pose; integrated at the next :meth:`step`, in agent order."""
+        if 0 <= msg.agent < self.n and not self.tracks[msg.agent].lost:
+            prev = self._poses.get(msg.agent)
+            if prev is None or msg.t >= prev.t:
+                self._poses[msg.agent] = msg
+
+    def on_coverage(self, msg: CoverageIncrement) -> None:
+        if msg.team in self._claims:
+            self._increments.append(msg)
+
+    def on_claims(self, msg: Claims) -> None:
+        if msg.team in self._claims:
+            lst = self._claims[msg.team]
+            lst.append(msg)
+            if len(lst) > 4:
+                del lst[0]
+
+    def mark_lost(self, agent: int, t: float) -> None:
+        """The agent's process is gone: free its target and stop counting it."""
+        tr = self.tracks[agent]
+        if not tr.lost:
+            tr.lost, tr.lost_at = True, t
+            tr.target, tr.reference = None, None
+            self._poses.pop(agent, None)
+
+    # --- outputs ----------------------------------------------------------
+    @property
+    def position(self) -> np.ndarray:
+        return self.motion.position()
+
+    def initial(self) -> StepOutput:
+        """Guidance before the first tick (k = −1): everyone covers (or waits for lanes)."""
+        mode = Mode.TRACKING if self.strategy == "lawnmower" else Mode.COVERAGE
+        for tr in self.tracks:
+            tr.mode = mode
+        return self._outputs(t=-self.sc.run.dt, k=-1, patches=[], increment=None, events=[], here=self.position)
+
+    def step(self, t: float, k: int) -> StepOutput:
+        """Everything the supervisor does at tick ``k`` (time ``t`` s), after that tick's poses arrived."""
+        self._now = t
+        self._merge_peers(t)
+        windows = self._integrate()
+        events: list[str] = []
+        fraction = self.field.covered_fraction
+        e_goal = self.sc.run.e_goal
+        if not self.done and (fraction >= self.sc.run.goal or (e_goal > 0 and self.field.e <= e_goal)):
+            self.done = True
+            events.append(f"t={t:.2f} s: task done (covered {fraction:.4f}, e={self.field.e:.4g})")
+        for i, tr in enumerate(self.tracks):
+            if tr.lost or tr.last is None:
+                continue
+            if self.done:
+                tr.mode, tr.reference = Mode.DONE, None
+                continue
+            if self.strategy == "supervised":
+                self._supervised(i, tr, t, events)
+            elif self.strategy == "switching":
+                self._switching(i, tr, t, events)
+            else:
+                self._lawnmower(i, tr, t, events)
+        here = self.position
+        self.velocity = self.motion.advance(self.field.a, self.field.a_star, self.sc.run.dt)
+        patches = self._patches(t, k)
+        increment = CoverageIncrement(t=t, k=k, team=self.team, windows=windows) if self.peers else None
+        return self._outputs(t, k, patches, increment, events, here)
+
+    # --- integration --------------------------------------------------------
+    def _merge_peers(self, t: float) -> None:
+        ready = [m for m in self._increments if m.t < t - _EPS_T]
+        if not ready:
+            return
+        self._increments = [m for m in self._increments if not m.t < t - _EPS_T]
+        for m in sorted(ready, key=lambda m: (m.t, m.team)):
+            for i0, j0, inc in m.windows:
+                rows, cols = inc.shape
+                win = Window(i0, i0 + rows, j0, j0 + cols)
+                if win.intersect(self.grid.full) != win:
+                    continue
+                self.field.add(win, inc)
+
+    def _integrate(self) -> list[tuple[int, int, np.ndarray]]:
+        M, R = self.sc.sensor.M, self.sc.sensor.R
+        windows = []
+        for i in sorted(self._poses):
+            pose = self._poses[i]
+            tr = self.tracks[i]
+            p = np.asarray(pose.p, dtype=float)
+            if tr.last is not None and pose.t > tr.last[0]:
+                ta, pa, sa = tr.last
+                win, inc = segment_increment(self.grid, pa, p, sa, pose.sense, pose.t - ta, M, R)
+                if inc is not None:
+                    self.field.add(win, inc)
+                    windows.append((win.i0, win.j0, inc))
+            if tr.last is None or pose.t > tr.last[0]:
+                tr.last = (pose.t, p, pose.sense)
+                tr.lhat = pose.lhat
+        self._poses.clear()
+        return windows
+
+    # --- mode machines -------------------------------------------------------
+    def _stuck(self, tr: Track, t: float) -> bool:
+        """Boolean condition 1: ℓ̂ < ε_stuck for τ_stuck seconds (an unknown ℓ̂, NaN, never counts)."""
+        if not tr.lhat < self.sc.policy.eps_stuck:
+            tr.stuck_since = None
+            return False
+        if tr.stuck_since is None:
+            tr.stuck_since = t
+        return t - tr.stuck_since >= self.sc.policy.tau_stuck - _EPS_T
+
+    def _plan(self, i: int) -> np.ndarray | None:
+        tr = self.tracks[i]
+        claimed, covering = [], []
+        for j, o in enumerate(self.tracks):
+            if j == i or o.lost or o.last is None:
+                continue
+            if o.target is not None and o.mode in (Mode.TO_TRACKING, Mode.TRACKING):
+                claimed.append(o.target)
+            elif o.mode in (Mode.COVERAGE, Mode.TO_COVERAGE):
+                covering.append(o.last[1])
+        for peer in self.peers:
+            older = [c for c in self._claims[peer] if c.t < self._now - _EPS_T]
+            if older:
+                claimed.extend(older[-1].targets)
+                covering.extend(older[-1].covering)
+        po = self.sc.policy
+        ctx = PlanContext(grid=self.grid, a=self.field.a, phi=self.phi, cp=self.sc.coverage, R=self.sc.sensor.R,
+                          r_p=self.sc.proximity.r_p, ps=self.position, p=tr.last[1],
+                          claimed=np.asarray(claimed).reshape(-1, 2), covering=np.asarray(covering).reshape(-1, 2),
+                          v_ref=po.v_ref, overhead=2 * self.sc.transition.tau_gamma)
+        return self.planner(ctx)
+
+    def _supervised(self, i: int, tr: Track, t: float, events: list[str]) -> None:
+        po, tau = self.sc.policy, self.sc.transition.tau_gamma
+        p = tr.last[1]
+        if tr.mode == Mode.COVERAGE:
+            if self._stuck(tr, t):
+                target = self._plan(i)
+                if target is not None:
+                    dist = float(np.hypot(*(target - p)))
+                    tr.mode, tr.t_switch, tr.target = Mode.TO_TRACKING, t, target
+                    tr.reference = MinJerk(p0=tuple(p), p1=tuple(target), t0=t + tau,
+                                           duration=minjerk_duration(dist, po.v_ref, po.t_min))
+                    tr.stuck_since = None
+        elif tr.mode == Mode.TO_TRACKING:
+            if t >= tr.t_switch + tau - _EPS_T:
+                tr.mode, tr.t_switch = Mode.TRACKING, tr.t_switch + tau
+        elif tr.mode == Mode.TRACKING:
+            if self._arrived(i, tr, t, events):
+                tr.mode, tr.t_switch = Mode.TO_COVERAGE, t
+        elif tr.mode == Mode.TO_COVERAGE:
+            if t >= tr.t_switch + tau - _EPS_T:
+                tr.mode, tr.t_switch, tr.target, tr.stuck_since = Mode.COVERAGE, tr.t_switch + tau, None, None
+
+    def _arrived(self, i: int, tr: Track, t: float, events: list[str]) -> bool:
+        """Boolean condition 2: reference finished and within δ of the target, or the timeout."""
+        ref, po = tr.reference, self.sc.policy
+        if ref is None:
+            return True
+        if t < ref.t_end - _EPS_T:
+            return False
+        dist = float(np.hypot(*(tr.last[1] - np.asarray(ref.target))))
+        if dist <= po.delta:
+            return True
+        if t >= ref.t_end + po.timeout - _EPS_T:
+            tr.timeouts += 1
+            events.append(f"t={t:.2f} s: agent {self.team}/{i} timed out {dist:.2f} m short of its target "
+                          f"({ref.target[0]:.2f}, {ref.target[1]:.2f}); returning to coverage")
+            return True
+        return False
+
+    def _switching(self, i: int, tr: Track, t: float, events: list[str]) -> None:
+        po = self.sc.policy
+        p = tr.last[1]
+        if tr.mode == Mode.COVERAGE:
+            if self._stuck(tr, t):
+                target = self._plan(i)
+                if target is not None:
+                    dist = float(np.hypot(*(target - p)))
+                    # A set-point jump: the reference "ends" when a min-jerk one of the same length would.
+                    tr.mode, tr.t_switch, tr.target = Mode.TRACKING, t, target
+                    tr.reference = MinJerk(p0=tuple(target), p1=tuple(target), t0=t,
+                                           duration=minjerk_duration(dist, po.v_ref, po.t_min))
+                    tr.stuck_since = None
+        elif tr.mode == Mode.TRACKING:
+            if self._arrived(i, tr, t, events):
+                tr.mode, tr.t_switch, tr.target, tr.reference = Mode.COVERAGE, t, None, None
+
+    def _lawnmower(self, i: int, tr: Track, t: float, events: list[str]) -> None:
+        po = self.sc.policy
+        p = tr.last[1]
+        if tr.reference is None and not tr.lanes_done:
+            self._plan_all_lanes(t)
+            return
+        if tr.reference is None or t < tr.reference.t_end - _EPS_T:
+            return
+        if not tr.lanes_done:
+            if self._arrived(i, tr, t, events):
+                tr.lanes_done, tr.reference, tr.target = True, None, None
+        else:
+            at_target = self._arrived(i, tr, t, events) if tr.target is not None else True
+            if not at_target:
+                return
+            if tr.target is not None and not self._stuck(tr, t):
+                return  # dwell and sense until nothing is left here
+            tr.reference, tr.target = None, None
+        if tr.lanes_done and tr.reference is None:
+            target = self._plan(i)
+            if target is not None:
+                dist = float(np.hypot(*(target - p)))
+                tr.target, tr.stuck_since = target, None
+                tr.reference = MinJerk(p0=tuple(p), p1=tuple(target), t0=t,
+                                       duration=minjerk_duration(dist, po.v_ref, po.t_min))
+
+    def _plan_all_lanes(self, t: float) -> None:
+        """First lawnmower step: lay the lanes over this team's share of the domain and hand them out."""
+        idx = [i for i, tr in enumerate(self.tracks) if not tr.lost and tr.last is not None]
+        if len(idx) < len([tr for tr in self.tracks if not tr.lost]):
+            return  # wait until every agent has reported once
+        share = self._team_share()
+        x0, y0, x1, y1 = self.sc.domain.bounds
+        moving = self.motion.moving
+        along_x = (x1 - x0) >= (y1 - y0)
+        if moving:
+            along_x = not along_x  # lanes across a strip, swept as the supervisor advances
+        lanes = lawnmower.plan_lanes(self.grid, share, self._lane_spacing, along_x)
+        starts = np.array([self.tracks[i].last[1] for i in idx])
+        groups = lawnmower.assign_lanes(lanes, starts, interleave=moving)
+        for i, lanes_i in zip(idx, groups):
+            tr = self.tracks[i]
+            if not lanes_i:
+                tr.lanes_done = True
+                continue
+            pts = lawnmower.route(tr.last[1], lanes_i)
+            tr.reference = Polyline(points=tuple(map(tuple, pts)), t0=t, speed=self._lane_speed)
+            tr.target = pts[-1]
+
+    def _team_share(self) -> np.ndarray:
+        """φ restricted to cells nearer this team's supervisor path than any other team's."""
+        if len(self.sc.teams) == 1:
+            return self.phi
+        c = self.grid.centres()
+        d = {t.name: distance_to_polyline(c, np.asarray(t.supervisor.path)) for t in self.sc.teams}
+        mine = np.ones(self.grid.shape, dtype=bool)
+        for name, dist in d.items():
+            if name != self.team:
+                mine &= d[self.team] <= dist
+        return np.where(mine, self.phi, 0.0)
+
+    # --- messages ---------------------------------------------------------------
+    def _patches(self, t: float, k: int) -> list[Patch]:
+        po, R = self.sc.policy, self.sc.sensor.R
+        out = []
+        for i, tr in enumerate(self.tracks):
+            if tr.lost or tr.last is None or t < tr.next_patch - _EPS_T:
+                continue
+            tr.next_patch = t + po.patch_period
+            p = tr.last[1]
+            win = self.grid.disk_window(float(p[0]), float(p[1]), R + po.patch_margin)
+            if win.empty:
+                continue
+            tr.patch_k = k
+            out.append(Patch(t=t, k=k, team=self.team, agent=i, epoch=tr.last[0], i0=win.i0, j0=win.j0,
+                             a=self.field.a[win.index].copy()))
+        return out
+
+    def _outputs(self, t: float, k: int, patches: list[Patch], increment, events,
+                 here: np.ndarray) -> StepOutput:
+        guidance = [Guidance(t=t, k=k, team=self.team, agent=i, mode=tr.mode, t_switch=tr.t_switch,
+                             reference=tr.reference, patch_k=tr.patch_k)
+                    for i, tr in enumerate(self.tracks) if not tr.lost]
+        modes: dict[int, int] = {}
+        for tr in self.tracks:
+            if not tr.lost:
+                modes[int(tr.mode)] = modes.get(int(tr.mode), 0) + 1
+        status = Status(t=t, k=k, team=self.team, covered_fraction=self.field.covered_fraction, e=self.field.e,
+                        modes=modes, done=self.done, lost=[i for i, tr in enumerate(self.tracks) if tr.lost])
+        pose = SupervisorPose(t=t, k=k, team=self.team, p=here, v=self.velocity.copy())
+        claims = None
+        if self.peers:
+            targets = [tr.target for tr in self.tracks
+                       if not tr.lost and tr.target is not None and tr.mode in (Mode.TO_TRACKING, Mode.TRACKING)]
+            covering = [tr.last[1] for tr in self.tracks
+                        if not tr.lost and tr.last is not None and tr.mode in (Mode.COVERAGE, Mode.TO_COVERAGE)]
+            claims = Claims(t=t, k=k, team=self.team, targets=np.asarray(targets, dtype=float).reshape(-1, 2),
+                            covering=np.asarray(covering, dtype=float).reshape(-1, 2))
+        return StepOutput(guidance=guidance, patches=patches, pose=pose, status=status, increment=increment,
+                          claims=claims, events=events)

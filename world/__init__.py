@@ -1,0 +1,1 @@
+"""The world: unicycle kinematics of every robot and their on-board sensors."""
