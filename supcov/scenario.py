@@ -99,8 +99,8 @@ class Policy:
     t_min: float = 2.0           # shortest deployment duration T_min, s
     delta: float = 0.5           # arrival tolerance, m
     timeout: float = 5.0         # give up tracking this long after the reference ends, s
-    patch_period: float = 0.25   # how often a supervisor sends each agent its coverage patch, s
-    patch_margin: float = 1.0    # patch radius beyond R, m (motion between patches)
+    patch_period: float = 0.05   # how often a supervisor sends each agent its coverage patch, s
+    patch_margin: float = 0.25   # patch radius beyond R + v_max·patch_period, m
 
 
 @dataclass(frozen=True)
@@ -224,6 +224,7 @@ def _draw_poses(team: Team, sc: Scenario, rng: np.random.Generator, placed: list
 
     st = team.start
     pts = [control_point(np.asarray(p, dtype=float), sc.robot.look_ahead) for p in placed]
+    pts += [np.asarray(t.supervisor.path[0]) for t in sc.teams if t.supervisor.physical]
     poses = []
     for _ in range(200 * st.count):
         if len(poses) == st.count:
@@ -538,3 +539,6 @@ def check_initial_poses(sc: Scenario, poses: np.ndarray) -> None:
         if d >= sc.proximity.R_p:
             raise ScenarioError(f"[teams.{team}.start]: agent {idx} starts {d:.2f} m from its supervisor, "
                                 f"not less than R_p = {sc.proximity.R_p} m")
+        if sc.team(team).supervisor.physical and d <= sc.avoidance.r_a:
+            raise ScenarioError(f"[teams.{team}.start]: agent {idx} starts {d:.3f} m from its supervisor "
+                                f"vehicle, not more than r_a = {sc.avoidance.r_a} m")

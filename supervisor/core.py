@@ -21,6 +21,7 @@ from supcov.messages import (EMPTY2, AgentPose, Claims, CoverageIncrement, Guida
                              SupervisorPose)
 from supcov.reference import MinJerk, Polyline, minjerk_duration
 from supcov.scenario import Scenario
+from supcov.strategy import needs_potential
 from supcov.transition import Mode
 from supervisor import lawnmower
 from supervisor.motion import PathMotion
@@ -220,7 +221,8 @@ class SupervisorCore:
         ctx = PlanContext(grid=self.grid, a=self.field.a, phi=self.phi, cp=self.sc.coverage, R=self.sc.sensor.R,
                           r_p=self.sc.proximity.r_p, ps=self.position, p=tr.last[1],
                           claimed=np.asarray(claimed).reshape(-1, 2), covering=np.asarray(covering).reshape(-1, 2),
-                          v_ref=po.v_ref, overhead=2 * self.sc.transition.tau_gamma)
+                          v_ref=po.v_ref, t_min=po.t_min, overhead=2 * self.sc.transition.tau_gamma,
+                          eps_stuck=po.eps_stuck)
         return self.planner(ctx)
 
     def _supervised(self, i: int, tr: Track, t: float, events: list[str]) -> None:
@@ -343,13 +345,16 @@ class SupervisorCore:
     # --- messages ---------------------------------------------------------------
     def _patches(self, t: float, k: int) -> list[Patch]:
         po, R = self.sc.policy, self.sc.sensor.R
+        radius = R + self.sc.robot.v_max * po.patch_period + po.patch_margin
         out = []
         for i, tr in enumerate(self.tracks):
             if tr.lost or tr.last is None or t < tr.next_patch - _EPS_T:
                 continue
+            if not needs_potential(self.strategy, tr.mode):
+                continue  # the coverage law is off: the patch would go unused
             tr.next_patch = t + po.patch_period
             p = tr.last[1]
-            win = self.grid.disk_window(float(p[0]), float(p[1]), R + po.patch_margin)
+            win = self.grid.disk_window(float(p[0]), float(p[1]), radius)
             if win.empty:
                 continue
             tr.patch_k = k

@@ -62,6 +62,10 @@ def summarise(sc: Scenario, arr: RunArrays, *, strategy: str, seed: int, wall_ti
     min_pair = float(pair.min()) if pair.size else math.inf
     sup_d = supervisor_distance(arr)
     max_sup = float(np.nanmax(sup_d)) if np.isfinite(sup_d).any() else math.nan
+    # A physical supervisor is an obstacle too (SPEC §6): its clearance counts for collisions.
+    physical = np.array([sc.team(team).supervisor.physical for team, _ in sc.agent_ids()], dtype=bool)
+    vehicle_d = sup_d[:, physical]
+    clearance = float(np.nanmin(vehicle_d)) if vehicle_d.size and np.isfinite(vehicle_d).any() else None
     max_du, _ = max_control_rate(arr, sc.run.dt)
     ids = sc.agent_ids()
     agents = {}
@@ -90,7 +94,8 @@ def summarise(sc: Scenario, arr: RunArrays, *, strategy: str, seed: int, wall_ti
         "e_final": e_final,
         "min_pair_distance": _finite(min_pair),
         "r_a": sc.avoidance.r_a,
-        "collision_free": bool(min_pair > sc.avoidance.r_a),
+        "min_supervisor_clearance": clearance,
+        "collision_free": bool(min_pair > sc.avoidance.r_a and (clearance is None or clearance > sc.avoidance.r_a)),
         "max_supervisor_distance": _finite(max_sup),
         "R_p": sc.proximity.R_p,
         "proximity_kept": bool(max_sup < sc.proximity.R_p),

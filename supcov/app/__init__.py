@@ -1,0 +1,1 @@
+"""The top layer: in-process engine, launcher and command line; may import every process package."""

@@ -1,0 +1,108 @@
+"""``supcov`` command line: one sub-command per use (sim, run, bench, roles, recordings).
+
+Every sub-command validates its input before anything starts and reports a bad
+scenario or argument as one line naming the problem (exit status 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Callable
+
+from supcov.scenario import PLANNERS, STRATEGIES, ScenarioError
+
+
+def add_scenario_arguments(p: argparse.ArgumentParser, *, strategy: bool = True) -> None:
+    p.add_argument("scenario", nargs="?", default="default",
+                   help="shipped scenario name (see `supcov scenarios`) or path to a .toml file (default: default)")
+    p.add_argument("--seed", type=int, default=None, help="seed for drawn initial poses (default: the scenario's)")
+    if strategy:
+        p.add_argument("--strategy", choices=STRATEGIES, default="supervised",
+                       help="supervised (the paper), switching or lawnmower baseline (default: supervised)")
+        p.add_argument("--planner", choices=PLANNERS, default=None,
+                       help="deployment planner, overriding the scenario's policy.planner")
+
+
+def _cmd_sim(ns: argparse.Namespace) -> int:
+    from supcov.app.sim import run_sim
+
+    return run_sim(ns.scenario, seed=ns.seed, strategy=ns.strategy, planner=ns.planner, out=ns.out,
+                   figures=not ns.no_figures, quiet=ns.quiet)
+
+
+def _cmd_scenarios(ns: argparse.Namespace) -> int:
+    from supcov.scenario import load_scenario, scenario_dirs
+
+    seen = set()
+    for d in scenario_dirs():
+        for path in sorted(d.glob("*.toml")) if d.is_dir() else []:
+            if path.stem in seen:
+                continue
+            seen.add(path.stem)
+            try:
+                sc = load_scenario(str(path))
+                print(f"{path.stem:<20} {sc.n_agents:>3} agents, {len(sc.teams)} team(s)  {sc.description}")
+            except ScenarioError as exc:
+                print(f"{path.stem:<20} INVALID: {exc}")
+    return 0
+
+
+def _cmd_bench(ns: argparse.Namespace) -> int:
+    from supcov.app.bench import run_coverage_bench
+
+    if ns.what == "coverage":
+        return run_coverage_bench(scenarios=ns.scenarios, seeds=ns.seeds, strategies=ns.strategies,
+                                  out=ns.out, jobs=ns.jobs)
+    raise AssertionError(ns.what)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="supcov", description="Supervised dynamic coverage control of multi-robot "
+                                     "teams: simulate, run as processes over Zenoh, record, replay and analyse.")
+    from supcov import __version__
+    parser.add_argument("--version", action="version", version=f"supcov {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    p = sub.add_parser("sim", help="run a scenario in one process (the reference engine) and write a run folder",
+                       description="Run a scenario in one process with the reference engine; print a summary table "
+                       "and write summary.json and figures to a run folder. Exit status 1 if the goal was not "
+                       "reached within run.t_max.")
+    add_scenario_arguments(p)
+    p.add_argument("--out", default=None, help="run folder (default: runs/<scenario>-<strategy>-s<seed>-<time>)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=_cmd_sim)
+
+    p = sub.add_parser("scenarios", help="list the shipped scenarios")
+    p.set_defaults(func=_cmd_scenarios)
+
+    p = sub.add_parser("bench", help="benchmarks (printed side by side, medians over seeds)")
+    p.add_argument("what", choices=["coverage"], help="coverage: strategies × scenarios × seeds")
+    p.add_argument("--scenarios", nargs="+", default=None, help="scenario names (default: all shipped)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds (default: 0 1 2)")
+    p.add_argument("--strategies", nargs="+", default=None,
+                   help="rows as strategy[/planner], e.g. supervised/nearest switching (default: all)")
+    p.add_argument("--jobs", type=int, default=2, help="parallel runs (default: 2, one per core)")
+    p.add_argument("--out", default=None, help="also write the results as JSON here")
+    p.set_defaults(func=_cmd_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    ns = parser.parse_args(argv)
+    func: Callable[[argparse.Namespace], int] = ns.func
+    try:
+        return func(ns)
+    except ScenarioError as exc:
+        print(f"supcov: bad scenario: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("supcov: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

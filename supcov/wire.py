@@ -1,0 +1,811 @@
+"""The msgpack wire codec (DESIGN §6): each message of :mod:`supcov.messages` to and from bytes.
+
+Pure (msgpack + numpy, no Zenoh).  A payload is one msgpack map: the envelope
+``v`` (schema version), ``type`` (message kind), ``t`` (sim time, s), ``k``
+(tick), ``seq`` (per-publisher sequence number), then the kind's fields.  Every
+field, with its type and unit, is listed in docs/messages.md; a test checks that
+table against :func:`schema`, so the two cannot drift apart.
+
+Conventions on the wire:
+
+* Floats are msgpack float64 and round-trip bit-exactly (the lockstep run must
+  equal the in-process engine).  An integer where a float belongs, or a bool
+  where an integer belongs, is a type error.
+* Every float on the wire is finite.  The three fields whose value in memory may
+  be non-finite send it as ``nil``: ``guidance.t`` and ``guidance.t_sw`` (−∞,
+  "before any guidance / any switch") and ``pose.lhat`` (NaN, "not evaluated").
+  ``nil`` rather than a float −∞/NaN because it is explicit and survives
+  JSON-minded readers; any other non-finite value is refused on both sides.
+* Points are ``[x, y]`` float pairs; variable-size arrays are maps
+  ``{"dtype": "<f8", "shape": [...], "data": <bin>}`` of raw little-endian float64.
+* Decoding validates everything against a :class:`WireContext` (team names and
+  sizes, grid shape) and raises :class:`WireError` — and nothing else — naming
+  the field and the problem.  Sizes are capped before anything big is built.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+import re
+from dataclasses import dataclass, field
+from functools import cached_property
+from types import MappingProxyType
+from typing import Any, Callable, Mapping, NamedTuple
+
+import msgpack
+import numpy as np
+
+from supcov.keys import Keys
+from supcov.messages import (AgentCmd, AgentPose, AgentState, Claims, Clock, CoverageIncrement, Guidance, Patch,
+                             Status, SupervisorPose)
+from supcov.reference import MinJerk, Polyline
+from supcov.scenario import Scenario, make_grid
+from supcov.transition import Mode
+
+SCHEMA_VERSION = 1
+
+# Limits on what a payload may make the decoder build.
+MAX_PAYLOAD = 64 * 1024 * 1024   # bytes of one payload
+MAX_STR = 256                    # characters of any string (team names are ≤ 32)
+MAX_LIST = 65_536                # elements of any one msgpack array
+MAX_MAP = 64                     # entries of any one msgpack map (the envelope has < 16)
+MAX_POLYLINE_POINTS = 65_536     # waypoints of a Polyline reference
+K_MAX = 2 ** 53                  # ticks and patch ticks (k · dt stays exact far beyond any run)
+SEQ_MAX = 2 ** 63 - 1            # sequence numbers (int64 for readers in other languages)
+# Budget of list elements + map entries per payload: a 64 MiB payload of tiny maps
+# would otherwise become gigabytes of Python objects before any field is checked.
+# The largest message (coverage, ~9 items per window, one window per agent) stays well inside.
+ITEMS_BASE = 256
+ITEMS_PER_AGENT = 16
+
+DTYPE = "<f8"
+_ITEMSIZE = 8
+
+
+class WireError(ValueError):
+    """A payload that cannot be encoded or is not a valid message; the text names the field."""
+
+
+@dataclass(frozen=True)
+class WireContext:
+    """What decoding checks ids and sizes against: built once per run from its scenario."""
+
+    teams: Mapping[str, int]     # team name → number of agents
+    grid_shape: tuple[int, int]  # (ny, nx) cells
+
+    def __post_init__(self) -> None:
+        teams = dict(self.teams)
+        if not all(isinstance(n, str) and type(s) is int and s >= 0 for n, s in teams.items()):
+            raise ValueError(f"teams must map names to sizes ≥ 0, got {teams!r}")
+        ny, nx = self.grid_shape
+        if not (type(ny) is int and type(nx) is int and ny > 0 and nx > 0):
+            raise ValueError(f"grid_shape must be two positive ints, got {self.grid_shape!r}")
+        object.__setattr__(self, "teams", MappingProxyType(teams))  # read-only: shared by every decode
+        object.__setattr__(self, "grid_shape", (ny, nx))
+
+    @classmethod
+    def from_scenario(cls, sc: Scenario) -> "WireContext":
+        return cls(teams={t.name: t.size for t in sc.teams}, grid_shape=tuple(make_grid(sc).shape))
+
+    @cached_property
+    def n_agents(self) -> int:
+        return sum(self.teams.values())
+
+    @cached_property
+    def max_items(self) -> int:
+        """Budget of list elements + map entries in one payload (see ITEMS_BASE)."""
+        return ITEMS_BASE + ITEMS_PER_AGENT * max(self.teams.values(), default=0)
+
+
+# ---------------------------------------------------------------------------
+# Leaf checks shared by the field codecs.  ``where`` is the field path, e.g. "pose.lhat".
+
+def _what(v: Any) -> str:
+    """A short description of a received value for messages (never the repr of something huge)."""
+    if v is None or isinstance(v, (bool, float)):
+        return repr(v)
+    if isinstance(v, int):
+        return repr(v) if abs(v) < 10 ** 20 else "a huge integer"
+    if isinstance(v, str):
+        return repr(v) if len(v) <= 40 else repr(v[:40]) + "..."
+    if isinstance(v, (bytes, bytearray)):
+        return repr(bytes(v)) if len(v) <= 16 else f"{len(v)} bytes"
+    if isinstance(v, (list, tuple)):
+        return f"a list of {len(v)}"
+    if isinstance(v, dict):
+        return f"a map of {len(v)}"
+    return f"a {type(v).__name__}"
+
+
+def _get_float(v: Any, where: str) -> float:
+    if type(v) is not float:
+        raise WireError(f"{where}: must be a float, got {_what(v)}")
+    if not math.isfinite(v):
+        raise WireError(f"{where}: must be finite, got {v!r}")
+    return v
+
+
+def _get_int(v: Any, where: str, lo: int, hi: int) -> int:
+    if type(v) is not int:
+        raise WireError(f"{where}: must be an integer, got {_what(v)}")
+    if not lo <= v <= hi:
+        raise WireError(f"{where}: {v} is outside [{lo}, {hi}]")
+    return v
+
+
+def _get_list(v: Any, where: str, lo: int, hi: int) -> list:
+    if type(v) is not list:
+        raise WireError(f"{where}: must be a list, got {_what(v)}")
+    if not lo <= len(v) <= hi:
+        raise WireError(f"{where}: has {len(v)} elements, expected {lo}..{hi}")
+    return v
+
+
+def _check_keys(m: dict, expected: frozenset, where: str) -> None:
+    if m.keys() != expected:
+        missing = sorted(expected - m.keys())
+        if missing:
+            raise WireError(f"{where}: missing field {missing[0]!r}")
+        extra = next(k for k in m if k not in expected)
+        raise WireError(f"{where}: unexpected field {_what(extra)}")
+
+
+def _get_map(v: Any, where: str, keys: frozenset) -> dict:
+    if type(v) is not dict:
+        raise WireError(f"{where}: must be a map, got {_what(v)}")
+    _check_keys(v, keys, where)
+    return v
+
+
+def _as_float(x: Any, where: str) -> float:
+    if isinstance(x, (str, bytes)):  # float("1.5") would succeed
+        raise WireError(f"{where}: must be a number, got {_what(x)}")
+    return float(x)
+
+
+def _put_float(x: Any, where: str) -> float:
+    x = _as_float(x, where)
+    if not math.isfinite(x):
+        raise WireError(f"{where}: cannot send non-finite {x!r}")
+    return x
+
+
+def _put_int(x: Any, where: str, lo: int, hi: int) -> int:
+    if isinstance(x, bool):
+        raise WireError(f"{where}: must be an integer, got a bool")
+    x = operator.index(x)  # np.int64 → int; a float raises TypeError
+    if not lo <= x <= hi:
+        raise WireError(f"{where}: {x} is outside [{lo}, {hi}]")
+    return x
+
+
+def _put_vec2(p: Any, where: str) -> list[float]:
+    if len(p) != 2:
+        raise WireError(f"{where}: must be a point (x, y), got {len(p)} values")
+    return [_put_float(p[0], where), _put_float(p[1], where)]
+
+
+def _get_vec2(v: Any, where: str) -> tuple[float, float]:
+    _get_list(v, where, 2, 2)
+    return _get_float(v[0], f"{where}[0]"), _get_float(v[1], f"{where}[1]")
+
+
+_ARRAY_KEYS = frozenset({"dtype", "shape", "data"})
+
+
+def _put_array(a: Any, where: str, ndim: int, cols: int | None = None) -> dict:
+    arr = np.asarray(a, dtype=DTYPE)
+    if arr.ndim != ndim or (cols is not None and arr.shape[-1] != cols):
+        raise WireError(f"{where}: must have shape {'(n, 2)' if cols else f'{ndim} dimensions'}, got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise WireError(f"{where}: cannot send NaN or infinite values")
+    return {"dtype": DTYPE, "shape": list(arr.shape), "data": arr.tobytes()}  # tobytes is C order
+
+
+def _get_array(v: Any, where: str, dims: tuple[tuple[int, int], ...]) -> np.ndarray:
+    """A float64 array whose axis n has a length in ``dims[n]`` (inclusive range)."""
+    _get_map(v, where, _ARRAY_KEYS)
+    if v["dtype"] != DTYPE:
+        raise WireError(f"{where}.dtype: only {DTYPE!r} (little-endian float64) is accepted, got {_what(v['dtype'])}")
+    shape = _get_list(v["shape"], f"{where}.shape", len(dims), len(dims))
+    for n, (lo, hi) in zip(shape, dims):
+        _get_int(n, f"{where}.shape", lo, hi)
+    data = v["data"]
+    if type(data) is not bytes:
+        raise WireError(f"{where}.data: must be bin, got {_what(data)}")
+    need = math.prod(shape) * _ITEMSIZE
+    if len(data) != need:
+        raise WireError(f"{where}.data: shape {shape} needs {need} bytes, got {len(data)}")
+    # astype copies: the caller gets its own writable, native-order array, not a view of the payload.
+    arr = np.frombuffer(data, dtype=DTYPE).astype(np.float64).reshape(shape)
+    if not np.isfinite(arr).all():
+        raise WireError(f"{where}: contains NaN or infinite values")
+    return arr
+
+
+def _get_block(i0: Any, j0: Any, a: Any, where: str, ctx: WireContext) -> tuple[int, int, np.ndarray]:
+    """A block (i0, j0, values) of grid cells that must lie inside the grid."""
+    ny, nx = ctx.grid_shape
+    i0 = _get_int(i0, f"{where}.i0", 0, ny)
+    j0 = _get_int(j0, f"{where}.j0", 0, nx)
+    return i0, j0, _get_array(a, f"{where}.a", ((0, ny - i0), (0, nx - j0)))
+
+
+# ---------------------------------------------------------------------------
+# Field codecs: one _Field per wire field; a message kind is a tuple of them.
+
+class _Dec:
+    """Decoding state of one payload: the context and what was decoded so far (team before agent)."""
+
+    __slots__ = ("ctx", "got")
+
+    def __init__(self, ctx: WireContext):
+        self.ctx, self.got = ctx, {}
+
+    def team_size(self) -> int:
+        return self.ctx.teams[self.got["team"]]
+
+
+@dataclass(frozen=True, slots=True)
+class _Field:
+    name: str    # on the wire
+    attr: str    # attribute of the message dataclass
+    label: str   # type as written in docs/messages.md ("?" = may be nil)
+    unit: str    # as written in docs/messages.md ("-" = none)
+    enc: Callable[[Any, str], Any]
+    dec: Callable[[Any, str, _Dec], Any]
+
+
+def _float(name: str, unit: str, attr: str | None = None, positive: bool = False) -> _Field:
+    def dec(v, where, st):
+        x = _get_float(v, where)
+        if positive and not x > 0.0:
+            raise WireError(f"{where}: must be > 0, got {x!r}")
+        return x
+    return _Field(name, attr or name, "float", unit, _put_float, dec)
+
+
+def _float_or_nil(name: str, unit: str, attr: str, sentinel: float) -> _Field:
+    """A float whose one non-finite value (−∞ or NaN) travels as nil."""
+    is_sentinel = math.isnan if math.isnan(sentinel) else (lambda x: x == sentinel)
+
+    def enc(x, where):
+        x = _as_float(x, where)
+        return None if is_sentinel(x) else _put_float(x, where)
+
+    def dec(v, where, st):
+        return sentinel if v is None else _get_float(v, where)
+    return _Field(name, attr, "float?", unit, enc, dec)
+
+
+def _int(name: str, lo: int, hi: int, unit: str = "-", attr: str | None = None) -> _Field:
+    return _Field(name, attr or name, "int", unit, lambda x, where: _put_int(x, where, lo, hi),
+                  lambda v, where, st: _get_int(v, where, lo, hi))
+
+
+def _bool(name: str, attr: str | None = None) -> _Field:
+    def enc(x, where):
+        if not isinstance(x, (bool, np.bool_)):
+            raise WireError(f"{where}: must be a bool, got {_what(x)}")
+        return bool(x)
+
+    def dec(v, where, st):
+        if type(v) is not bool:
+            raise WireError(f"{where}: must be a bool, got {_what(v)}")
+        return v
+    return _Field(name, attr or name, "bool", "-", enc, dec)
+
+
+def _team() -> _Field:
+    def enc(x, where):
+        if not isinstance(x, str):
+            raise WireError(f"{where}: must be a string, got {_what(x)}")
+        return x
+
+    def dec(v, where, st):
+        if type(v) is not str:
+            raise WireError(f"{where}: must be a string, got {_what(v)}")
+        if v not in st.ctx.teams:
+            raise WireError(f"{where}: unknown team {_what(v)}")
+        st.got["team"] = v
+        return v
+    return _Field("team", "team", "str", "-", enc, dec)
+
+
+def _agent() -> _Field:
+    def dec(v, where, st):
+        return _get_int(v, where, 0, st.team_size() - 1)
+    return _Field("agent", "agent", "int", "-", lambda x, where: _put_int(x, where, 0, SEQ_MAX), dec)
+
+
+_MODES = {int(m): m for m in Mode}
+
+
+def _mode() -> _Field:
+    def dec(v, where, st):
+        if type(v) is not int or v not in _MODES:
+            raise WireError(f"{where}: must be a mode number {sorted(_MODES)}, got {_what(v)}")
+        return _MODES[v]
+    return _Field("mode", "mode", "mode", "-", lambda x, where: int(Mode(x)), dec)
+
+
+def _vec2(name: str, unit: str, attr: str | None = None) -> _Field:
+    return _Field(name, attr or name, "[x,y]", unit, _put_vec2,
+                  lambda v, where, st: np.array(_get_vec2(v, where)))
+
+
+def _points(name: str, unit: str, max_rows: Callable[[_Dec], int], attr: str | None = None) -> _Field:
+    """An (n, 2) array of points, n ≤ max_rows(state)."""
+    return _Field(name, attr or name, "f8[n,2]", unit, lambda x, where: _put_array(x, where, 2, 2),
+                  lambda v, where, st: _get_array(v, where, ((0, max_rows(st)), (2, 2))))
+
+
+def _patch_values() -> _Field:
+    def dec(v, where, st):
+        return _get_block(st.got["i0"], st.got["j0"], v, where.rsplit(".", 1)[0], st.ctx)[2]
+    return _Field("a", "a", "f8[r,c]", "s", lambda x, where: _put_array(x, where, 2), dec)
+
+
+def _cell(name: str, axis: int) -> _Field:
+    """First row (axis 0) or column (axis 1) of a patch; remembered for the values that follow."""
+    def dec(v, where, st):
+        st.got[name] = _get_int(v, where, 0, st.ctx.grid_shape[axis])
+        return v
+    return _Field(name, name, "int", "cell", lambda x, where: _put_int(x, where, 0, SEQ_MAX), dec)
+
+
+def _windows() -> _Field:
+    """ΔA blocks [[i0, j0, f8[r,c]], ...]: one per agent and tick at most."""
+    def enc(ws, where):
+        out = []
+        for n, (i0, j0, a) in enumerate(ws):
+            w = f"{where}[{n}]"
+            out.append([_put_int(i0, w, 0, SEQ_MAX), _put_int(j0, w, 0, SEQ_MAX), _put_array(a, w, 2)])
+        return out
+
+    def dec(v, where, st):
+        out = []
+        for n, w in enumerate(_get_list(v, where, 0, st.team_size())):
+            wh = f"{where}[{n}]"
+            _get_list(w, wh, 3, 3)
+            out.append(_get_block(w[0], w[1], w[2], wh, st.ctx))
+        return out
+    return _Field("win", "windows", "[[i0,j0,f8[r,c]]]", "s", enc, dec)
+
+
+def _mode_counts() -> _Field:
+    """Agents per mode as {mode name: count}: names, because msgpack map keys are strings here."""
+    names = {m.name: int(m) for m in Mode}
+
+    def enc(modes, where):
+        return {Mode(m).name: _put_int(c, where, 0, SEQ_MAX) for m, c in modes.items()}
+
+    def dec(v, where, st):
+        if type(v) is not dict:
+            raise WireError(f"{where}: must be a map, got {_what(v)}")
+        size, out = st.team_size(), {}
+        for name, count in v.items():
+            if name not in names:
+                raise WireError(f"{where}: unknown mode {_what(name)}")
+            out[names[name]] = _get_int(count, f"{where}.{name}", 0, size)
+        if sum(out.values()) > size:
+            raise WireError(f"{where}: counts add up to {sum(out.values())}, more than the team's {size} agents")
+        return out
+    return _Field("modes", "modes", "{mode:int}", "-", enc, dec)
+
+
+def _agent_list(name: str, attr: str) -> _Field:
+    def enc(xs, where):
+        return [_put_int(x, where, 0, SEQ_MAX) for x in xs]
+
+    def dec(v, where, st):
+        size = st.team_size()
+        out = [_get_int(x, f"{where}[{n}]", 0, size - 1) for n, x in enumerate(_get_list(v, where, 0, size))]
+        if len(set(out)) != len(out):
+            raise WireError(f"{where}: lists an agent twice")
+        return out
+    return _Field(name, attr, "[int]", "-", enc, dec)
+
+
+# --- references (Guidance.reference) -----------------------------------------
+
+REF_FIELDS: dict[str, tuple[tuple[str, str, str], ...]] = {
+    "minjerk": (("kind", "str", "-"), ("p0", "[x,y]", "m"), ("p1", "[x,y]", "m"), ("t0", "float", "s"),
+                ("T", "float", "s")),
+    "polyline": (("kind", "str", "-"), ("pts", "f8[n,2]", "m"), ("t0", "float", "s"), ("speed", "float", "m/s")),
+}
+"""Encoding of each reference kind: (wire field, type, unit), as tabled in docs/messages.md."""
+REF_CLASSES: dict[str, type] = {"minjerk": MinJerk, "polyline": Polyline}
+_REF_KEYS = {kind: frozenset(f[0] for f in fields) for kind, fields in REF_FIELDS.items()}
+
+
+def _put_ref(r: Any, where: str) -> dict | None:
+    if r is None:
+        return None
+    if isinstance(r, MinJerk):
+        if not r.duration >= 0.0:
+            raise WireError(f"{where}.T: must be ≥ 0, got {r.duration!r}")
+        return {"kind": "minjerk", "p0": _put_vec2(r.p0, f"{where}.p0"), "p1": _put_vec2(r.p1, f"{where}.p1"),
+                "t0": _put_float(r.t0, f"{where}.t0"), "T": _put_float(r.duration, f"{where}.T")}
+    if isinstance(r, Polyline):
+        if not r.speed > 0.0:
+            raise WireError(f"{where}.speed: must be > 0, got {r.speed!r}")
+        return {"kind": "polyline", "pts": _put_array(r.points, f"{where}.pts", 2, 2),
+                "t0": _put_float(r.t0, f"{where}.t0"), "speed": _put_float(r.speed, f"{where}.speed")}
+    raise WireError(f"{where}: must be MinJerk, Polyline or None, got {_what(r)}")
+
+
+def _get_ref(v: Any, where: str, st: _Dec) -> MinJerk | Polyline | None:
+    if v is None:
+        return None
+    if type(v) is not dict:
+        raise WireError(f"{where}: must be a map or nil, got {_what(v)}")
+    kind = v.get("kind")
+    if type(kind) is not str or kind not in _REF_KEYS:
+        raise WireError(f"{where}.kind: must be one of {sorted(_REF_KEYS)}, got {_what(kind)}")
+    _check_keys(v, _REF_KEYS[kind], where)
+    t0 = _get_float(v["t0"], f"{where}.t0")
+    if kind == "minjerk":
+        duration = _get_float(v["T"], f"{where}.T")
+        if duration < 0.0:
+            raise WireError(f"{where}.T: must be ≥ 0 s, got {duration!r}")
+        return MinJerk(p0=_get_vec2(v["p0"], f"{where}.p0"), p1=_get_vec2(v["p1"], f"{where}.p1"),
+                       t0=t0, duration=duration)
+    pts = _get_array(v["pts"], f"{where}.pts", ((1, MAX_POLYLINE_POINTS), (2, 2)))
+    speed = _get_float(v["speed"], f"{where}.speed")
+    if not speed > 0.0:
+        raise WireError(f"{where}.speed: must be > 0 m/s, got {speed!r}")
+    return Polyline(points=tuple(map(tuple, pts.tolist())), t0=t0, speed=speed)
+
+
+def _ref() -> _Field:
+    return _Field("ref", "reference", "ref?", "-", _put_ref, _get_ref)
+
+
+# ---------------------------------------------------------------------------
+# The message kinds.  The kind string is also the name of its supcov.keys.Keys method.
+
+_T = _float("t", "s")
+_T_OR_NEVER = _float_or_nil("t", "s", "t", -math.inf)
+_K = _int("k", -1, K_MAX, unit="tick")   # k = −1: guidance sent before the first tick
+
+
+@dataclass(frozen=True, slots=True)
+class _Spec:
+    kind: str
+    cls: type
+    ids: tuple[str, ...]        # ids the key expression carries: (), ("team",) or ("team", "agent")
+    fields: tuple[_Field, ...]  # t and k first
+    keys: frozenset = field(init=False)  # every wire field, envelope included
+    paths: tuple[str, ...] = field(init=False)  # "kind.field" of each field, for messages
+
+    def __post_init__(self) -> None:
+        names = ["v", "type", "seq", *(f.name for f in self.fields)]
+        if len(set(names)) != len(names):  # e.g. a velocity called "v" would shadow the schema version
+            raise AssertionError(f"{self.kind}: wire field names collide: {names}")
+        object.__setattr__(self, "keys", frozenset(names))
+        object.__setattr__(self, "paths", tuple(f"{self.kind}.{f.name}" for f in self.fields))
+
+
+def _nbrs_max(st: _Dec) -> int:
+    return st.ctx.n_agents
+
+
+_SPECS: tuple[_Spec, ...] = (
+    _Spec("clock", Clock, (), (_T, _K, _float("dt", "s", positive=True))),
+    _Spec("state", AgentState, ("team", "agent"), (
+        _T, _K, _team(), _agent(), _float("x", "m"), _float("y", "m"), _float("theta", "rad"),
+        _points("nbrs", "m", _nbrs_max, attr="neighbours"))),
+    _Spec("pose", AgentPose, ("team", "agent"), (
+        _T, _K, _team(), _agent(), _vec2("p", "m"), _float("theta", "rad"), _mode(), _float("gamma", "-"),
+        _float("sense", "-"), _vec2("u", "m/s"), _float_or_nil("lhat", "-", "lhat", math.nan))),
+    _Spec("cmd", AgentCmd, ("team", "agent"), (
+        _T, _K, _team(), _agent(), _float("speed", "m/s", attr="v"), _float("omega", "rad/s"))),
+    _Spec("guidance", Guidance, ("team", "agent"), (
+        _T_OR_NEVER, _K, _team(), _agent(), _mode(), _float_or_nil("t_sw", "s", "t_switch", -math.inf),
+        _ref(), _int("patch_k", -1, K_MAX, unit="tick"))),
+    _Spec("patch", Patch, ("team", "agent"), (
+        _T, _K, _team(), _agent(), _float("epoch", "s"), _cell("i0", 0), _cell("j0", 1), _patch_values())),
+    _Spec("supervisor_pose", SupervisorPose, ("team",), (
+        _T, _K, _team(), _vec2("p", "m"), _vec2("vel", "m/s", attr="v"))),
+    _Spec("status", Status, ("team",), (
+        _T, _K, _team(), _float("frac", "-", attr="covered_fraction"), _float("e", "m²"), _mode_counts(),
+        _bool("done"), _agent_list("lost", "lost"))),
+    _Spec("coverage", CoverageIncrement, ("team",), (_T, _K, _team(), _windows())),
+    _Spec("claims", Claims, ("team",), (
+        _T, _K, _team(), _points("targets", "m", _Dec.team_size), _points("covering", "m", _Dec.team_size))),
+)
+_BY_KIND = {s.kind: s for s in _SPECS}
+_BY_CLASS = {s.cls: s for s in _SPECS}
+KINDS: tuple[str, ...] = tuple(_BY_KIND)
+CLASSES: dict[str, type] = {s.kind: s.cls for s in _SPECS}
+"""Message kind → dataclass of :mod:`supcov.messages`."""
+
+ENVELOPE: tuple[tuple[str, str, str], ...] = (
+    ("v", "int", "-"), ("type", "str", "-"), ("t", "float", "s"), ("k", "int", "tick"), ("seq", "int", "-"))
+"""Fields every payload starts with: (wire field, type, unit)."""
+
+
+def schema() -> dict[str, tuple[tuple[str, str, str], ...]]:
+    """Per kind, its fields as (wire field, type, unit), as docs/messages.md tables them.
+
+    Envelope fields are left out unless the kind types them differently (guidance's ``t`` may be nil).
+    """
+    env = set(ENVELOPE)
+    return {s.kind: tuple((f.name, f.label, f.unit) for f in s.fields if (f.name, f.label, f.unit) not in env)
+            for s in _SPECS}
+
+
+# ---------------------------------------------------------------------------
+# Encoding and decoding.
+
+def _encode(spec: _Spec, obj: Any, seq: int) -> bytes:
+    if not isinstance(obj, spec.cls):
+        raise WireError(f"{spec.kind}: expected a {spec.cls.__name__}, got {_what(obj)}")
+    out: dict[str, Any] = {"v": SCHEMA_VERSION, "type": spec.kind, "t": None, "k": None, "seq": None}  # in order
+    _encode_one(out, "seq", seq, _put_seq, f"{spec.kind}.seq")
+    for f, where in zip(spec.fields, spec.paths):
+        _encode_one(out, f.name, getattr(obj, f.attr), f.enc, where)
+    return msgpack.packb(out, use_bin_type=True)
+
+
+def _put_seq(x: Any, where: str) -> int:
+    return _put_int(x, where, 0, SEQ_MAX)
+
+
+def _encode_one(out: dict, name: str, value: Any, enc: Callable[[Any, str], Any], where: str) -> None:
+    try:
+        out[name] = enc(value, where)
+    except WireError:
+        raise
+    except (TypeError, ValueError, OverflowError) as exc:  # e.g. a None where a float belongs
+        raise WireError(f"{where}: cannot encode {_what(value)}: {str(exc)[:120]}") from None
+
+
+class _Budget:
+    """Counts list elements and map entries while msgpack builds them; also refuses duplicate map keys."""
+
+    __slots__ = ("left",)
+
+    def __init__(self, items: int):
+        self.left = items
+
+    def _spend(self, n: int) -> None:
+        self.left -= n
+        if self.left < 0:
+            raise WireError("payload has more list elements and map entries than any message of this run")
+
+    def list_hook(self, items: list) -> list:
+        self._spend(len(items))
+        return items
+
+    def pairs_hook(self, pairs: list) -> dict:
+        self._spend(len(pairs))
+        m = dict(pairs)
+        if len(m) != len(pairs):
+            raise WireError("payload has a map with a duplicate key")
+        return m
+
+
+def _unpack(data: Any, ctx: WireContext, kind: str) -> Any:
+    try:
+        size = memoryview(data).nbytes
+    except TypeError:
+        raise WireError(f"{kind}: payload must be bytes, got {_what(data)}") from None
+    if size > MAX_PAYLOAD:
+        raise WireError(f"{kind}: payload of {size} bytes exceeds the {MAX_PAYLOAD}-byte limit")
+    budget = _Budget(ctx.max_items)
+    try:
+        return msgpack.unpackb(data, raw=False, strict_map_key=True, use_list=True,
+                               list_hook=budget.list_hook, object_pairs_hook=budget.pairs_hook,
+                               max_str_len=MAX_STR, max_bin_len=MAX_PAYLOAD, max_array_len=MAX_LIST,
+                               max_map_len=MAX_MAP, max_ext_len=0)
+    except WireError as exc:
+        raise WireError(f"{kind}: {exc}") from None
+    except Exception as exc:  # msgpack's own errors, bad UTF-8, unhashable keys, too deep nesting...
+        raise WireError(f"{kind}: not a valid msgpack payload ({type(exc).__name__}: {str(exc)[:120]})") from None
+
+
+def _decode(spec: _Spec, data: Any, ctx: WireContext) -> tuple[Any, int]:
+    if not isinstance(ctx, WireContext):
+        raise TypeError(f"ctx must be a WireContext, got {type(ctx).__name__}")  # a caller bug, not a bad payload
+    try:
+        return _decode_map(spec, _unpack(data, ctx, spec.kind), ctx)
+    except WireError:
+        raise
+    except Exception as exc:  # safety net: whatever slips past the checks is still just a bad message
+        raise WireError(f"{spec.kind}: undecodable payload ({type(exc).__name__}: {str(exc)[:120]})") from None
+
+
+def _decode_map(spec: _Spec, m: Any, ctx: WireContext) -> tuple[Any, int]:
+    kind = spec.kind
+    if type(m) is not dict:
+        raise WireError(f"{kind}: payload must be a msgpack map, got {_what(m)}")
+    # Version and type first: a payload from another version may well have other fields.
+    v = m.get("v")
+    if type(v) is not int:
+        raise WireError(f"{kind}.v: schema version must be an integer, got {_what(v)}")
+    if v != SCHEMA_VERSION:
+        age = "newer" if v > SCHEMA_VERSION else "older"
+        raise WireError(f"{kind}.v: schema version {v} is {age} than this codec's {SCHEMA_VERSION}; "
+                        f"every process of a run needs the same supcov version")
+    if m.get("type") != kind:
+        raise WireError(f"{kind}.type: expected {kind!r}, got {_what(m.get('type'))}")
+    _check_keys(m, spec.keys, kind)
+    seq = _get_int(m["seq"], f"{kind}.seq", 0, SEQ_MAX)
+    st = _Dec(ctx)
+    values = {f.attr: f.dec(m[f.name], where, st) for f, where in zip(spec.fields, spec.paths)}
+    return spec.cls(**values), seq
+
+
+def _spec_of_kind(kind: str) -> _Spec:
+    spec = _BY_KIND.get(kind) if isinstance(kind, str) else None
+    if spec is None:
+        raise WireError(f"unknown message kind {_what(kind)}; expected one of {', '.join(KINDS)}")
+    return spec
+
+
+def encode(obj: Any, seq: int) -> bytes:
+    """Any message of :mod:`supcov.messages` → payload; ``seq`` is the publisher's sequence number (≥ 0)."""
+    spec = _BY_CLASS.get(type(obj))
+    if spec is None:
+        raise WireError(f"not a wire message: {_what(obj)}")
+    return _encode(spec, obj, seq)
+
+
+def decode(kind: str, data: bytes, ctx: WireContext) -> tuple[Any, int]:
+    """Payload of message ``kind`` → (message, seq); raises :class:`WireError` on any bad payload."""
+    return _decode(_spec_of_kind(kind), data, ctx)
+
+
+def kind_of(obj: Any) -> str:
+    """The kind string of a message object."""
+    spec = _BY_CLASS.get(type(obj))
+    if spec is None:
+        raise WireError(f"not a wire message: {_what(obj)}")
+    return spec.kind
+
+
+# One pair per message kind (the names the nodes use).
+
+def clock_to_msg(obj: Clock, seq: int) -> bytes:
+    return _encode(_BY_KIND["clock"], obj, seq)
+
+
+def clock_from_msg(data: bytes, ctx: WireContext) -> tuple[Clock, int]:
+    return _decode(_BY_KIND["clock"], data, ctx)
+
+
+def state_to_msg(obj: AgentState, seq: int) -> bytes:
+    return _encode(_BY_KIND["state"], obj, seq)
+
+
+def state_from_msg(data: bytes, ctx: WireContext) -> tuple[AgentState, int]:
+    return _decode(_BY_KIND["state"], data, ctx)
+
+
+def pose_to_msg(obj: AgentPose, seq: int) -> bytes:
+    return _encode(_BY_KIND["pose"], obj, seq)
+
+
+def pose_from_msg(data: bytes, ctx: WireContext) -> tuple[AgentPose, int]:
+    return _decode(_BY_KIND["pose"], data, ctx)
+
+
+def cmd_to_msg(obj: AgentCmd, seq: int) -> bytes:
+    return _encode(_BY_KIND["cmd"], obj, seq)
+
+
+def cmd_from_msg(data: bytes, ctx: WireContext) -> tuple[AgentCmd, int]:
+    return _decode(_BY_KIND["cmd"], data, ctx)
+
+
+def guidance_to_msg(obj: Guidance, seq: int) -> bytes:
+    return _encode(_BY_KIND["guidance"], obj, seq)
+
+
+def guidance_from_msg(data: bytes, ctx: WireContext) -> tuple[Guidance, int]:
+    return _decode(_BY_KIND["guidance"], data, ctx)
+
+
+def patch_to_msg(obj: Patch, seq: int) -> bytes:
+    return _encode(_BY_KIND["patch"], obj, seq)
+
+
+def patch_from_msg(data: bytes, ctx: WireContext) -> tuple[Patch, int]:
+    return _decode(_BY_KIND["patch"], data, ctx)
+
+
+def supervisor_pose_to_msg(obj: SupervisorPose, seq: int) -> bytes:
+    return _encode(_BY_KIND["supervisor_pose"], obj, seq)
+
+
+def supervisor_pose_from_msg(data: bytes, ctx: WireContext) -> tuple[SupervisorPose, int]:
+    return _decode(_BY_KIND["supervisor_pose"], data, ctx)
+
+
+def status_to_msg(obj: Status, seq: int) -> bytes:
+    return _encode(_BY_KIND["status"], obj, seq)
+
+
+def status_from_msg(data: bytes, ctx: WireContext) -> tuple[Status, int]:
+    return _decode(_BY_KIND["status"], data, ctx)
+
+
+def coverage_to_msg(obj: CoverageIncrement, seq: int) -> bytes:
+    return _encode(_BY_KIND["coverage"], obj, seq)
+
+
+def coverage_from_msg(data: bytes, ctx: WireContext) -> tuple[CoverageIncrement, int]:
+    return _decode(_BY_KIND["coverage"], data, ctx)
+
+
+def claims_to_msg(obj: Claims, seq: int) -> bytes:
+    return _encode(_BY_KIND["claims"], obj, seq)
+
+
+def claims_from_msg(data: bytes, ctx: WireContext) -> tuple[Claims, int]:
+    return _decode(_BY_KIND["claims"], data, ctx)
+
+
+# ---------------------------------------------------------------------------
+# Key expressions ↔ kinds.
+
+class KeyInfo(NamedTuple):
+    kind: str
+    team: str | None
+    agent: int | None
+
+
+_TEAM_SEGMENT = re.compile(r"[A-Za-z0-9_-]+")
+_AGENT_SEGMENT = re.compile(r"0|[1-9][0-9]{0,8}")  # canonical decimal, as Keys writes it
+_LEAF_KIND = {("world", "state"): "state", ("agent", "pose"): "pose", ("agent", "cmd"): "cmd",
+              ("supervisor", "guidance"): "guidance", ("supervisor", "patch"): "patch",
+              ("supervisor", "pose"): "supervisor_pose", ("supervisor", "status"): "status",
+              ("supervisor", "coverage"): "coverage", ("supervisor", "claims"): "claims"}
+
+
+def kind_of_key(keys: Keys, key: str) -> KeyInfo | None:
+    """(kind, team, agent) of a key made by ``keys``; None for any other key (liveliness, other runs)."""
+    prefix = keys.prefix + "/"
+    if not isinstance(key, str) or not key.startswith(prefix):
+        return None
+    parts = key[len(prefix):].split("/")
+    match parts:
+        case ["world", "clock"]:
+            return KeyInfo("clock", None, None)
+        case ["world" | "agent" as role, team, agent, leaf]:
+            pass
+        case ["supervisor", team, "agent", agent, ("guidance" | "patch") as leaf]:
+            role = "supervisor"
+        case ["supervisor", team, ("pose" | "status" | "coverage" | "claims") as leaf]:
+            return KeyInfo(_LEAF_KIND["supervisor", leaf], team, None) if _TEAM_SEGMENT.fullmatch(team) else None
+        case _:
+            return None
+    kind = _LEAF_KIND.get((role, leaf))
+    if kind is None or not _TEAM_SEGMENT.fullmatch(team) or not _AGENT_SEGMENT.fullmatch(agent):
+        return None
+    return KeyInfo(kind, team, int(agent))
+
+
+def key_for(keys: Keys, obj: Any) -> str:
+    """The key expression a message object is published on."""
+    spec = _BY_CLASS.get(type(obj))
+    if spec is None:
+        raise WireError(f"not a wire message: {_what(obj)}")
+    return getattr(keys, spec.kind)(*(getattr(obj, i) for i in spec.ids))
+
+
+def decode_sample(keys: Keys, key: str, data: bytes, ctx: WireContext) -> tuple[str, Any, int]:
+    """A received (key, payload) → (kind, message, seq); the ids in the payload must match the key's."""
+    info = kind_of_key(keys, key)
+    if info is None:
+        raise WireError(f"key {_what(key)} is not a message key of run {keys.run!r}")
+    obj, seq = decode(info.kind, data, ctx)
+    spec = _BY_KIND[info.kind]
+    for name in spec.ids:
+        if getattr(obj, name) != getattr(info, name):
+            raise WireError(f"{info.kind}.{name}: payload says {_what(getattr(obj, name))} "
+                            f"but it arrived on {key!r}")
+    return info.kind, obj, seq

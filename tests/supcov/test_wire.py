@@ -1,0 +1,694 @@
+"""The msgpack wire codec: exact round trips, and hostile payloads that must end as WireError only."""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+import struct
+
+import msgpack
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from supcov import wire
+from supcov.keys import Keys
+from supcov.messages import (EMPTY2, AgentCmd, AgentPose, AgentState, Claims, Clock, CoverageIncrement, Guidance,
+                             Patch, Status, SupervisorPose)
+from supcov.reference import MinJerk, Polyline
+from supcov.transition import Mode
+from supcov.wire import WireContext, WireError
+
+TEAMS = {"red": 3, "blue-2": 2}
+NY, NX = 40, 60
+CTX = WireContext(teams=TEAMS, grid_shape=(NY, NX))
+KEYS = Keys(run="r1")
+FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def _field(shape, seed=0):
+    """Awkward float64 values: tiny, huge, negative zero, subnormal."""
+    a = np.random.default_rng(seed).standard_normal(shape) * 10.0 ** np.random.default_rng(seed + 1).integers(
+        -300, 300, shape)
+    a.flat[0] = -0.0
+    if a.size > 1:
+        a.flat[1] = 5e-324
+    return a
+
+
+def samples() -> list:
+    """At least one valid message of every kind under CTX, several for the interesting kinds."""
+    return [
+        Clock(t=0.0, k=0, dt=0.05),
+        Clock(t=12.35, k=247, dt=0.05),
+        AgentState(t=1.0, k=20, team="red", agent=2, x=-0.0, y=5e-324, theta=math.pi,
+                   neighbours=np.array([[1.5, -2.25], [0.1, 1e300]])),
+        AgentState(t=1.0, k=20, team="blue-2", agent=0, x=1.0, y=2.0, theta=-1.0, neighbours=EMPTY2.copy()),
+        AgentPose(t=2.5, k=50, team="blue-2", agent=1, p=np.array([0.1, 0.2]), theta=-3.0, mode=Mode.TO_TRACKING,
+                  gamma=0.37, sense=0.37, u=np.array([1 / 3, -2 / 3]), lhat=0.125),
+        AgentPose(t=2.5, k=50, team="red", agent=0, p=np.array([20.0, 20.0]), theta=0.0, mode=Mode.TRACKING,
+                  gamma=0.0, sense=0.0, u=np.zeros(2), lhat=math.nan),
+        AgentCmd(t=2.5, k=50, team="red", agent=1, v=0.8, omega=-4.0),
+        Guidance(t=-math.inf, k=-1, team="red", agent=0, mode=Mode.COVERAGE, t_switch=-math.inf, reference=None,
+                 patch_k=-1),
+        Guidance(t=-0.05, k=-1, team="red", agent=2, mode=Mode.COVERAGE, t_switch=-math.inf, reference=None,
+                 patch_k=-1),
+        Guidance(t=3.0, k=60, team="red", agent=1, mode=Mode.TO_TRACKING, t_switch=2.95,
+                 reference=MinJerk(p0=(1.0, 2.0), p1=(3.0, 4.1), t0=3.95, duration=7.5), patch_k=55),
+        Guidance(t=3.0, k=60, team="blue-2", agent=0, mode=Mode.TRACKING, t_switch=0.1,
+                 reference=Polyline(points=((0.0, 0.0), (10.0, 0.0), (10.0, 1.5)), t0=0.1, speed=0.6), patch_k=60),
+        Guidance(t=9.0, k=180, team="blue-2", agent=1, mode=Mode.DONE, t_switch=8.0,
+                 reference=MinJerk(p0=(1.0, 1.0), p1=(1.0, 1.0), t0=8.0, duration=0.0), patch_k=175),
+        Patch(t=3.0, k=60, team="blue-2", agent=0, epoch=2.95, i0=3, j0=50, a=_field((7, 10))),
+        Patch(t=3.0, k=60, team="red", agent=2, epoch=2.95, i0=0, j0=0, a=_field((NY, NX), seed=3)),
+        SupervisorPose(t=3.0, k=60, team="red", p=np.array([20.0, 20.0]), v=np.array([0.0, -0.1])),
+        Status(t=3.0, k=60, team="red", covered_fraction=0.5, e=123.4, modes={1: 2, 3: 1}, done=False, lost=[]),
+        Status(t=9.0, k=180, team="blue-2", covered_fraction=1.0, e=0.0, modes={5: 1}, done=True, lost=[1]),
+        CoverageIncrement(t=3.0, k=60, team="red", windows=[(0, 0, _field((3, 4), 5)), (37, 55, _field((3, 5), 6))]),
+        CoverageIncrement(t=3.0, k=60, team="blue-2", windows=[]),
+        Claims(t=3.0, k=60, team="blue-2", targets=np.array([[1.0, 2.0]]), covering=EMPTY2.copy()),
+        Claims(t=3.0, k=60, team="red", targets=EMPTY2.copy(), covering=np.array([[1.0, 2.0], [3.0, 4.0], [5, 6]])),
+    ]
+
+
+SAMPLES = samples()
+FIRST = {wire.kind_of(m): m for m in reversed(SAMPLES)}  # first sample of each kind
+PAIRS = {kind: (getattr(wire, f"{kind}_to_msg"), getattr(wire, f"{kind}_from_msg")) for kind in wire.KINDS}
+
+
+def assert_same(a, b, where="msg"):
+    """Equal in type and value; floats and arrays bit for bit (NaN equals NaN)."""
+    if isinstance(a, np.ndarray):
+        assert isinstance(b, np.ndarray) and b.dtype == np.float64, where
+        assert a.shape == b.shape and np.ascontiguousarray(a, "<f8").tobytes() == b.astype("<f8").tobytes(), where
+        assert b.flags.writeable, where
+        return
+    assert type(a) is type(b), f"{where}: {type(a).__name__} vs {type(b).__name__}"
+    if isinstance(a, float):
+        assert struct.pack("<d", a) == struct.pack("<d", b) or (math.isnan(a) and math.isnan(b)), f"{where}: {a} {b}"
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b), where
+        for n, (x, y) in enumerate(zip(a, b)):
+            assert_same(x, y, f"{where}[{n}]")
+    elif isinstance(a, dict):
+        assert list(a) == list(b) or a.keys() == b.keys(), where
+        for k in a:
+            assert_same(a[k], b[k], f"{where}[{k!r}]")
+    elif dataclasses.is_dataclass(a):
+        for f in dataclasses.fields(a):
+            assert_same(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}")
+    else:
+        assert a == b, f"{where}: {a!r} vs {b!r}"
+
+
+def raw(msg) -> dict:
+    return msgpack.unpackb(wire.encode(msg, 7))
+
+
+def pack(d) -> bytes:
+    return msgpack.packb(d, use_bin_type=True)
+
+
+def reject(kind: str, data, *needles: str) -> WireError:
+    """Decoding must raise WireError (nothing else), whose text contains every needle."""
+    with pytest.raises(WireError) as info:
+        wire.decode(kind, data, CTX)
+    for needle in needles:
+        assert needle in str(info.value), f"{needle!r} not in {str(info.value)!r}"
+    return info.value
+
+
+def decodes_or_wire_error(kind: str, data) -> None:
+    try:
+        wire.decode(kind, data, CTX)
+    except WireError:
+        pass
+
+
+# ---------------------------------------------------------------------------
+# Round trips
+
+def test_samples_cover_every_kind():
+    assert set(FIRST) == set(wire.KINDS) == set(wire.CLASSES)
+
+
+@pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: type(m).__name__)
+def test_round_trip_is_exact(msg):
+    kind = wire.kind_of(msg)
+    to_msg, from_msg = PAIRS[kind]
+    data = to_msg(msg, 12345)
+    assert data == wire.encode(msg, 12345)
+    back, seq = from_msg(data, CTX)
+    assert seq == 12345
+    assert_same(msg, back)
+    back2, _ = wire.decode(kind, data, CTX)
+    assert_same(msg, back2)
+
+
+def test_envelope_fields_and_order():
+    m = raw(SAMPLES[0])
+    assert list(m)[:5] == ["v", "type", "t", "k", "seq"]
+    assert m["v"] == wire.SCHEMA_VERSION == 1 and m["type"] == "clock" and m["seq"] == 7
+
+
+def test_modes_and_references_come_back_typed():
+    for msg in SAMPLES:
+        back, _ = wire.decode(wire.kind_of(msg), wire.encode(msg, 0), CTX)
+        if hasattr(msg, "mode"):
+            assert type(back.mode) is Mode and back.mode == msg.mode
+        if isinstance(msg, Guidance):
+            assert back.reference == msg.reference
+            if back.reference is not None:
+                for t in (0.0, 3.0, 5.0, 20.0):  # same parameters, same trajectory
+                    p0, v0 = msg.reference.at(t)
+                    p1, v1 = back.reference.at(t)
+                    assert p0.tobytes() == p1.tobytes() and v0.tobytes() == v1.tobytes()
+
+
+def test_non_finite_sentinels_travel_as_nil():
+    g = raw(FIRST["guidance"])
+    assert g["t"] is None and g["t_sw"] is None
+    assert raw(SAMPLES[5])["lhat"] is None  # the TRACKING pose: ℓ̂ not evaluated
+    back, _ = wire.decode("pose", wire.encode(SAMPLES[5], 0), CTX)
+    assert math.isnan(back.lhat)
+
+
+def test_arrays_travel_raw_little_endian():
+    m = raw(FIRST["state"])["nbrs"]
+    assert m == {"dtype": "<f8", "shape": [2, 2], "data": np.array([[1.5, -2.25], [0.1, 1e300]], "<f8").tobytes()}
+
+
+def test_decoded_arrays_are_private_copies():
+    msg = SAMPLES[12]
+    data = wire.encode(msg, 0)
+    first, _ = wire.decode("patch", data, CTX)
+    first.a[:] = 99.0  # must not touch the payload or later decodes
+    second, _ = wire.decode("patch", data, CTX)
+    assert_same(msg.a, second.a)
+
+
+def test_numpy_scalars_encode_like_python_numbers():
+    msg = AgentCmd(t=np.float64(1.0), k=np.int64(20), team="red", agent=np.int64(1), v=np.float64(0.5), omega=0.0)
+    back, _ = wire.decode("cmd", wire.encode(msg, np.int64(3)), CTX)
+    assert back == AgentCmd(t=1.0, k=20, team="red", agent=1, v=0.5, omega=0.0) and type(back.k) is int
+
+
+finite = st.floats(allow_nan=False, allow_infinity=False)
+modest = st.floats(-1e150, 1e150)  # Polyline computes segment lengths: keep their squares finite
+ids = st.sampled_from([(team, i) for team, n in TEAMS.items() for i in range(n)])
+ticks = st.integers(-1, wire.K_MAX)
+modes = st.sampled_from(list(Mode))
+
+
+def points(max_rows):
+    return st.integers(0, max_rows).flatmap(lambda n: arrays(np.float64, (n, 2), elements=finite))
+
+
+def vec2():
+    return arrays(np.float64, (2,), elements=finite)
+
+
+def block():
+    return st.tuples(st.integers(0, NY), st.integers(0, NX)).flatmap(
+        lambda ij: st.tuples(st.just(ij[0]), st.just(ij[1]), st.tuples(st.integers(0, min(NY - ij[0], 6)),
+                                                                      st.integers(0, min(NX - ij[1], 6))).flatmap(
+            lambda rc: arrays(np.float64, rc, elements=finite))))
+
+
+references = st.none() | st.builds(MinJerk, p0=st.tuples(finite, finite), p1=st.tuples(finite, finite), t0=finite,
+                                   duration=st.floats(0.0, 1e300)) | st.builds(
+    Polyline, points=st.lists(st.tuples(modest, modest), min_size=1, max_size=5).map(tuple), t0=finite,
+    speed=st.floats(min_value=5e-324, max_value=1e300))
+
+
+def _msg(cls, **fields):
+    return ids.flatmap(lambda ta: st.builds(cls, t=finite, k=ticks, team=st.just(ta[0]), agent=st.just(ta[1]),
+                                            **fields))
+
+
+def _team_msg(cls, **fields):
+    return st.sampled_from(list(TEAMS)).flatmap(lambda team: st.builds(cls, t=finite, k=ticks, team=st.just(team),
+                                                                       **fields))
+
+
+any_message = st.one_of(
+    st.builds(Clock, t=finite, k=ticks, dt=st.floats(min_value=5e-324, max_value=1e300)),
+    _msg(AgentState, x=finite, y=finite, theta=finite, neighbours=points(sum(TEAMS.values()))),
+    _msg(AgentPose, p=vec2(), theta=finite, mode=modes, gamma=finite, sense=finite, u=vec2(),
+         lhat=finite | st.just(math.nan)),
+    _msg(AgentCmd, v=finite, omega=finite),
+    _msg(Guidance, mode=modes, t_switch=finite | st.just(-math.inf), reference=references,
+         patch_k=ticks),
+    _msg(Patch, epoch=finite, i0=st.just(0), j0=st.just(0), a=arrays(np.float64, st.tuples(
+        st.integers(0, 5), st.integers(0, 5)), elements=finite)),
+    _team_msg(SupervisorPose, p=vec2(), v=vec2()),
+    _team_msg(Status, covered_fraction=finite, e=finite, modes=st.dictionaries(st.sampled_from([1, 2, 3, 4, 5]),
+                                                                              st.integers(0, 0)),
+              done=st.booleans(), lost=st.just([0, 1])),
+    _team_msg(CoverageIncrement, windows=st.lists(block(), max_size=2)),
+    _team_msg(Claims, targets=points(2), covering=points(2)),
+)
+
+
+@FAST
+@given(msg=any_message, seq=st.integers(0, wire.SEQ_MAX))
+def test_round_trip_of_generated_messages(msg, seq):
+    kind = wire.kind_of(msg)
+    back, seq2 = wire.decode(kind, wire.encode(msg, seq), CTX)
+    assert seq2 == seq
+    assert_same(msg, back)
+
+
+def test_round_trip_of_a_real_run():
+    """Every message a short two-team engine run publishes survives the wire bit for bit."""
+    from supcov.app.engine import Engine
+    from supcov.scenario import load_scenario
+
+    sc = load_scenario("two-teams")
+    ctx = WireContext.from_scenario(sc)
+    engine = Engine(sc, run_id="wire")
+    next_seq: dict[str, int] = {}
+    kinds: set[str] = set()
+
+    def tap(key, msg):
+        assert wire.key_for(engine.keys, msg) == key
+        data = wire.encode(msg, next_seq.get(key, 0))
+        kind, back, seq = wire.decode_sample(engine.keys, key, data, ctx)
+        assert seq == next_seq.get(key, 0)
+        assert_same(msg, back, kind)
+        next_seq[key] = seq + 1
+        kinds.add(kind)
+
+    engine.bus.tap(tap)
+    engine.run(max_ticks=40)
+    assert kinds == set(wire.KINDS)
+
+
+# ---------------------------------------------------------------------------
+# Encoding refuses what it must not send
+
+@pytest.mark.parametrize("bad", [
+    AgentCmd(t=math.nan, k=1, team="red", agent=0, v=0.0, omega=0.0),
+    AgentCmd(t=1.0, k=1, team="red", agent=0, v=math.inf, omega=0.0),
+    AgentCmd(t=1.0, k=1, team="red", agent=0, v="0.5", omega=0.0),
+    AgentCmd(t=1.0, k=1.0, team="red", agent=0, v=0.5, omega=0.0),
+    AgentCmd(t=1.0, k=-2, team="red", agent=0, v=0.5, omega=0.0),
+    AgentCmd(t=1.0, k=1, team=3, agent=0, v=0.5, omega=0.0),
+    Guidance(t=1.0, k=1, team="red", agent=0, mode=Mode.COVERAGE, t_switch=math.inf, reference=None, patch_k=-1),
+    Guidance(t=1.0, k=1, team="red", agent=0, mode=Mode.COVERAGE, t_switch=math.nan, reference=None, patch_k=-1),
+    Guidance(t=math.inf, k=1, team="red", agent=0, mode=Mode.COVERAGE, t_switch=0.0, reference=None, patch_k=-1),
+    Guidance(t=1.0, k=1, team="red", agent=0, mode=7, t_switch=0.0, reference=None, patch_k=-1),
+    Guidance(t=1.0, k=1, team="red", agent=0, mode=Mode.TRACKING, t_switch=0.0, reference="lane", patch_k=-1),
+    Guidance(t=1.0, k=1, team="red", agent=0, mode=Mode.TRACKING, t_switch=0.0,
+             reference=MinJerk((0, 0), (1, math.nan), 0.0, 1.0), patch_k=-1),
+    AgentPose(t=1.0, k=1, team="red", agent=0, p=np.zeros(2), theta=0.0, mode=Mode.COVERAGE, gamma=1.0, sense=1.0,
+              u=np.zeros(2), lhat=-math.inf),
+    AgentPose(t=1.0, k=1, team="red", agent=0, p=np.zeros(3), theta=0.0, mode=Mode.COVERAGE, gamma=1.0, sense=1.0,
+              u=np.zeros(2), lhat=0.0),
+    AgentState(t=1.0, k=1, team="red", agent=0, x=0.0, y=0.0, theta=0.0, neighbours=np.array([[0.0, math.nan]])),
+    AgentState(t=1.0, k=1, team="red", agent=0, x=0.0, y=0.0, theta=0.0, neighbours=np.zeros((1, 3))),
+    Status(t=1.0, k=1, team="red", covered_fraction=0.1, e=1.0, modes={9: 1}, done=False, lost=[]),
+    Status(t=1.0, k=1, team="red", covered_fraction=0.1, e=1.0, modes={}, done=1, lost=[]),
+], ids=lambda m: type(m).__name__)
+def test_encoder_refuses_bad_values(bad):
+    with pytest.raises(WireError):
+        wire.encode(bad, 0)
+
+
+@pytest.mark.parametrize("seq", [-1, 2 ** 63, 1.0, True, None])
+def test_encoder_refuses_bad_seq(seq):
+    with pytest.raises(WireError, match="seq"):
+        wire.encode(SAMPLES[0], seq)
+
+
+def test_encoder_refuses_non_messages():
+    for obj in (None, {"t": 1.0}, MinJerk((0, 0), (1, 1), 0.0, 1.0)):
+        with pytest.raises(WireError):
+            wire.encode(obj, 0)
+    with pytest.raises(WireError):
+        wire.clock_to_msg(FIRST["cmd"], 0)  # a pair takes only its own type
+
+
+# ---------------------------------------------------------------------------
+# Hostile payloads: WireError, naming the field, and nothing else
+
+@pytest.mark.parametrize("data", [b"", b"\xc1", b"\x00", b"\xc0", pack([1, 2]), pack("clock"), pack(3.5),
+                                  b"\xa2\xff\xfe", pack(msgpack.ExtType(1, b"x")), pack({"v": 1}) + b"\x00"])
+def test_not_a_message(data):
+    reject("clock", data, "clock")
+
+
+@pytest.mark.parametrize("data", [None, "a string", 17, [b"\x80"], object()])
+def test_not_bytes(data):
+    reject("clock", data, "bytes")
+
+
+def test_bytes_like_payloads_are_accepted():
+    data = wire.encode(SAMPLES[0], 0)
+    for view in (bytearray(data), memoryview(data)):
+        assert wire.decode("clock", view, CTX)[0] == SAMPLES[0]
+
+
+def test_unknown_kind():
+    with pytest.raises(WireError, match="unknown message kind"):
+        wire.decode("teleport", wire.encode(SAMPLES[0], 0), CTX)
+
+
+@FAST
+@given(data=st.binary(max_size=300), kind=st.sampled_from(wire.KINDS))
+def test_random_bytes(data, kind):
+    decodes_or_wire_error(kind, data)
+
+
+msgpackable = st.recursive(
+    st.none() | st.booleans() | st.integers(-2 ** 63, 2 ** 64 - 1) | st.floats() | st.text(max_size=12)
+    | st.binary(max_size=24),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=4),
+    max_leaves=25)
+
+
+@FAST
+@given(obj=msgpackable, kind=st.sampled_from(wire.KINDS))
+def test_arbitrary_msgpack_objects(obj, kind):
+    decodes_or_wire_error(kind, pack(obj))
+
+
+@FAST
+@given(msg=st.sampled_from(SAMPLES), data=st.data())
+def test_one_field_replaced_by_anything(msg, data):
+    m = raw(msg)
+    key = data.draw(st.sampled_from(sorted(m)) | st.text(max_size=6), label="key")
+    m[key] = data.draw(msgpackable, label="value")
+    decodes_or_wire_error(wire.kind_of(msg), pack(m))
+
+
+@FAST
+@given(msg=st.sampled_from(SAMPLES), data=st.data())
+def test_one_byte_flipped(msg, data):
+    payload = bytearray(wire.encode(msg, 3))
+    at = data.draw(st.integers(0, len(payload) - 1))
+    payload[at] ^= data.draw(st.integers(1, 255))
+    decodes_or_wire_error(wire.kind_of(msg), bytes(payload))
+
+
+@pytest.mark.parametrize("kind", wire.KINDS)
+def test_every_truncation(kind):
+    data = wire.encode(FIRST[kind], 3)
+    assert len(data) < 20_000
+    for n in range(len(data)):
+        reject(kind, data[:n], kind)
+
+
+BAD_VALUES = [True, 7, 2.5, "x", b"x", [], [1.0, 2.0], {}, None, -(2 ** 63), 2 ** 64 - 1]
+
+
+def _label(kind: str, name: str) -> str:
+    return {f: t for f, t, _ in wire.schema()[kind]}.get(name, "")
+
+
+def _valid_type(kind: str, name: str, orig, value) -> bool:
+    """Whether ``value`` has a type the field accepts (its value may still be out of range)."""
+    label = _label(kind, name)
+    ok = {type(orig)} | ({type(None)} if label.endswith("?") else set()) | ({float} if label == "float?" else set())
+    return type(value) in ok
+
+
+@pytest.mark.parametrize("msg", list(FIRST.values()) + [SAMPLES[9], SAMPLES[10]], ids=lambda m: type(m).__name__)
+def test_wrong_type_in_every_field(msg):
+    kind = wire.kind_of(msg)
+    base = raw(msg)
+    for name, orig in base.items():
+        for bad in BAD_VALUES:
+            if _valid_type(kind, name, orig, bad):
+                continue
+            m = dict(base, **{name: bad})
+            reject(kind, pack(m), f"{kind}.{name}")
+
+
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
+def test_non_finite_floats_rejected_everywhere(value):
+    """Even the −∞/NaN sentinel fields take only nil, never a non-finite float."""
+    for msg in SAMPLES:
+        kind, base = wire.kind_of(msg), raw(msg)
+        for name, orig in base.items():
+            if type(orig) is float or _label(kind, name) == "float?":
+                reject(kind, pack(dict(base, **{name: value})), f"{kind}.{name}", "finite")
+
+
+def _with_array(msg, name, data: bytes, shape, dtype="<f8"):
+    m = raw(msg)
+    m[name] = {"dtype": dtype, "shape": shape, "data": data}
+    return pack(m)
+
+
+def test_bad_arrays():
+    msg = FIRST["state"]  # nbrs: (n, 2), n ≤ 5 agents
+    two = np.array([[1.0, 2.0]]).tobytes()
+    reject("state", _with_array(msg, "nbrs", np.array([[1.0, np.nan]]).tobytes(), [1, 2]), "state.nbrs", "NaN")
+    reject("state", _with_array(msg, "nbrs", np.array([[np.inf, 0.0]]).tobytes(), [1, 2]), "state.nbrs")
+    for dtype in ("<f4", ">f8", "float64", "<i8", "|b1", 8, None):
+        reject("state", _with_array(msg, "nbrs", two, [1, 2], dtype), "state.nbrs.dtype")
+    reject("state", _with_array(msg, "nbrs", two, [2, 2]), "state.nbrs.data", "needs 32 bytes")
+    reject("state", _with_array(msg, "nbrs", two + b"\x00", [1, 2]), "state.nbrs.data")
+    reject("state", _with_array(msg, "nbrs", two, [1, 2, 1]), "state.nbrs.shape")
+    reject("state", _with_array(msg, "nbrs", two, [2]), "state.nbrs.shape")
+    reject("state", _with_array(msg, "nbrs", two, [1, 3]), "state.nbrs.shape")
+    reject("state", _with_array(msg, "nbrs", two, [-1, 2]), "state.nbrs.shape")
+    reject("state", _with_array(msg, "nbrs", two, [True, 2]), "state.nbrs.shape")
+    reject("state", _with_array(msg, "nbrs", two, [1.0, 2]), "state.nbrs.shape")
+    reject("state", _with_array(msg, "nbrs", two, "1,2"), "state.nbrs.shape")
+    reject("state", _with_array(msg, "nbrs", "text", [1, 2]), "state.nbrs.data")
+    # Claimed sizes far beyond the data, or beyond what the run can have.
+    reject("state", _with_array(msg, "nbrs", two, [2 ** 40, 2]), "state.nbrs.shape")
+    reject("state", _with_array(msg, "nbrs", two, [2 ** 64 - 1, 2 ** 64 - 1]), "state.nbrs.shape")
+    six = np.zeros((6, 2)).tobytes()
+    reject("state", _with_array(msg, "nbrs", six, [6, 2]), "state.nbrs.shape", "outside [0, 5]")
+    m = raw(msg)
+    m["nbrs"]["extra"] = 1
+    reject("state", pack(m), "state.nbrs", "unexpected field 'extra'")
+    del m["nbrs"]["extra"], m["nbrs"]["data"]
+    reject("state", pack(m), "state.nbrs", "missing field 'data'")
+
+
+def test_huge_but_consistent_array_is_refused_by_its_limit():
+    msg = FIRST["claims"]  # blue-2 has 2 agents
+    n = 100_000
+    reject("claims", _with_array(msg, "targets", bytes(16 * n), [n, 2]), "claims.targets.shape")
+
+
+def _mutate(msg, **changes):
+    m = raw(msg)
+    m.update(changes)
+    return pack(m)
+
+
+@pytest.mark.parametrize("kind, changes, needle", [
+    ("cmd", {"team": "green"}, "cmd.team: unknown team 'green'"),
+    ("cmd", {"team": ""}, "cmd.team"),
+    ("cmd", {"team": "x" * 300}, "max_str_len"),     # longer than MAX_STR: refused while unpacking
+    ("cmd", {"agent": 3}, "cmd.agent: 3 is outside [0, 2]"),
+    ("cmd", {"agent": -1}, "cmd.agent"),
+    ("cmd", {"team": "blue-2", "agent": 2}, "cmd.agent"),
+    ("cmd", {"k": -2}, "cmd.k"),
+    ("cmd", {"k": wire.K_MAX + 1}, "cmd.k"),
+    ("cmd", {"seq": -1}, "cmd.seq"),
+    ("cmd", {"seq": 2 ** 63}, "cmd.seq"),
+    ("clock", {"dt": 0.0}, "clock.dt: must be > 0"),
+    ("clock", {"dt": -0.05}, "clock.dt"),
+    ("pose", {"mode": 0}, "pose.mode"),
+    ("pose", {"mode": 6}, "pose.mode"),
+    ("pose", {"p": [1.0]}, "pose.p"),
+    ("pose", {"p": [1.0, 2.0, 3.0]}, "pose.p"),
+    ("pose", {"u": [1.0, 2]}, "pose.u[1]"),
+    ("patch", {"i0": -1}, "patch.i0"),
+    ("patch", {"i0": NY + 1}, "patch.i0"),
+    ("patch", {"j0": 51}, "patch.a.shape"),          # 10 columns from 51 pass the 60-column grid
+    ("patch", {"i0": 34}, "patch.a.shape"),          # 7 rows from 34 pass the 40-row grid
+    ("status", {"modes": {"BOGUS": 1}}, "status.modes: unknown mode 'BOGUS'"),
+    ("status", {"modes": {"COVERAGE": 4}}, "status.modes.COVERAGE: 4 is outside [0, 3]"),
+    ("status", {"modes": {"COVERAGE": 2, "DONE": 2}}, "status.modes: counts add up to 4"),
+    ("status", {"modes": {"COVERAGE": -1}}, "status.modes.COVERAGE"),
+    ("status", {"modes": {"COVERAGE": True}}, "status.modes.COVERAGE"),
+    ("status", {"modes": {"1": 1}}, "status.modes"),
+    ("status", {"lost": [0, 0]}, "status.lost: lists an agent twice"),
+    ("status", {"lost": [3]}, "status.lost[0]"),
+    ("status", {"lost": [0, 1, 2, 0]}, "status.lost: has 4 elements"),
+    ("status", {"lost": [0, 1, 0]}, "status.lost"),
+    ("status", {"done": 1}, "status.done"),
+    ("guidance", {"patch_k": -2}, "guidance.patch_k"),
+    ("guidance", {"ref": {"kind": "spline"}}, "guidance.ref.kind"),
+    ("guidance", {"ref": {"kind": "minjerk"}}, "guidance.ref: missing field"),
+    ("guidance", {"ref": {"kind": "minjerk", "p0": [0.0, 0.0], "p1": [1.0, 1.0], "t0": 0.0, "T": -1.0}},
+     "guidance.ref.T"),
+    ("guidance", {"ref": {"kind": "minjerk", "p0": [0.0, 0.0], "p1": [1.0, 1.0], "t0": 0.0, "T": 1.0, "x": 1}},
+     "guidance.ref: unexpected field 'x'"),
+    ("guidance", {"ref": {"kind": "minjerk", "p0": [0.0], "p1": [1.0, 1.0], "t0": 0.0, "T": 1.0}},
+     "guidance.ref.p0"),
+    ("guidance", {"ref": {"kind": "polyline", "pts": {"dtype": "<f8", "shape": [0, 2], "data": b""}, "t0": 0.0,
+                          "speed": 1.0}}, "guidance.ref.pts.shape"),
+    ("guidance", {"ref": {"kind": "polyline", "pts": {"dtype": "<f8", "shape": [1, 2], "data": bytes(16)},
+                          "t0": 0.0, "speed": 0.0}}, "guidance.ref.speed: must be > 0"),
+    ("coverage", {"team": "blue-2", "win": [[0, 0, wire._put_array(np.ones((1, 1)), "", 2)]] * 3},
+     "coverage.win: has 3 elements"),
+    ("coverage", {"win": [[0, 0]]}, "coverage.win[0]"),
+    ("coverage", {"win": [[0, 59, wire._put_array(np.ones((1, 2)), "", 2)]]}, "coverage.win[0].a.shape"),
+    ("coverage", {"win": [[-1, 0, wire._put_array(np.ones((1, 1)), "", 2)]]}, "coverage.win[0].i0"),
+    ("coverage", {"win": [(0, 0, 5)]}, "coverage.win[0].a"),
+    ("claims", {"team": "blue-2", "covering": wire._put_array(np.ones((3, 2)), "", 2)}, "claims.covering.shape"),
+])
+def test_out_of_range_and_unknown_ids(kind, changes, needle):
+    reject(kind, _mutate(FIRST[kind], **changes), needle)
+
+
+@pytest.mark.parametrize("version, word", [(0, "older"), (2, "newer"), (-5, "older"), (2 ** 40, "newer")])
+def test_schema_version_mismatch(version, word):
+    err = reject("pose", _mutate(FIRST["pose"], v=version), "pose.v", "schema version", word)
+    assert str(version) in str(err)
+
+
+@pytest.mark.parametrize("version", ["1", 1.0, True, None, [1]])
+def test_schema_version_wrong_type(version):
+    reject("pose", _mutate(FIRST["pose"], v=version), "pose.v")
+
+
+def test_missing_version_and_fields():
+    m = raw(FIRST["pose"])
+    for name in list(m):
+        reject("pose", pack({k: v for k, v in m.items() if k != name}), "pose")
+    del m["lhat"]
+    reject("pose", pack(m), "pose: missing field 'lhat'")
+
+
+def test_other_version_is_rejected_before_its_fields_are_looked_at():
+    m = raw(FIRST["pose"])
+    m["v"], m["new_field"] = 2, 1.0
+    reject("pose", pack(m), "newer")
+
+
+def test_wrong_type_tag():
+    reject("pose", wire.encode(FIRST["cmd"], 0), "pose.type: expected 'pose', got 'cmd'")
+    reject("pose", _mutate(FIRST["pose"], type="POSE"), "pose.type")
+    reject("pose", _mutate(FIRST["pose"], type=None), "pose.type")
+
+
+def test_unexpected_and_odd_keys():
+    m = raw(FIRST["cmd"])
+    reject("cmd", pack(dict(m, extra=1)), "cmd: unexpected field 'extra'")
+    reject("cmd", pack({**m, b"agent": 1}), "unexpected field")  # bin, not str
+    reject("cmd", pack({1: 2}), "cmd")                            # int keys: refused while unpacking
+
+
+def test_duplicate_keys():
+    m = raw(FIRST["cmd"])
+    body = b"".join(pack(k) + pack(v) for k, v in m.items()) + pack("agent") + pack(0)
+    data = bytes([0x80 | (len(m) + 1)]) + body
+    reject("cmd", data, "duplicate")
+
+
+def test_deep_nesting():
+    reject("cmd", b"\x91" * 200_000 + b"\xc0", "cmd")
+    m = raw(FIRST["cmd"])
+    m.pop("team")
+    body = b"".join(pack(k) + pack(v) for k, v in m.items()) + pack("team") + b"\x91" * 5_000 + b"\xc0"
+    reject("cmd", bytes([0x80 | (len(m) + 1)]) + body, "cmd")
+    reject("cmd", b"\x81\xa1a" * 5_000 + b"\xc0", "cmd")  # nested maps
+
+
+def test_memory_bombs():
+    reject("cmd", bytes(wire.MAX_PAYLOAD + 1), "exceeds")                           # too big, not even parsed
+    reject("cmd", b"\xc6\xff\xff\xff\xff" + b"x", "cmd")                            # bin claiming 4 GiB
+    reject("cmd", b"\xdd\xff\xff\xff\xff" + b"\xc0", "cmd")                         # array claiming 2³² items
+    reject("cmd", b"\xdf\xff\xff\xff\xff", "cmd")                                   # map claiming 2³² entries
+    reject("cmd", b"\xdb\xff\xff\xff\xff" + b"a" * 10, "cmd")                       # str claiming 4 GiB
+    many_maps = b"\xdd" + (50_000).to_bytes(4, "big") + b"\x81\xa0\xc0" * 50_000     # 50 000 tiny maps
+    reject("cmd", many_maps, "list elements and map entries")
+    lists = b"\x9f" + (b"\xdc\xff\xff" + b"\xc0" * 0xFFFF) * 15                     # 15 lists of 65535 nils
+    reject("cmd", lists, "list elements and map entries")
+    reject("cmd", pack({str(n): None for n in range(wire.MAX_MAP + 1)}), "max_map_len")
+    reject("cmd", pack([None] * (wire.MAX_LIST + 1)), "max_array_len")
+    reject("cmd", pack(bytes(100)), "cmd")  # bin: fine for msgpack, not a map
+
+
+def test_context_from_scenario():
+    from supcov.scenario import load_scenario
+
+    sc = load_scenario("default")
+    ctx = WireContext.from_scenario(sc)
+    assert dict(ctx.teams) == {"t0": 4} and ctx.grid_shape == (160, 160) and ctx.n_agents == 4
+    with pytest.raises(TypeError):
+        wire.decode("clock", wire.encode(SAMPLES[0], 0), {"t0": 4})
+    with pytest.raises(ValueError):
+        WireContext(teams={"a": -1}, grid_shape=(1, 1))
+    with pytest.raises(ValueError):
+        WireContext(teams={"a": 1}, grid_shape=(0, 1))
+
+
+# ---------------------------------------------------------------------------
+# Key expressions
+
+def _key(keys: Keys, kind: str, team="red", agent=2) -> str:
+    args = {(): (), ("team",): (team,), ("team", "agent"): (team, agent)}[wire._BY_KIND[kind].ids]
+    return getattr(keys, kind)(*args)
+
+
+@pytest.mark.parametrize("kind", wire.KINDS)
+def test_kind_of_key_inverts_keys(kind):
+    for keys in (KEYS, Keys(run="r-2", root="lab/supcov")):
+        info = wire.kind_of_key(keys, _key(keys, kind, "blue-2", 1))
+        ids = wire._BY_KIND[kind].ids
+        assert info == (kind, "blue-2" if ids else None, 1 if "agent" in ids else None)
+        assert info.kind == kind
+    msg = FIRST[kind]
+    assert wire.key_for(KEYS, msg) == _key(KEYS, kind, getattr(msg, "team", None), getattr(msg, "agent", None))
+
+
+@pytest.mark.parametrize("key", [
+    "supcov/r1", "supcov/r1/", "supcov/r1/world", "supcov/r2/world/clock", "other/r1/world/clock",
+    "supcov/r1/world/clock/x", "supcov/r1/alive/agent/red/0", "supcov/r1/alive/world",
+    "supcov/r1/world/red/01/state", "supcov/r1/world/red/-1/state", "supcov/r1/world/red/1.0/state",
+    "supcov/r1/world/red/x/state", "supcov/r1/world/red/0/pose", "supcov/r1/agent/red/0/state",
+    "supcov/r1/agent/red/0/guidance", "supcov/r1/supervisor/red/agent/0/pose", "supcov/r1/supervisor/red/cmd",
+    "supcov/r1/supervisor/red", "supcov/r1/supervisor/**", "supcov/r1/agent/*/0/pose", "supcov/r1/agent/r d/0/pose",
+    "supcov/r1/agent/red/0/pose/", "supcov/r1/agent/red/1234567890/pose", "supcov/r1/agent/red/١/pose",
+    "supcov/r1/supervisor/$team/status", "supcov/r10/world/clock", "supcov/r1world/clock",
+])
+def test_keys_that_are_not_messages(key):
+    assert wire.kind_of_key(KEYS, key) is None
+
+
+def test_kind_of_key_is_not_fooled_by_team_names():
+    for team in ("agent", "clock", "pose", "supervisor", "world"):
+        assert wire.kind_of_key(KEYS, KEYS.supervisor_pose(team)) == ("supervisor_pose", team, None)
+        assert wire.kind_of_key(KEYS, KEYS.state(team, 0)) == ("state", team, 0)
+        assert wire.kind_of_key(KEYS, KEYS.guidance(team, 3)) == ("guidance", team, 3)
+
+
+def test_decode_sample_checks_the_key_against_the_payload():
+    msg = FIRST["pose"]  # blue-2/1
+    data = wire.encode(msg, 4)
+    kind, back, seq = wire.decode_sample(KEYS, KEYS.pose("blue-2", 1), data, CTX)
+    assert (kind, seq) == ("pose", 4)
+    assert_same(msg, back)
+    with pytest.raises(WireError, match="pose.agent"):
+        wire.decode_sample(KEYS, KEYS.pose("blue-2", 0), data, CTX)
+    with pytest.raises(WireError, match="pose.team"):
+        wire.decode_sample(KEYS, KEYS.pose("red", 1), data, CTX)
+    with pytest.raises(WireError, match="cmd.type"):
+        wire.decode_sample(KEYS, KEYS.cmd("blue-2", 1), data, CTX)
+    with pytest.raises(WireError, match="not a message key"):
+        wire.decode_sample(KEYS, KEYS.alive("agent", "blue-2", 1), data, CTX)
+
+
+class _Colour(enum.Enum):
+    RED = 1
+
+
+def test_error_messages_stay_short():
+    m = raw(FIRST["cmd"])
+    m["team"] = ["x" * 200] * 100
+    err = reject("cmd", pack(m), "cmd.team")
+    assert len(str(err)) < 200
+    assert wire._what(_Colour.RED) == "a _Colour"

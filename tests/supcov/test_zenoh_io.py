@@ -1,0 +1,537 @@
+"""supcov.zenoh_io against real Zenoh sessions on 127.0.0.1 (multicast scouting off).
+
+Every test gets its own router on a port from free_tcp_port(), so parallel workers
+cannot see each other.  Waits are bounded waits on events or conditions, never bare
+sleeps used as synchronisation; timeouts are generous for a noisy 2-core machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+
+from supcov import zenoh_io as zio
+
+CHILD = str(Path(__file__).with_name("zenoh_child.py"))
+SPAWN_TIMEOUT = 15.0  # child start (interpreter + zenoh import + connect) on a busy machine
+
+
+def _get(conf, key):
+    return json.loads(conf.get_json(key))
+
+
+def _key(tag: str) -> str:
+    return f"supcov/test-{uuid.uuid4().hex[:8]}/{tag}"
+
+
+@pytest.fixture
+def router():
+    with zio.open_router() as r:
+        yield r
+
+
+def _spawn(mode: str, endpoint: str, key: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, CHILD, mode, endpoint, key],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _reap(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.kill()
+    proc.communicate(timeout=SPAWN_TIMEOUT)
+
+
+async def _next_event(alive: zio.LivelinessInbox, key: str, want: bool, timeout: float) -> zio.LivelinessEvent:
+    """The next liveliness event for ``key`` with ``alive == want`` (bounded)."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout
+    while True:
+        for ev in alive.drain():
+            if ev.key == key and ev.alive == want:
+                return ev
+        remaining = deadline - loop.time()
+        if remaining <= 0 or not await alive.wait(remaining):
+            raise AssertionError(f"no {'appeared' if want else 'gone'} event for {key} within {timeout} s")
+
+
+# --------------------------------------------------------------------------- config
+
+
+@pytest.mark.parametrize("mode", ["client", "peer", "router"])
+def test_defaults_are_private(mode):
+    conf = zio.make_config(zio.ZenohArgs(mode=mode))
+    assert _get(conf, "mode") == mode
+    assert _get(conf, "scouting/multicast/enabled") is False
+    assert _get(conf, "transport/link/tx/lease") == zio.DEFAULT_LEASE_MS
+    listen = _get(conf, "listen/endpoints")
+    assert isinstance(listen, list)  # not Zenoh's per-mode default (tcp/[::]:7447)
+    assert all(ep.startswith(f"tcp/{zio.LOOPBACK}:") for ep in listen)
+    assert all(ep.startswith(f"tcp/{zio.LOOPBACK}:") for ep in _get(conf, "connect/endpoints"))
+    expected_listen = {"client": [], "peer": ["tcp/127.0.0.1:0"], "router": ["tcp/127.0.0.1:7447"]}[mode]
+    assert listen == expected_listen
+    if mode == "client":
+        assert _get(conf, "connect/endpoints") == ["tcp/127.0.0.1:7447"]
+        assert _get(conf, "connect/timeout_ms") == zio.DEFAULT_CONNECT_TIMEOUT_MS
+    else:
+        assert _get(conf, "scouting/gossip/enabled") is True
+
+
+def test_default_mode_is_client():
+    assert _get(zio.make_config(), "mode") == "client"
+
+
+def test_config_file_loaded_first_then_flags_override(tmp_path):
+    f = tmp_path / "z.json5"
+    f.write_text(
+        """{
+  // a user's file: peer, its own connect/listen and lease
+  mode: "peer",
+  connect: { endpoints: ["tcp/127.0.0.1:9001"] },
+  listen: { endpoints: ["tcp/127.0.0.1:9002"] },
+  transport: { link: { tx: { lease: 3000 } } },
+}
+"""
+    )
+    only_file = zio.make_config(zio.ZenohArgs(config_file=str(f)))
+    assert _get(only_file, "mode") == "peer"
+    assert _get(only_file, "connect/endpoints") == ["tcp/127.0.0.1:9001"]
+    assert _get(only_file, "listen/endpoints") == ["tcp/127.0.0.1:9002"]
+    assert _get(only_file, "transport/link/tx/lease") == 3000  # the file's value is kept
+    assert _get(only_file, "scouting/multicast/enabled") is False  # a default the file left unset
+
+    parser = argparse.ArgumentParser()
+    zio.add_zenoh_arguments(parser)
+    ns = parser.parse_args(
+        ["--config", str(f), "--mode", "client", "--connect", "tcp/127.0.0.1:9100", "-e", "tcp/127.0.0.1:9101"]
+    )
+    args = zio.zenoh_args_from_namespace(ns)
+    assert args == zio.ZenohArgs("client", ["tcp/127.0.0.1:9100", "tcp/127.0.0.1:9101"], [], str(f))
+    merged = zio.make_config(args)
+    assert _get(merged, "mode") == "client"
+    assert _get(merged, "connect/endpoints") == ["tcp/127.0.0.1:9100", "tcp/127.0.0.1:9101"]
+    assert _get(merged, "listen/endpoints") == ["tcp/127.0.0.1:9002"]  # not overridden: from the file
+    assert _get(merged, "transport/link/tx/lease") == 3000
+
+
+def test_file_may_enable_what_the_defaults_disable(tmp_path):
+    f = tmp_path / "z.json5"
+    f.write_text('{ scouting: { multicast: { enabled: true } } }')
+    assert _get(zio.make_config(zio.ZenohArgs(config_file=str(f))), "scouting/multicast/enabled") is True
+
+
+@pytest.mark.parametrize(
+    "args, named",
+    [
+        (zio.ZenohArgs(connect=["tcp/127.0.0.1"]), "--connect 'tcp/127.0.0.1'"),
+        (zio.ZenohArgs(connect=["127.0.0.1:7447"]), "--connect '127.0.0.1:7447'"),
+        (zio.ZenohArgs(connect=["tcp/127.0.0.1:0"]), "--connect 'tcp/127.0.0.1:0'"),
+        (zio.ZenohArgs(listen=["tcp/127.0.0.1:70000"]), "--listen 'tcp/127.0.0.1:70000'"),
+        (zio.ZenohArgs(listen=["tpc/127.0.0.1:7447"]), "unknown protocol 'tpc'"),
+        (zio.ZenohArgs(mode="server"), "--mode 'server'"),  # type: ignore[arg-type]
+        (zio.ZenohArgs(config_file="/nonexistent/z.json5"), "--config '/nonexistent/z.json5'"),
+    ],
+)
+def test_bad_input_gives_one_clear_error(args, named):
+    with pytest.raises(zio.ZenohConfigError) as ei:
+        zio.make_config(args)
+    msg = str(ei.value)
+    assert named in msg
+    assert "\n" not in msg and ".rs:" not in msg  # no Rust source locations
+
+
+def test_good_endpoints_pass():
+    for ep in ["tcp/127.0.0.1:7447", "tcp/[::1]:7447", "tls/router.example:7447", "udp/10.0.0.1:7447?rel=0",
+               "tcp/localhost:7447#iface=lo", "unixsock-stream//tmp/z.sock"]:
+        assert zio.check_endpoint(ep) == ep
+    assert zio.check_endpoint("tcp/127.0.0.1:0", allow_port_zero=True)
+
+
+def test_bad_endpoint_in_config_file_names_the_file(tmp_path):
+    f = tmp_path / "z.json5"
+    f.write_text('{ connect: { endpoints: ["tcp/127.0.0.1"] } }')
+    with pytest.raises(zio.ZenohConfigError, match=r"--config .*z\.json5.* connect/endpoints 'tcp/127\.0\.0\.1'"):
+        zio.make_config(zio.ZenohArgs(config_file=str(f)))
+    f.write_text("{ mode: ")
+    with pytest.raises(zio.ZenohConfigError, match=r"--config"):
+        zio.make_config(zio.ZenohArgs(config_file=str(f)))
+
+
+def test_argparse_rejects_bad_endpoint_naming_the_flag(capsys):
+    parser = argparse.ArgumentParser()
+    zio.add_zenoh_arguments(parser)
+    with pytest.raises(SystemExit) as ei:
+        parser.parse_args(["--connect", "tcp/127.0.0.1"])
+    assert ei.value.code == 2
+    err = capsys.readouterr().err
+    assert "argument --connect/-e" in err and "'tcp/127.0.0.1'" in err and "<host>:<port>" in err
+    help_text = parser.format_help()
+    for flag in ("--mode", "--connect", "--listen", "--config"):
+        assert flag in help_text
+
+
+# --------------------------------------------------------------------------- ports, router
+
+
+def test_free_tcp_port_is_bindable():
+    port = zio.free_tcp_port()
+    assert 1024 <= port <= 65535
+    with socket.socket() as s:
+        s.bind((zio.LOOPBACK, port))
+
+
+def test_open_router_retries_when_its_port_was_taken(monkeypatch):
+    squatter = socket.socket()
+    squatter.bind((zio.LOOPBACK, 0))
+    squatter.listen()
+    taken = squatter.getsockname()[1]
+    real = zio.free_tcp_port
+    ports = iter([taken])
+    monkeypatch.setattr(zio, "free_tcp_port", lambda host=zio.LOOPBACK: next(ports, None) or real(host))
+    try:
+        with zio.open_router() as r:
+            assert r.port != taken
+            assert r.endpoint == f"tcp/127.0.0.1:{r.port}"
+        # An explicit port is tried once, with an error naming it.
+        with pytest.raises(zio.ZenohIOError, match=f"127.0.0.1:{taken}.*in use"):
+            zio.open_router(taken)
+    finally:
+        squatter.close()
+
+
+def test_wait_for_router(router):
+    t = time.monotonic()
+    zio.wait_for_router(router.endpoint, timeout=10)
+    assert time.monotonic() - t < 5
+    nobody = f"tcp/127.0.0.1:{zio.free_tcp_port()}"
+    t = time.monotonic()
+    with pytest.raises(TimeoutError, match=nobody):
+        zio.wait_for_router(nobody, timeout=0.3)
+    assert time.monotonic() - t < 5
+
+
+def test_client_without_router_fails_with_readable_error():
+    nobody = f"tcp/127.0.0.1:{zio.free_tcp_port()}"
+    node = zio.ZenohNode(zio.ZenohArgs(connect=[nobody], connect_timeout_ms=0))
+    with pytest.raises(zio.ZenohIOError, match=f"client session.*{nobody}"):
+        node.start()
+    node.close()  # harmless on a node that never opened
+
+
+def test_router_cli_serves_until_signal():
+    for _ in range(3):  # the port may be taken between free_tcp_port() and the child's bind
+        ep = f"tcp/127.0.0.1:{zio.free_tcp_port()}"
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "supcov.zenoh_io", "--listen", ep],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )
+        try:
+            zio.wait_for_router(ep, timeout=SPAWN_TIMEOUT)
+        except TimeoutError:
+            _reap(proc)
+            continue
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=SPAWN_TIMEOUT)
+        assert proc.returncode == 0, err
+        assert "zenoh router" in out and ep in out
+        return
+    pytest.fail("router CLI never came up")
+
+
+# --------------------------------------------------------------------------- messaging
+
+
+def test_two_clients_exchange_in_order_through_router(router):
+    """N messages each way, two interleaved publishers: all delivered, order kept per publisher."""
+    n = 2000
+    base = _key("order")
+
+    async def run():
+        async with zio.ZenohNode(router.client_args()) as a, zio.ZenohNode(router.client_args()) as b:
+            to_b, to_a = zio.Inbox(), zio.Inbox()
+            b.subscribe(f"{base}/a/*", to_b.on_sample)
+            a.subscribe(f"{base}/b", to_a.on_sample)
+            pubs = [a.publisher(f"{base}/a/1"), a.publisher(f"{base}/a/2")]
+            back = b.publisher(f"{base}/b")
+            for p in (*pubs, back):
+                assert await p.wait_matched(10), p.key
+            for i in range(n):
+                for p in pubs:
+                    p.put(i.to_bytes(4, "little"))
+                back.put(i.to_bytes(4, "little"))
+
+            async def collect(inbox, want):
+                got: list[zio.Message] = []
+                while len(got) < want:
+                    assert await inbox.wait(10), f"stalled after {len(got)} of {want}"
+                    got += inbox.drain()
+                return got
+
+            got_b, got_a = await asyncio.gather(collect(to_b, 2 * n), collect(to_a, n))
+            assert len(got_b) == 2 * n and len(got_a) == n
+            for key in (f"{base}/a/1", f"{base}/a/2"):
+                seq = [int.from_bytes(m.payload, "little") for m in got_b if m.key == key]
+                assert seq == list(range(n)), key
+            assert [int.from_bytes(m.payload, "little") for m in got_a] == list(range(n))
+            times = [m.t for m in got_b]
+            assert times == sorted(times)  # arrival stamps are monotonic
+            assert to_b.stats() == {"received": 2 * n, "dropped_messages": 0, "callback_errors": 0, "queued": 0}
+            assert pubs[0].sent == n
+
+    asyncio.run(run())
+
+
+def test_bounded_inbox_keeps_newest_and_counts_drops(router):
+    n, cap = 500, 10
+    key = _key("bounded")
+
+    async def run():
+        async with zio.ZenohNode(router.client_args()) as a, zio.ZenohNode(router.client_args()) as b:
+            inbox = zio.Inbox(maxlen=cap)
+            b.subscribe(key, inbox.on_sample)
+            pub = a.publisher(key)
+            assert await pub.wait_matched(10)
+            for i in range(n):
+                pub.put(i.to_bytes(4, "little"))
+            loop = asyncio.get_running_loop()
+            deadline = loop.time() + 10
+            while inbox.received < n:  # nobody drains: the queue stays at cap
+                assert loop.time() < deadline, inbox.stats()
+                await asyncio.sleep(0.01)
+            kept = [int.from_bytes(m.payload, "little") for m in inbox.drain()]
+            assert kept == list(range(n - cap, n))
+            assert inbox.stats()["dropped_messages"] == n - cap
+
+    asyncio.run(run())
+
+
+def test_bridge_from_many_threads_loses_no_wakeup():
+    threads_n, per_thread = 4, 20000
+
+    async def run():
+        bridge: zio.Bridge[tuple[int, int]] = zio.Bridge()
+        await bridge.wait(0)  # bind the loop before producers start
+
+        def produce(tid):
+            for i in range(per_thread):
+                bridge.push((tid, i))
+
+        threads = [threading.Thread(target=produce, args=(t,)) for t in range(threads_n)]
+        for t in threads:
+            t.start()
+        got = []
+        while len(got) < threads_n * per_thread:
+            assert await bridge.wait(10), f"lost wake-up after {len(got)} items"
+            got += bridge.drain()
+        for t in threads:
+            t.join(10)
+        for tid in range(threads_n):
+            assert [i for t, i in got if t == tid] == list(range(per_thread))
+        assert bridge.errors == 0 and bridge.dropped == 0
+
+    asyncio.run(run())
+
+
+def test_bridge_get_and_timeout():
+    async def run():
+        b: zio.Bridge[int] = zio.Bridge(maxlen=2)
+        assert await b.wait(0.01) is False
+        with pytest.raises(TimeoutError):
+            await b.get(timeout=0.01)
+        producer = threading.Thread(target=lambda: [b.push(i) for i in range(3)])
+        producer.start()
+        assert await b.get(timeout=10) in (0, 1)  # 0 unless it was already dropped
+        producer.join(10)
+        assert b.received == 3 and b.dropped + len(b) == 2
+
+    asyncio.run(run())
+    with pytest.raises(ValueError):
+        zio.Bridge(maxlen=0)
+
+
+def test_callback_exceptions_are_counted_not_raised(router):
+    key = _key("boom")
+
+    async def run():
+        async with zio.ZenohNode(router.client_args()) as a, zio.ZenohNode(router.client_args()) as b:
+            inbox = zio.Inbox()
+
+            def bad(k, p):
+                raise ValueError("bad callback")
+
+            b.subscribe(key, bad)
+            b.subscribe(key, inbox.on_sample)
+            pub = a.publisher(key)
+            assert await pub.wait_matched(10)
+            for i in range(5):
+                pub.put(b"x")
+            got = []
+            while len(got) < 5:
+                assert await inbox.wait(10)
+                got += inbox.drain()
+            loop = asyncio.get_running_loop()
+            deadline = loop.time() + 10
+            while b.callback_errors < 5:  # the two subscribers run on different threads
+                assert loop.time() < deadline, b.callback_errors
+                await asyncio.sleep(0.01)
+            assert b.callback_errors == 5
+
+    asyncio.run(run())
+
+
+def test_close_is_idempotent_and_put_after_close_is_clear(router):
+    node = zio.ZenohNode(router.client_args()).start()
+    pub = node.publisher(_key("closed"))
+    node.subscribe(_key("closed"), lambda k, p: None)
+    node.declare_token(_key("alive"))
+    node.close()
+    node.close()
+    assert not node.is_open
+    with pytest.raises(zio.ZenohIOError):
+        pub.put(b"x")
+    with pytest.raises(zio.ZenohIOError, match="not open"):
+        node.subscribe("a", lambda k, p: None)
+
+
+def test_publisher_options_validated(router):
+    with zio.ZenohNode(router.client_args()) as node:
+        node.publisher(_key("drop"), congestion="drop", priority="data_high", express=True).put(b"x")
+        node.put(_key("oneoff"), b"x")
+        with pytest.raises(ValueError, match="congestion"):
+            node.publisher("a/b", congestion="wait")  # type: ignore[arg-type]
+        with pytest.raises(ValueError, match="priority"):
+            node.publisher("a/b", priority="urgent")
+
+
+# --------------------------------------------------------------------------- liveliness
+
+
+def test_liveliness_history_and_undeclare(router):
+    key = _key("alive/holder")
+
+    async def run():
+        async with zio.ZenohNode(router.client_args()) as holder, zio.ZenohNode(router.client_args()) as watcher:
+            token = holder.declare_token(key)
+            alive = zio.LivelinessInbox()
+            # declared after the token: history=True reports it anyway
+            watcher.watch_liveliness(key.rsplit("/", 1)[0] + "/**", alive.on_appeared, alive.on_gone)
+            await _next_event(alive, key, True, 10)
+            token.undeclare()
+            await _next_event(alive, key, False, 10)
+
+    asyncio.run(run())
+
+
+def test_sigkilled_token_holder_is_seen_gone_within_1s(router):
+    key = _key("alive/child")
+
+    async def run():
+        async with zio.ZenohNode(router.client_args()) as watcher:
+            alive = zio.LivelinessInbox()
+            watcher.watch_liveliness(key, alive.on_appeared, alive.on_gone)
+            proc = _spawn("hold", router.endpoint, key)
+            try:
+                await _next_event(alive, key, True, SPAWN_TIMEOUT)
+                t_kill = time.monotonic()
+                os.kill(proc.pid, signal.SIGKILL)
+                gone = await _next_event(alive, key, False, 5)
+                assert gone.t - t_kill < 1.0
+            finally:
+                _reap(proc)
+
+    asyncio.run(run())
+
+
+def test_frozen_token_holder_is_seen_gone_after_its_short_lease(router):
+    """SIGSTOP: no TCP reset, so only the lease the holder announced (1 s) can expire."""
+    key = _key("alive/frozen")
+
+    async def run():
+        async with zio.ZenohNode(router.client_args()) as watcher:
+            alive = zio.LivelinessInbox()
+            watcher.watch_liveliness(key, alive.on_appeared, alive.on_gone)
+            proc = _spawn("hold", router.endpoint, key)
+            try:
+                await _next_event(alive, key, True, SPAWN_TIMEOUT)
+                t_stop = time.monotonic()
+                os.kill(proc.pid, signal.SIGSTOP)
+                gone = await _next_event(alive, key, False, 8)
+                dt = gone.t - t_stop
+                assert 0.5 < dt < 4.0, dt  # Zenoh's default lease would be 10 s
+            finally:
+                _reap(proc)  # SIGKILL works on a stopped process
+
+    asyncio.run(run())
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_signal_stops_node_cleanly_and_token_goes(router, sig):
+    key = _key("alive/graceful")
+
+    async def run():
+        async with zio.ZenohNode(router.client_args()) as watcher:
+            alive = zio.LivelinessInbox()
+            watcher.watch_liveliness(key, alive.on_appeared, alive.on_gone)
+            proc = _spawn("hold", router.endpoint, key)
+            try:
+                await _next_event(alive, key, True, SPAWN_TIMEOUT)
+                proc.send_signal(sig)
+                await _next_event(alive, key, False, 10)
+                out, err = await asyncio.to_thread(proc.communicate, timeout=SPAWN_TIMEOUT)
+                assert proc.returncode == 0, err
+                assert out.split() == ["ready", "closed"]
+            finally:
+                _reap(proc)
+
+    asyncio.run(run())
+
+
+# --------------------------------------------------------------------------- exit
+
+
+@pytest.mark.parametrize("mode, rc", [("return", 0), ("sync", 0), ("raise", 1)])
+def test_process_with_open_subscribers_exits_after_main(router, mode, rc):
+    """A raw session with a callback subscriber would keep the interpreter alive forever."""
+    proc = _spawn(mode, router.endpoint, _key("exit"))
+    try:
+        out, err = proc.communicate(timeout=SPAWN_TIMEOUT)
+    except subprocess.TimeoutExpired:
+        _reap(proc)
+        pytest.fail(f"child ({mode}) did not exit: the session was left open")
+    assert proc.returncode == rc, err
+    assert out.split()[0] == "ready"
+    if rc == 0:
+        assert out.split() == ["ready", "closed"]
+    else:
+        assert "deliberate failure" in err
+
+
+def test_install_stop_signals_sets_event_in_process():
+    async def run():
+        stop = asyncio.Event()
+        # SIGUSR1 keeps the test away from pytest's own SIGINT/SIGTERM handling.
+        sigs = zio.install_stop_signals(asyncio.get_running_loop(), stop, (signal.SIGUSR1,))
+        try:
+            os.kill(os.getpid(), signal.SIGUSR1)
+            async with asyncio.timeout(10):
+                await stop.wait()
+            assert sigs.signum == signal.SIGUSR1
+        finally:
+            sigs.remove()
+
+    asyncio.run(run())
