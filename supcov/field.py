@@ -251,6 +251,18 @@ class CoverageField:
         return e, (cov / self.phi_total if self.phi_total > 0 else 1.0)
 
 
+def uncovered_within(a: np.ndarray, phi: np.ndarray, grid: Grid, p: np.ndarray, radius: float,
+                     a_star: float) -> bool:
+    """Whether any cell with φ > 0 and A < A* has its centre within ``radius`` (m) of ``p``."""
+    x, y = float(p[0]), float(p[1])
+    win = grid.disk_window(x, y, radius)
+    if win.empty:
+        return False
+    g, _, _ = _clipped_paraboloid(grid, win, x, y, radius * radius)
+    idx = win.index
+    return bool(((g > 0.0) & (a[idx] < a_star) & (phi[idx] > 0)).any())
+
+
 def uncovered_mask(a: np.ndarray, phi: np.ndarray, cp: CoverageParams) -> np.ndarray:
     """Cells with φ > 0 and Q < C*, shape (ny, nx) bool. O(grid)."""
     return (phi > 0) & (a < cp.a_star)

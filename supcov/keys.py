@@ -71,6 +71,10 @@ class Keys:
     def claims(self, team: str) -> str:
         return f"{self.prefix}/supervisor/{team}/claims"
 
+    # health counters of every process
+    def stats(self, role: str, name: str = "") -> str:
+        return f"{self.prefix}/stats/{role}" + (f"/{name}" if name else "")
+
     # liveliness
     def alive(self, role: str, *ids: str | int) -> str:
         return "/".join([f"{self.prefix}/alive", role, *map(str, ids)])

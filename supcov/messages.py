@@ -19,11 +19,12 @@ from supcov.transition import Mode
 
 @dataclass(slots=True)
 class Clock:
-    """World → all: the simulation clock at tick k."""
+    """World → all: the simulation clock at tick k; ``done`` marks the world's last message of the run."""
 
     t: float
     k: int
     dt: float
+    done: bool = False
 
 
 @dataclass(slots=True)
@@ -146,5 +147,21 @@ class Claims:
     targets: np.ndarray    # (n, 2) claimed target points, m
     covering: np.ndarray   # (m, 2) control points of agents in COVERAGE, m
 
+
+@dataclass(slots=True)
+class NodeStats:
+    """Any process → recorder: its health counters, periodically and once more (``final``) as it stops."""
+
+    t: float
+    k: int
+    role: str              # world, agent, supervisor, recorder
+    name: str              # e.g. "t0/3" for an agent, "t0" for a supervisor, "" for world and recorder
+    invalid: int           # messages rejected by the codec
+    dropped: int           # messages dropped as stale or by a full queue
+    deadline_misses: int   # loop periods overrun (realtime) or ticks that stalled past the warning (lockstep)
+    final: bool
+
+
+ROLES = ("world", "agent", "supervisor", "recorder")
 
 EMPTY2 = np.zeros((0, 2))

@@ -24,7 +24,7 @@ from supcov.field import CoverageParams, sensing_mass
 from supcov.grid import Grid, distance_to_polyline, points_in_polygon
 from supcov.transition import RAMP_SHAPES
 
-PLANNERS = ("nearest", "frontier")
+PLANNERS = ("nearest", "dwell")
 from supcov.strategy import STRATEGIES  # noqa: E402,F401  (re-exported)
 _NAME = re.compile(r"^[a-z0-9][a-z0-9_-]{0,31}$")
 
@@ -92,7 +92,7 @@ class Transition:
 
 @dataclass(frozen=True)
 class Policy:
-    planner: str = "nearest"     # target choice: "nearest" (faithful) or "frontier"
+    planner: str = "nearest"     # deployment planner: "nearest" (faithful) or "dwell" (docs/choices.md)
     eps_stuck: float = 0.01      # ℓ̂ below this counts as "nothing left to sense here" (-)
     tau_stuck: float = 0.5       # ℓ̂ must stay below eps_stuck this long, s
     v_ref: float = 0.8           # peak speed of deployment references, m/s

@@ -37,7 +37,8 @@ import msgpack
 import numpy as np
 
 from supcov.keys import Keys
-from supcov.messages import (AgentCmd, AgentPose, AgentState, Claims, Clock, CoverageIncrement, Guidance, Patch,
+from supcov.messages import (ROLES, AgentCmd, AgentPose, AgentState, Claims, Clock, CoverageIncrement, Guidance,
+                             NodeStats, Patch,
                              Status, SupervisorPose)
 from supcov.reference import MinJerk, Polyline
 from supcov.scenario import Scenario, make_grid
@@ -297,6 +298,31 @@ def _bool(name: str, attr: str | None = None) -> _Field:
     return _Field(name, attr or name, "bool", "-", enc, dec)
 
 
+def _choice(name: str, allowed: tuple[str, ...]) -> _Field:
+    def enc(x, where):
+        if x not in allowed:
+            raise WireError(f"{where}: must be one of {allowed}, got {_what(x)}")
+        return x
+
+    def dec(v, where, st):
+        if type(v) is not str or v not in allowed:
+            raise WireError(f"{where}: must be one of {allowed}, got {_what(v)}")
+        return v
+    return _Field(name, name, "str", "-", enc, dec)
+
+
+_NAME = re.compile(r"(?:[A-Za-z0-9_-]+(?:/[A-Za-z0-9_-]+)*)?")
+
+
+def _name(name: str) -> _Field:
+    """A process name such as "t0/3": key segments joined by '/', or empty."""
+    def check(v, where):
+        if type(v) is not str or len(v) > 64 or not _NAME.fullmatch(v):
+            raise WireError(f"{where}: must be a process name like 't0/3' (≤ 64 chars), got {_what(v)}")
+        return v
+    return _Field(name, name, "str", "-", check, lambda v, where, st: check(v, where))
+
+
 def _team() -> _Field:
     def enc(x, where):
         if not isinstance(x, str):
@@ -493,7 +519,7 @@ def _nbrs_max(st: _Dec) -> int:
 
 
 _SPECS: tuple[_Spec, ...] = (
-    _Spec("clock", Clock, (), (_T, _K, _float("dt", "s", positive=True))),
+    _Spec("clock", Clock, (), (_T, _K, _float("dt", "s", positive=True), _bool("done"))),
     _Spec("state", AgentState, ("team", "agent"), (
         _T, _K, _team(), _agent(), _float("x", "m"), _float("y", "m"), _float("theta", "rad"),
         _points("nbrs", "m", _nbrs_max, attr="neighbours"))),
@@ -515,6 +541,9 @@ _SPECS: tuple[_Spec, ...] = (
     _Spec("coverage", CoverageIncrement, ("team",), (_T, _K, _team(), _windows())),
     _Spec("claims", Claims, ("team",), (
         _T, _K, _team(), _points("targets", "m", _Dec.team_size), _points("covering", "m", _Dec.team_size))),
+    _Spec("stats", NodeStats, (), (
+        _T, _K, _choice("role", ROLES), _name("name"), _int("invalid", 0, SEQ_MAX), _int("dropped", 0, SEQ_MAX),
+        _int("misses", 0, SEQ_MAX, attr="deadline_misses"), _bool("final"))),
 )
 _BY_KIND = {s.kind: s for s in _SPECS}
 _BY_CLASS = {s.cls: s for s in _SPECS}
@@ -749,6 +778,14 @@ def claims_from_msg(data: bytes, ctx: WireContext) -> tuple[Claims, int]:
     return _decode(_BY_KIND["claims"], data, ctx)
 
 
+def stats_to_msg(obj: NodeStats, seq: int) -> bytes:
+    return _encode(_BY_KIND["stats"], obj, seq)
+
+
+def stats_from_msg(data: bytes, ctx: WireContext) -> tuple[NodeStats, int]:
+    return _decode(_BY_KIND["stats"], data, ctx)
+
+
 # ---------------------------------------------------------------------------
 # Key expressions ↔ kinds.
 
@@ -775,6 +812,8 @@ def kind_of_key(keys: Keys, key: str) -> KeyInfo | None:
     match parts:
         case ["world", "clock"]:
             return KeyInfo("clock", None, None)
+        case ["stats", ("world" | "agent" | "supervisor" | "recorder"), *rest] if len(rest) <= 2:
+            return KeyInfo("stats", None, None) if all(_TEAM_SEGMENT.fullmatch(x) for x in rest) else None
         case ["world" | "agent" as role, team, agent, leaf]:
             pass
         case ["supervisor", team, "agent", agent, ("guidance" | "patch") as leaf]:
@@ -794,6 +833,8 @@ def key_for(keys: Keys, obj: Any) -> str:
     spec = _BY_CLASS.get(type(obj))
     if spec is None:
         raise WireError(f"not a wire message: {_what(obj)}")
+    if spec.kind == "stats":
+        return keys.stats(obj.role, obj.name)
     return getattr(keys, spec.kind)(*(getattr(obj, i) for i in spec.ids))
 
 

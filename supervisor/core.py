@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from supcov.field import CoverageField, segment_increment
+from supcov.field import CoverageField, segment_increment, uncovered_within
 from supcov.grid import Grid, Window, distance_to_polyline
 from supcov.keys import Keys
 from supcov.messages import (EMPTY2, AgentPose, Claims, CoverageIncrement, Guidance, Patch, Status,
@@ -194,13 +194,20 @@ class SupervisorCore:
 
     # --- mode machines -------------------------------------------------------
     def _stuck(self, tr: Track, t: float) -> bool:
-        """Boolean condition 1: ℓ̂ < ε_stuck for τ_stuck seconds (an unknown ℓ̂, NaN, never counts)."""
+        """Boolean condition 1: ℓ̂ < ε_stuck for τ_stuck seconds (an unknown ℓ̂, NaN, never counts).
+
+        A planner with a dwell radius also keeps the agent while uncovered ground lies that close.
+        """
         if not tr.lhat < self.sc.policy.eps_stuck:
             tr.stuck_since = None
             return False
         if tr.stuck_since is None:
             tr.stuck_since = t
-        return t - tr.stuck_since >= self.sc.policy.tau_stuck - _EPS_T
+        if t - tr.stuck_since < self.sc.policy.tau_stuck - _EPS_T:
+            return False
+        dwell = self.planner.dwell * self.sc.sensor.R
+        return dwell <= 0.0 or not uncovered_within(self.field.a, self.phi, self.grid, tr.last[1], dwell,
+                                                    self.field.a_star)
 
     def _plan(self, i: int) -> np.ndarray | None:
         tr = self.tracks[i]
@@ -220,10 +227,8 @@ class SupervisorCore:
         po = self.sc.policy
         ctx = PlanContext(grid=self.grid, a=self.field.a, phi=self.phi, cp=self.sc.coverage, R=self.sc.sensor.R,
                           r_p=self.sc.proximity.r_p, ps=self.position, p=tr.last[1],
-                          claimed=np.asarray(claimed).reshape(-1, 2), covering=np.asarray(covering).reshape(-1, 2),
-                          v_ref=po.v_ref, t_min=po.t_min, overhead=2 * self.sc.transition.tau_gamma,
-                          eps_stuck=po.eps_stuck)
-        return self.planner(ctx)
+                          claimed=np.asarray(claimed).reshape(-1, 2), covering=np.asarray(covering).reshape(-1, 2))
+        return self.planner.choose(ctx)
 
     def _supervised(self, i: int, tr: Track, t: float, events: list[str]) -> None:
         po, tau = self.sc.policy, self.sc.transition.tau_gamma

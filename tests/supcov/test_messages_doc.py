@@ -67,6 +67,8 @@ def _fields(cell: str) -> tuple[tuple[str, str, str], ...]:
 
 def _key_template(kind: str) -> str:
     keys = Keys(run="RUN")
+    if kind == "stats":  # keyed by role and process name, not by message ids
+        return keys.stats("ROLE").replace("RUN", "<run>").replace("ROLE", "<role>") + "[/<team>[/<agent>]]"
     ids = wire._BY_KIND[kind].ids
     args = {(): (), ("team",): ("TEAM",), ("team", "agent"): ("TEAM", 987654)}[ids]
     key = getattr(keys, kind)(*args)

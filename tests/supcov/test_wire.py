@@ -17,7 +17,7 @@ from hypothesis.extra.numpy import arrays
 from supcov import wire
 from supcov.keys import Keys
 from supcov.messages import (EMPTY2, AgentCmd, AgentPose, AgentState, Claims, Clock, CoverageIncrement, Guidance,
-                             Patch, Status, SupervisorPose)
+                             NodeStats, Patch, Status, SupervisorPose)
 from supcov.reference import MinJerk, Polyline
 from supcov.transition import Mode
 from supcov.wire import WireContext, WireError
@@ -71,6 +71,9 @@ def samples() -> list:
         CoverageIncrement(t=3.0, k=60, team="blue-2", windows=[]),
         Claims(t=3.0, k=60, team="blue-2", targets=np.array([[1.0, 2.0]]), covering=EMPTY2.copy()),
         Claims(t=3.0, k=60, team="red", targets=EMPTY2.copy(), covering=np.array([[1.0, 2.0], [3.0, 4.0], [5, 6]])),
+        NodeStats(t=3.0, k=60, role="agent", name="red/2", invalid=3, dropped=0, deadline_misses=1, final=False),
+        NodeStats(t=9.0, k=180, role="world", name="", invalid=0, dropped=7, deadline_misses=0, final=True),
+        Clock(t=9.0, k=180, dt=0.05, done=True),
     ]
 
 
@@ -284,7 +287,7 @@ def test_round_trip_of_a_real_run():
 
     engine.bus.tap(tap)
     engine.run(max_ticks=40)
-    assert kinds == set(wire.KINDS)
+    assert kinds == set(wire.KINDS) - {"stats"}  # the engine has no processes to report on
 
 
 # ---------------------------------------------------------------------------
@@ -630,6 +633,8 @@ def test_context_from_scenario():
 # Key expressions
 
 def _key(keys: Keys, kind: str, team="red", agent=2) -> str:
+    if kind == "stats":
+        return keys.stats("agent", f"{team}/{agent}")
     args = {(): (), ("team",): (team,), ("team", "agent"): (team, agent)}[wire._BY_KIND[kind].ids]
     return getattr(keys, kind)(*args)
 
@@ -642,6 +647,9 @@ def test_kind_of_key_inverts_keys(kind):
         assert info == (kind, "blue-2" if ids else None, 1 if "agent" in ids else None)
         assert info.kind == kind
     msg = FIRST[kind]
+    if kind == "stats":
+        assert wire.key_for(KEYS, msg) == KEYS.stats(msg.role, msg.name)
+        return
     assert wire.key_for(KEYS, msg) == _key(KEYS, kind, getattr(msg, "team", None), getattr(msg, "agent", None))
 
 
