@@ -29,8 +29,12 @@ _ZERO2.flags.writeable = False
 
 
 def initial_guidance(team: str, agent: int) -> Guidance:
-    """What an agent assumes before its supervisor has spoken: cover, no reference."""
-    return Guidance(t=-math.inf, k=-1, team=team, agent=agent, mode=Mode.COVERAGE,
+    """What an agent assumes before its supervisor has spoken: cover, no reference.
+
+    Its tick, −2, is older than the supervisor's first guidance (−1), which a lockstep
+    agent therefore waits for.
+    """
+    return Guidance(t=-math.inf, k=-2, team=team, agent=agent, mode=Mode.COVERAGE,
                     t_switch=-math.inf, reference=None, patch_k=-1)
 
 

@@ -911,7 +911,7 @@ def main(conf: zenoh.Config) -> None:
     asyncio.run(serve(conf))
 
 
-def _cli(argv: list[str] | None = None) -> None:
+def router_cli(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         prog="python -m supcov.zenoh_io", description="Run a Zenoh router (loopback only by default)."
     )
@@ -929,4 +929,4 @@ def _cli(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    _cli()
+    router_cli()

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -59,6 +60,20 @@ class StepOutput:
     increment: CoverageIncrement | None
     claims: Claims | None
     events: list[str] = field(default_factory=list)
+
+    def publish(self, send: Callable[[str, object], None], keys: Keys) -> None:
+        """Hand every output to ``send(key, msg)`` in the one fixed order (pose first, status last)."""
+        team = self.pose.team
+        send(keys.supervisor_pose(team), self.pose)
+        for p in self.patches:
+            send(keys.patch(team, p.agent), p)
+        for g in self.guidance:
+            send(keys.guidance(team, g.agent), g)
+        if self.increment is not None:
+            send(keys.coverage(team), self.increment)
+        if self.claims is not None:
+            send(keys.claims(team), self.claims)
+        send(keys.status(team), self.status)
 
 
 class SupervisorCore:

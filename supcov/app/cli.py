@@ -57,6 +57,43 @@ def _cmd_bench(ns: argparse.Namespace) -> int:
     raise AssertionError(ns.what)
 
 
+def _cmd_run(ns: argparse.Namespace) -> int:
+    from supcov.app.launch import run_distributed
+
+    return run_distributed(ns.scenario, mode=ns.mode, speed=ns.speed, seed=ns.seed, strategy=ns.strategy,
+                           planner=ns.planner, out=ns.out, figures=not ns.no_figures, quiet=ns.quiet,
+                           timeout=ns.timeout)
+
+
+def _role(module: str) -> tuple[Callable, Callable]:
+    """(add_arguments, run_from_args) of a role's node module, imported on use."""
+    import importlib
+
+    mod = importlib.import_module(module)
+    return mod.add_arguments, mod.run_from_args
+
+
+ROLES = {
+    "world": ("world.node", "the world: unicycle kinematics and sensors of every robot, the clock"),
+    "agent": ("agent.node", "one agent: control laws and feedback linearisation for one robot"),
+    "supervisor": ("supervisor.node", "one team's supervisor: coverage, modes, deployments, team exchange"),
+    "record": ("supcov.recorder", "the recorder: every message of a run into an MCAP file"),
+}
+
+
+def _cmd_role(ns: argparse.Namespace) -> int:
+    from supcov.node import entry_point
+
+    return entry_point(ns.role_run, ns)
+
+
+def _cmd_router(ns: argparse.Namespace) -> int:
+    from supcov.zenoh_io import router_cli
+
+    router_cli(ns.router_args)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="supcov", description="Supervised dynamic coverage control of multi-robot "
                                      "teams: simulate, run as processes over Zenoh, record, replay and analyse.")
@@ -74,6 +111,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=_cmd_sim)
+
+    p = sub.add_parser("run", help="run a scenario as separate processes over Zenoh, recorded to MCAP",
+                       description="Start a local Zenoh router, the recorder, one supervisor per team, one process "
+                       "per agent and the world; show progress; stop everything on completion, Ctrl-C or when a "
+                       "required process dies; write the MCAP file, summary.json and figures to a run folder. "
+                       "Exit status 1 on failure or when the goal was not reached, 130 when interrupted.")
+    add_scenario_arguments(p)
+    p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep",
+                   help="lockstep: deterministic, as fast as the processes go (equals `supcov sim`); realtime: "
+                   "wall clock × --speed, latest command held, deadline misses counted (default: lockstep)")
+    p.add_argument("--speed", type=float, default=1.0, help="realtime: simulated seconds per wall second (default 1)")
+    p.add_argument("--out", default=None, help="run folder (default: runs/<scenario>-<strategy>-s<seed>-<time>)")
+    p.add_argument("--timeout", type=float, default=None, help="stop (and fail) after this many wall seconds")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=_cmd_run)
+
+    for role, (module, text) in ROLES.items():
+        p = sub.add_parser(role, help=f"run {text} (one process, for multi-host layouts)", description=text)
+        add_arguments, run_from_args = _role(module)
+        add_arguments(p)
+        p.set_defaults(func=_cmd_role, role_run=run_from_args)
+
+    p = sub.add_parser("router", help="run a Zenoh router (for multi-host layouts)", add_help=False)
+    p.add_argument("router_args", nargs=argparse.REMAINDER, help="options of the router (see `supcov router --help`)")
+    p.set_defaults(func=_cmd_router)
 
     p = sub.add_parser("scenarios", help="list the shipped scenarios")
     p.set_defaults(func=_cmd_scenarios)

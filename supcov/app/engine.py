@@ -26,7 +26,7 @@ from supcov.bus import Bus
 from supcov.keys import Keys
 from supcov.messages import Status
 from supcov.scenario import Scenario, initial_poses, make_grid, make_importance
-from supervisor.core import StepOutput, SupervisorCore
+from supervisor.core import SupervisorCore
 from world.core import WorldCore
 
 
@@ -42,21 +42,6 @@ class EngineResult:
     def final_field(self) -> np.ndarray:
         """The first team's A at the end (every team's A is the merged team field)."""
         return self.supervisors[0].field.a
-
-
-def publish_step(bus: Bus, keys: Keys, out: StepOutput) -> None:
-    """Publish everything a supervisor step produced, in a fixed order."""
-    team = out.pose.team
-    bus.publish(keys.supervisor_pose(team), out.pose)
-    for p in out.patches:
-        bus.publish(keys.patch(team, p.agent), p)
-    for g in out.guidance:
-        bus.publish(keys.guidance(team, g.agent), g)
-    if out.increment is not None:
-        bus.publish(keys.coverage(team), out.increment)
-    if out.claims is not None:
-        bus.publish(keys.claims(team), out.claims)
-    bus.publish(keys.status(team), out.status)
 
 
 class Engine:
@@ -95,7 +80,7 @@ class Engine:
         sc, keys, bus = self.sc, self.keys, self.bus
         start = time.perf_counter()
         for s in self.supervisors:
-            publish_step(bus, keys, s.initial())
+            s.initial().publish(bus.publish, keys)
         limit = int(round(sc.run.t_max / sc.run.dt)) if max_ticks is None else max_ticks
         ticks = 0
         while ticks <= limit and not self.done:
@@ -120,5 +105,5 @@ class Engine:
             out = s.step(t, k)
             self.events.extend(out.events)
             self.log.events.extend(out.events)
-            publish_step(bus, keys, out)
+            out.publish(bus.publish, keys)
         world.advance()

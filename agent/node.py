@@ -1,0 +1,107 @@
+"""The agent process: one robot's controller as a thin asyncio shell over :class:`AgentCore`.
+
+It listens to its own state, its supervisor's guidance, patches and pose, and
+the clock; for every state it publishes pose then command.  Lockstep: state(k) is
+answered once the guidance of tick k−1 has arrived.  Realtime: the newest state is
+answered at once with whatever guidance is at hand; older pending states are
+dropped (and counted).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+from agent.core import AgentCore
+from supcov.messages import AgentState
+from supcov.node import (NodeConfig, Out, Runtime, add_node_arguments, agent_name, node_config_from_namespace,
+                         run_role)
+from supcov.zenoh_io import Inbox, Message, ZenohNode
+
+
+class AgentNode:
+    def __init__(self, rt: Runtime, z: ZenohNode, team: str, agent: int):
+        self.rt, keys = rt, rt.keys
+        if team not in {t.name for t in rt.sc.teams} or not 0 <= agent < rt.sc.team(team).size:
+            raise SystemExit(f"supcov agent: no agent {team}/{agent} in scenario {rt.sc.name!r}")
+        self.core = AgentCore(rt.sc, team, agent, rt.cfg.strategy, rt.grid, rt.phi)
+        self.inbox = Inbox()
+        self.handlers = self.core.inputs(keys)
+        for key in (*self.handlers, keys.state(team, agent), keys.clock()):
+            z.subscribe(key, self.inbox.on_sample)
+        self.pose_out = Out(z, keys.pose(team, agent))
+        self.cmd_out = Out(z, keys.cmd(team, agent))
+        self.pending: AgentState | None = None
+        self.last_k = -1
+        self.over = False
+        z.declare_token(keys.alive(*agent_name(team, agent).split("/")))
+
+    def handle(self, m: Message) -> None:
+        got = self.rt.decode(m.key, m.payload)
+        if got is None:
+            return
+        kind, obj = got
+        if kind == "state":
+            if obj.k <= self.last_k or (self.pending is not None and obj.k <= self.pending.k):
+                self.rt.dropped += 1
+                return
+            if self.pending is not None:
+                self.rt.dropped += 1  # realtime: a newer state supersedes an unanswered one
+            self.pending = obj
+        elif kind == "clock":
+            self.rt.t, self.rt.k = obj.t, obj.k
+            self.over = self.over or obj.done
+        else:
+            self.handlers[m.key](obj)
+
+    def ready(self) -> bool:
+        """Lockstep: guidance of tick k−1 plus the patch and supervisor pose it goes with.
+
+        They travel on different keys, which Zenoh does not order among themselves.
+        """
+        if self.pending is None:
+            return False
+        if self.rt.cfg.mode == "realtime":
+            return True
+        g, core = self.core.guidance, self.core
+        return (g.k >= self.pending.k - 1 and core.patch_k >= g.patch_k
+                and core.supervisor is not None and core.supervisor.k >= g.k)
+
+    async def run(self, stop: asyncio.Event) -> int:
+        cfg = self.rt.cfg
+        waiting_since: float | None = None
+        while not stop.is_set() and not self.over:
+            if await self.inbox.wait(timeout=0.25):
+                for m in self.inbox.drain():
+                    self.handle(m)
+            if self.ready():
+                st, self.pending = self.pending, None
+                pose, cmd = self.core.step(st)
+                self.pose_out.send(pose)
+                self.cmd_out.send(cmd)
+                self.last_k = st.k
+                self.rt.t, self.rt.k = st.t, st.k
+                waiting_since = None
+            elif self.pending is not None:
+                now = time.monotonic()
+                waiting_since = waiting_since or now
+                if now - waiting_since > cfg.stall_warning:
+                    self.rt.misses += 1
+                    self.rt.log.warning("tick %d: still no guidance for tick %d from the supervisor",
+                                        self.pending.k, self.pending.k - 1)
+                    waiting_since = now
+        return 0
+
+
+def main(cfg: NodeConfig, team: str, agent: int) -> int:
+    return run_role(cfg, "agent", f"{team}/{agent}", lambda rt, z: AgentNode(rt, z, team, agent))
+
+
+def add_arguments(p) -> None:
+    add_node_arguments(p)
+    p.add_argument("--team", required=True, help="the agent's team name")
+    p.add_argument("--agent", type=int, required=True, help="the agent's index within its team (0-based)")
+
+
+def run_from_args(ns) -> int:
+    return main(node_config_from_namespace(ns), ns.team, ns.agent)

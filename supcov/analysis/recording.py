@@ -1,0 +1,104 @@
+"""A run read back from its MCAP file: scenario, run log and process health, as for the engine.
+
+The file describes itself: the scenario's TOML text and the run id are in its
+metadata, so no other input is needed.  Every payload is decoded with the wire
+codec; undecodable ones are counted, never fatal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from supcov import wire
+from supcov.analysis.log import RunLog
+from supcov.keys import DEFAULT_ROOT, Keys
+from supcov.mcap_io import read_metadata, read_records
+from supcov.messages import NodeStats, Status
+from supcov.scenario import Scenario, parse_scenario
+
+
+@dataclass
+class Recording:
+    path: Path
+    scenario: Scenario
+    keys: Keys
+    meta: dict[str, dict[str, str]]
+    log: RunLog
+    stats: dict[str, NodeStats] = field(default_factory=dict)  # newest report per process
+    undecodable: int = 0          # payloads in the file the codec rejected
+    other_keys: int = 0           # messages on keys that are not ours (other runs)
+    messages: int = 0
+    start_ns: int | None = None
+    end_ns: int | None = None
+
+    @property
+    def strategy(self) -> str:
+        return self.meta.get("supcov", {}).get("strategy", "supervised")
+
+    @property
+    def mode(self) -> str:
+        return self.meta.get("supcov", {}).get("mode", "unknown")
+
+    @property
+    def seed(self) -> int:
+        s = self.meta.get("supcov", {}).get("seed", "")
+        return int(s) if s.lstrip("-").isdigit() else self.scenario.run.seed
+
+    @property
+    def wall_time(self) -> float:
+        return (self.end_ns - self.start_ns) / 1e9 if self.start_ns is not None else 0.0
+
+    def lost_agents(self) -> list[dict]:
+        """Agents a supervisor declared lost, with the first time it said so."""
+        seen: dict[str, float] = {}
+        for team, sts in self.log.statuses.items():
+            for s in sorted(sts, key=lambda s: s.k):
+                for i in s.lost:
+                    seen.setdefault(f"{team}/{i}", s.t)
+        return [{"agent": a, "t": t} for a, t in sorted(seen.items(), key=lambda x: x[1])]
+
+    def health(self) -> dict:
+        """Counters summed over every process's newest report (plus what the file itself rejected)."""
+        st = self.stats.values()
+        recorder_drops = int(self.meta.get("recorder", {}).get("dropped", "0") or 0)
+        return {"deadline_misses": sum(s.deadline_misses for s in st),
+                "invalid_messages": sum(s.invalid for s in st) + self.undecodable,
+                "dropped_messages": sum(s.dropped for s in st) + recorder_drops,
+                "processes_reporting": sorted(f"{s.role}/{s.name}" if s.name else s.role for s in st)}
+
+
+def load_recording(path: str | Path) -> Recording:
+    path = Path(path)
+    meta = read_metadata(path)
+    if "scenario" not in meta or "toml" not in meta["scenario"]:
+        raise ValueError(f"{path}: no scenario metadata; not a supcov recording")
+    sc = parse_scenario(meta["scenario"]["toml"], origin=f"{path} (metadata)")
+    info = meta.get("supcov", {})
+    planner = info.get("planner")
+    if planner and planner != sc.policy.planner:
+        sc = sc.with_policy(planner=planner)
+    keys = Keys(run=info.get("run_id", "run"), root=info.get("root", DEFAULT_ROOT))
+    ctx = wire.WireContext.from_scenario(sc)
+    rec = Recording(path=path, scenario=sc, keys=keys, meta=meta, log=RunLog(sc))
+    for r in read_records(path):
+        rec.messages += 1
+        rec.start_ns = r.log_time_ns if rec.start_ns is None else rec.start_ns
+        rec.end_ns = r.log_time_ns
+        if wire.kind_of_key(keys, r.key) is None:
+            rec.other_keys += 1
+            continue
+        try:
+            kind, obj, _ = wire.decode_sample(keys, r.key, r.payload, ctx)
+        except wire.WireError:
+            rec.undecodable += 1
+            continue
+        if kind == "stats":
+            rec.stats[f"{obj.role}/{obj.name}"] = obj
+        else:
+            rec.log.add(r.key, obj)
+    return rec
+
+
+def final_statuses(rec: Recording) -> dict[str, Status]:
+    return {team: max(sts, key=lambda s: s.k) for team, sts in rec.log.statuses.items() if sts}

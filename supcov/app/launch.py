@@ -1,0 +1,266 @@
+"""``supcov run``: the whole system as separate processes on this machine (DESIGN §7).
+
+The launcher opens a Zenoh router on a free loopback port inside its own process,
+then starts the recorder, one supervisor per team, one process per agent and the
+world, all as clients of that router, in one process group of their own.  It
+shows progress from the supervisors' status, and stops everything
+
+* on completion (the world's last clock): children exit by themselves;
+* on Ctrl-C / SIGTERM: SIGINT to every child, then SIGTERM after 5 s, SIGKILL after 5 s more;
+* when a required child (router, world, supervisor, recorder) dies: it says which
+  and why, shows the end of its log, stops the rest and exits non-zero.
+
+An agent that dies is not fatal: the run goes on without it and the summary
+names it (DESIGN §9).  Afterwards the recording is read back for ``summary.json``
+and the figures, as ``supcov sim`` writes them.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import secrets
+import signal
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from supcov.analysis.recording import load_recording
+from supcov.analysis.summary import summarise, summary_table
+from supcov.app.progress import Progress
+from supcov.app.rundir import make_run_dir, write_summary
+from supcov.app.sim import prepare
+from supcov.keys import Keys
+from supcov.node import agent_name, supervisor_name
+from supcov.wire import WireContext, WireError, decode_sample
+from supcov.zenoh_io import Inbox, ZenohArgs, ZenohNode, install_stop_signals, make_config, open_router
+
+GRACE = 5.0            # s between SIGINT, SIGTERM and SIGKILL
+COMPLETION_WAIT = 20.0  # s for children to exit by themselves after the run is over
+
+
+@dataclass
+class Child:
+    name: str
+    argv: list[str]
+    required: bool
+    log_path: Path
+    proc: asyncio.subprocess.Process | None = None
+    reported: bool = False
+
+    @property
+    def running(self) -> bool:
+        return self.proc is not None and self.proc.returncode is None
+
+    def describe_exit(self) -> str:
+        rc = self.proc.returncode if self.proc else None
+        if rc is None:
+            return "still running"
+        if rc < 0:
+            try:
+                return f"killed by {signal.Signals(-rc).name}"
+            except ValueError:
+                return f"killed by signal {-rc}"
+        return f"exited with status {rc}"
+
+    def log_tail(self, lines: int = 15) -> str:
+        try:
+            text = self.log_path.read_text(encoding="utf-8", errors="replace").splitlines()
+        except OSError:
+            return ""
+        return "\n".join("    | " + line for line in text[-lines:])
+
+
+@dataclass
+class LaunchResult:
+    completed: bool = False
+    interrupted: bool = False
+    failed: list[str] = field(default_factory=list)
+    lost: list[str] = field(default_factory=list)
+    wall_time: float = 0.0
+    pgid: int | None = None
+
+
+def build_children(scenario_path: Path, run_dir: Path, *, run_id: str, endpoint: str, mode: str, speed: float,
+                   seed: int, strategy: str, planner: str | None, sc) -> list[Child]:
+    common = [str(scenario_path), "--run-id", run_id, "--seed", str(seed), "--strategy", strategy,
+              "--time-mode", mode, "--speed", repr(speed), "--connect", endpoint, "--expect-recorder",
+              "--parent-pid", str(os.getpid())]
+    if planner:
+        common += ["--planner", planner]
+    logs = run_dir / "logs"
+    logs.mkdir(exist_ok=True)
+    cli = [sys.executable, "-m", "supcov.app.cli"]
+    children = [Child("recorder", cli + ["record", *common, "--out", str(run_dir / "run.mcap")], True,
+                      logs / "recorder.log")]
+    for t in sc.teams:
+        children.append(Child(supervisor_name(t.name), cli + ["supervisor", *common, "--team", t.name], True,
+                              logs / f"supervisor-{t.name}.log"))
+    for team, i in sc.agent_ids():
+        children.append(Child(agent_name(team, i), cli + ["agent", *common, "--team", team, "--agent", str(i)],
+                              False, logs / f"agent-{team}-{i}.log"))
+    children.append(Child("world", cli + ["world", *common], True, logs / "world.log"))
+    return children
+
+
+async def _start(children: list[Child]) -> int:
+    """Start every child in one new process group; returns its id."""
+    pgid = 0
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    for c in children:
+        with open(c.log_path, "wb") as fh:
+            c.proc = await asyncio.create_subprocess_exec(*c.argv, stdin=asyncio.subprocess.DEVNULL, stdout=fh,
+                                                          stderr=asyncio.subprocess.STDOUT, env=env,
+                                                          process_group=pgid)
+        pgid = pgid or c.proc.pid
+    return pgid
+
+
+async def stop_children(children: list[Child], grace: float = GRACE) -> None:
+    """SIGINT → (grace) → SIGTERM → (grace) → SIGKILL, waiting for each stage."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+        running = [c for c in children if c.running]
+        if not running:
+            return
+        for c in running:
+            try:
+                c.proc.send_signal(sig)
+            except ProcessLookupError:
+                pass
+        await _wait_exit(running, grace)
+
+
+async def _wait_exit(children: list[Child], timeout: float) -> bool:
+    waits = [asyncio.ensure_future(c.proc.wait()) for c in children if c.running]
+    if not waits:
+        return True
+    done, pending = await asyncio.wait(waits, timeout=timeout)
+    for p in pending:
+        p.cancel()
+    return not pending
+
+
+async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoint: str, progress: Progress,
+                    stop: asyncio.Event, timeout: float | None) -> LaunchResult:
+    """Watch the run until it completes, fails, times out or is interrupted; leaves every child stopped."""
+    result = LaunchResult()
+    start = time.monotonic()
+    statuses: dict = {}
+    inbox = Inbox()
+    with ZenohNode(make_config(ZenohArgs(mode="client", connect=[endpoint]))) as z:
+        z.subscribe(f"{keys.prefix}/supervisor/*/status", inbox.on_sample)
+        z.subscribe(keys.clock(), inbox.on_sample)
+        result.pgid = await _start(children)
+        t_sim = 0.0
+        while True:
+            if await inbox.wait(timeout=0.2):
+                for m in inbox.drain():
+                    try:
+                        kind, obj, _ = decode_sample(keys, m.key, m.payload, ctx)
+                    except WireError:
+                        continue
+                    if kind == "status":
+                        statuses[obj.team] = obj
+                    elif kind == "clock":
+                        t_sim = obj.t
+                        result.completed = result.completed or obj.done
+                progress(t_sim, statuses)
+            for c in children:
+                if not c.running and not c.reported:
+                    c.reported = True
+                    if result.completed and c.proc.returncode == 0:
+                        continue
+                    if c.required:
+                        result.failed.append(c.name)
+                        print(f"\nsupcov run: {c.name} {c.describe_exit()}; stopping the run. "
+                              f"End of {c.log_path}:\n{c.log_tail()}", file=sys.stderr)
+                    else:
+                        result.lost.append(c.name)
+                        print(f"\nsupcov run: {c.name} {c.describe_exit()} at t={t_sim:.2f} s; "
+                              "the run goes on without it", file=sys.stderr)
+            if result.completed:
+                await _wait_exit([c for c in children if c.running], COMPLETION_WAIT)
+                break
+            if result.failed or stop.is_set():
+                result.interrupted = stop.is_set()
+                break
+            if timeout is not None and time.monotonic() - start > timeout:
+                print(f"\nsupcov run: no completion within --timeout {timeout:g} s; stopping", file=sys.stderr)
+                result.failed.append("timeout")
+                break
+        await stop_children(children)
+    result.wall_time = time.monotonic() - start
+    return result
+
+
+async def _launch(sc, scenario_path: Path, run_dir: Path, *, mode: str, speed: float, seed: int, strategy: str,
+                  planner: str | None, quiet: bool, timeout: float | None) -> LaunchResult:
+    run_id = f"{sc.name}-{secrets.token_hex(3)}"
+    keys = Keys(run=run_id)
+    loop = asyncio.get_running_loop()
+    stop = asyncio.Event()
+    signals = install_stop_signals(loop, stop, escalate=False)
+    progress = Progress(sc.run.t_max, enabled=not quiet)
+    try:
+        with open_router() as router:
+            children = build_children(scenario_path, run_dir, run_id=run_id, endpoint=router.endpoint, mode=mode,
+                                      speed=speed, seed=seed, strategy=strategy, planner=planner, sc=sc)
+            try:
+                return await supervise(children, keys, WireContext.from_scenario(sc), router.endpoint, progress,
+                                       stop, timeout)
+            finally:
+                await stop_children(children)
+    finally:
+        progress.close()
+        signals.remove()
+
+
+def run_distributed(scenario: str, *, mode: str = "lockstep", speed: float = 1.0, seed: int | None = None,
+                    strategy: str = "supervised", planner: str | None = None, out: str | None = None,
+                    figures: bool = True, quiet: bool = False, timeout: float | None = None) -> int:
+    if not (speed > 0):
+        raise SystemExit(f"supcov run: --speed must be > 0, got {speed}")
+    sc = prepare(scenario, planner)
+    seed = sc.run.seed if seed is None else seed
+    run_dir = make_run_dir(out, sc.name, strategy, seed)
+    scenario_path = run_dir / "scenario.toml"
+    scenario_path.write_text(sc.source, encoding="utf-8")  # every process reads this very file
+    result = asyncio.run(_launch(sc, scenario_path, run_dir, mode=mode, speed=speed, seed=seed, strategy=strategy,
+                                 planner=planner, quiet=quiet, timeout=timeout))
+    mcap = run_dir / "run.mcap"
+    if not mcap.exists():
+        print(f"supcov run: no recording was written ({run_dir / 'logs'} has the processes' logs)", file=sys.stderr)
+        return 1
+    summary = write_run_outputs(mcap, run_dir, wall_time=result.wall_time, figures=figures,
+                                extra={"launcher_lost": result.lost, "failed": result.failed,
+                                       "interrupted": result.interrupted})
+    print(summary_table(summary))
+    print(f"  run folder                     {run_dir}")
+    if result.failed:
+        return 1
+    if result.interrupted:
+        return 130
+    if not summary["goal_reached"]:
+        print(f"supcov run: goal {sc.run.goal} not reached", file=sys.stderr)
+        return 1
+    return 0
+
+
+def write_run_outputs(mcap: Path, run_dir: Path, *, wall_time: float | None = None, figures: bool = True,
+                      extra: dict | None = None) -> dict:
+    """summary.json (and figures) from a recording, with the distributed run's extra fields."""
+    rec = load_recording(mcap)
+    arr = rec.log.arrays()
+    fields = {"lost_agents": rec.lost_agents(), **rec.health(), **(extra or {})}
+    summary = summarise(rec.scenario, arr, strategy=rec.strategy, seed=rec.seed,
+                        wall_time=rec.wall_time if wall_time is None else wall_time, mode=rec.mode, extra=fields)
+    write_summary(run_dir, summary)
+    if figures and len(arr.t):
+        from supcov.analysis.figures import accumulate, write_figures
+
+        a_final = None
+        for _, a in accumulate(rec.scenario, arr):
+            a_final = a
+        write_figures(rec.scenario, arr, a_final, run_dir)
+    return summary

@@ -1,0 +1,287 @@
+"""What every process of a distributed run shares (DESIGN §2, §4, §9).
+
+A node is startup → run → shutdown: :func:`serve` builds one from a
+:class:`NodeConfig`, opens its Zenoh session, installs SIGINT/SIGTERM handlers
+that set a stop event, runs it and always publishes a final stats report and
+closes the session.  :class:`Runtime` holds what the roles have in common: the
+scenario and keys, decoding with per-sender counting (a bad message is counted,
+logged once per sender and dropped, never raised), sequence-numbered outputs and
+the liveliness view of the run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any, Awaitable, Callable, Protocol
+
+import numpy as np
+
+from supcov import wire
+from supcov.keys import DEFAULT_ROOT, Keys
+from supcov.messages import NodeStats
+from supcov.scenario import PLANNERS, STRATEGIES, Scenario, load_scenario, make_grid, make_importance
+from supcov.wire import WireContext, WireError
+from supcov.zenoh_io import (Inbox, LivelinessInbox, ZenohArgs, ZenohNode, add_zenoh_arguments, install_stop_signals,
+                             make_config, zenoh_args_from_namespace)
+
+MODES = ("lockstep", "realtime")
+log = logging.getLogger("supcov")
+
+
+@dataclass(frozen=True)
+class NodeConfig:
+    """Everything a role needs to join a run; the launcher passes the same values to every process."""
+
+    scenario: str                      # shipped name or path; every process must load the same file
+    run_id: str = "run"
+    root: str = DEFAULT_ROOT
+    seed: int | None = None
+    strategy: str = "supervised"
+    planner: str | None = None
+    mode: str = "lockstep"             # lockstep | realtime
+    speed: float = 1.0                 # realtime: simulated seconds per wall second
+    zenoh: ZenohArgs = field(default_factory=lambda: ZenohArgs(mode="client"))
+    startup_timeout: float = 60.0      # s of wall time to wait for the other processes
+    stall_warning: float = 5.0         # s of wall time before a stalled lockstep tick is logged
+    lost_timeout: float = 30.0         # s of wall time before a silent agent is declared lost (lockstep)
+    expect_recorder: bool = False      # wait for the recorder before the first tick
+    stats_period: float = 1.0          # s of wall time between stats reports
+    parent_pid: int | None = None      # stop when this process (the launcher) is gone
+
+
+def add_node_arguments(p: argparse.ArgumentParser) -> None:
+    """The options every role takes (plus --mode/--connect/--listen/--config for Zenoh)."""
+    p.add_argument("scenario", help="scenario name or .toml path (every process of a run must use the same one)")
+    p.add_argument("--run-id", default="run", help="run id: the key prefix <root>/<run-id>/ (default: run)")
+    p.add_argument("--root", default=DEFAULT_ROOT, help=f"key expression root (default: {DEFAULT_ROOT})")
+    p.add_argument("--seed", type=int, default=None, help="seed for drawn initial poses (default: the scenario's)")
+    p.add_argument("--strategy", choices=STRATEGIES, default="supervised", help="control strategy (default: supervised)")
+    p.add_argument("--planner", choices=PLANNERS, default=None, help="override the scenario's policy.planner")
+    p.add_argument("--time-mode", dest="time_mode", choices=MODES, default="lockstep",
+                   help="lockstep (deterministic barriers) or realtime (wall clock × --speed); default lockstep")
+    p.add_argument("--speed", type=float, default=1.0, help="realtime: simulated seconds per wall second (default 1)")
+    p.add_argument("--startup-timeout", type=float, default=60.0,
+                   help="s to wait for the other processes of the run (default 60)")
+    p.add_argument("--lost-timeout", type=float, default=30.0,
+                   help="lockstep: s of silence after which a live agent is declared lost (default 30)")
+    p.add_argument("--expect-recorder", action="store_true", help="wait for the recorder before the first tick")
+    p.add_argument("--parent-pid", type=int, default=None, help="stop when this process is gone (set by the launcher)")
+    add_zenoh_arguments(p, default_mode="client")
+
+
+def node_config_from_namespace(ns: argparse.Namespace) -> NodeConfig:
+    if not (ns.speed > 0 and math.isfinite(ns.speed)):
+        raise SystemExit(f"supcov: --speed must be a positive number, got {ns.speed}")
+    for name in ("startup_timeout", "lost_timeout"):
+        if not getattr(ns, name) > 0:
+            raise SystemExit(f"supcov: --{name.replace('_', '-')} must be > 0")
+    Keys(run=ns.run_id, root=ns.root)  # validates both, with a message naming the bad one
+    return NodeConfig(scenario=ns.scenario, run_id=ns.run_id, root=ns.root, seed=ns.seed, strategy=ns.strategy,
+                      planner=ns.planner, mode=ns.time_mode, speed=ns.speed, zenoh=zenoh_args_from_namespace(ns),
+                      startup_timeout=ns.startup_timeout, lost_timeout=ns.lost_timeout,
+                      expect_recorder=ns.expect_recorder, parent_pid=ns.parent_pid)
+
+
+def load_run_scenario(cfg: NodeConfig) -> Scenario:
+    sc = load_scenario(cfg.scenario)
+    return sc.with_policy(planner=cfg.planner) if cfg.planner else sc
+
+
+class Out:
+    """A publisher that encodes messages and numbers them."""
+
+    def __init__(self, z: ZenohNode, key: str):
+        self.pub = z.publisher(key)
+        self.seq = 0
+
+    def send(self, msg: Any) -> None:
+        self.pub.put(wire.encode(msg, self.seq))
+        self.seq += 1
+
+
+class Alive:
+    """Which processes of the run hold a liveliness token, fed from Zenoh's thread through a bridge."""
+
+    def __init__(self, z: ZenohNode, keys: Keys):
+        self.prefix = keys.alive("")  # ".../alive/"
+        self.inbox = LivelinessInbox()
+        self.present: set[str] = set()
+        self.gone: list[tuple[str, float]] = []   # (name, wall time) in the order noticed
+        z.watch_liveliness(self.prefix + "**", self.inbox.on_appeared, self.inbox.on_gone, history=True)
+
+    def name(self, key: str) -> str:
+        return key[len(self.prefix):] if key.startswith(self.prefix) else key
+
+    def update(self) -> list[str]:
+        """Apply pending events; returns the names that went away."""
+        lost = []
+        for ev in self.inbox.drain():
+            n = self.name(ev.key)
+            if ev.alive:
+                self.present.add(n)
+            elif n in self.present:
+                self.present.discard(n)
+                self.gone.append((n, ev.t))
+                lost.append(n)
+        return lost
+
+    async def wait_for(self, names: set[str], timeout: float, stop: asyncio.Event) -> bool:
+        """Wait until every name is present; False on timeout or stop."""
+        deadline = time.monotonic() + timeout
+        while True:
+            self.update()
+            if names <= self.present:
+                return True
+            left = deadline - time.monotonic()
+            if left <= 0 or stop.is_set():
+                missing = ", ".join(sorted(names - self.present))
+                log.error("gave up waiting for: %s", missing)
+                return False
+            await self.inbox.wait(timeout=min(left, 0.5))
+
+
+def agent_name(team: str, agent: int) -> str:
+    return f"agent/{team}/{agent}"
+
+
+def supervisor_name(team: str) -> str:
+    return f"supervisor/{team}"
+
+
+class Runtime:
+    """Scenario, keys, codec context and health counters of one process."""
+
+    def __init__(self, cfg: NodeConfig, role: str, name: str = ""):
+        self.cfg, self.role, self.name = cfg, role, name
+        self.sc = load_run_scenario(cfg)
+        self.seed = self.sc.run.seed if cfg.seed is None else cfg.seed
+        self.keys = Keys(run=cfg.run_id, root=cfg.root)
+        self.grid = make_grid(self.sc)
+        self.phi = make_importance(self.sc, self.grid)
+        self.ctx = WireContext.from_scenario(self.sc)
+        self.invalid = 0
+        self.dropped = 0
+        self.misses = 0
+        self._bad_senders: set[str] = set()
+        self.log = logging.getLogger(f"supcov.{role}" + (f".{name}" if name else ""))
+        self.t, self.k = 0.0, 0  # latest simulation time this process knows
+
+    def decode(self, key: str, payload: bytes) -> tuple[str, Any] | None:
+        """Decode a sample; a bad one is counted, logged once per key, and gives None."""
+        try:
+            kind, obj, _ = wire.decode_sample(self.keys, key, payload, self.ctx)
+        except WireError as exc:
+            self.invalid += 1
+            if key not in self._bad_senders:
+                self._bad_senders.add(key)
+                self.log.warning("dropping invalid message on %s: %s (further ones on this key are only counted)",
+                                 key, exc)
+            return None
+        return kind, obj
+
+    def stats(self, final: bool) -> NodeStats:
+        return NodeStats(t=self.t, k=self.k, role=self.role, name=self.name, invalid=self.invalid,
+                         dropped=self.dropped, deadline_misses=self.misses, final=final)
+
+    def alive_names(self) -> dict[str, str]:
+        """Liveliness name of every process the run expects: world, supervisors, agents."""
+        out = {"world": "world"}
+        for t in self.sc.teams:
+            out[supervisor_name(t.name)] = supervisor_name(t.name)
+            for i in range(t.size):
+                out[agent_name(t.name, i)] = agent_name(t.name, i)
+        return out
+
+
+class Role(Protocol):
+    async def run(self, stop: asyncio.Event) -> int: ...
+
+
+def configure_logging(role: str, name: str) -> None:
+    label = role + (f" {name}" if name else "")
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr,
+                        format=f"%(asctime)s {label}: %(levelname)s %(message)s")
+
+
+async def serve(cfg: NodeConfig, role: str, name: str, build: Callable[[Runtime, ZenohNode], Role]) -> int:
+    """Startup → run → shutdown for one role; returns the exit status."""
+    rt = Runtime(cfg, role, name)
+    loop = asyncio.get_running_loop()
+    stop = asyncio.Event()
+    signals = install_stop_signals(loop, stop)
+    try:
+        async with ZenohNode(make_config(cfg.zenoh)) as z:
+            stats_out = Out(z, rt.keys.stats(role, name))
+            node = build(rt, z)
+            reporter = asyncio.create_task(_report(rt, stats_out, stop))
+            try:
+                return await node.run(stop)
+            finally:
+                reporter.cancel()
+                stats_out.send(rt.stats(final=True))
+    finally:
+        signals.remove()
+
+
+async def _report(rt: Runtime, out: Out, stop: asyncio.Event) -> None:
+    """Periodic stats; also stops the node if the launcher that started it has died (no orphans)."""
+    while not stop.is_set():
+        try:
+            await asyncio.wait_for(stop.wait(), timeout=rt.cfg.stats_period)
+        except asyncio.TimeoutError:
+            out.send(rt.stats(final=False))
+            if rt.cfg.parent_pid is not None and os.getppid() != rt.cfg.parent_pid:
+                rt.log.error("the launcher (pid %d) is gone: stopping", rt.cfg.parent_pid)
+                stop.set()
+
+
+def run_role(cfg: NodeConfig, role: str, name: str, build: Callable[[Runtime, ZenohNode], Role]) -> int:
+    """Entry point for ``__main__``: configure logging and run the role's event loop."""
+    configure_logging(role, name)
+    try:
+        return asyncio.run(serve(cfg, role, name, build))
+    except KeyboardInterrupt:
+        return 130
+
+
+def entry_point(run: Callable[[argparse.Namespace], int], ns: argparse.Namespace) -> int:
+    """Run a role from parsed arguments; a bad scenario is one line on stderr and status 2."""
+    from supcov.scenario import ScenarioError
+
+    try:
+        return run(ns)
+    except ScenarioError as exc:
+        print(f"supcov: bad scenario: {exc}", file=sys.stderr)
+        return 2
+
+
+async def drain_until(inbox: Inbox, handle: Callable[[Any], None], done: Callable[[], bool],
+                      stop: asyncio.Event, timeout: float, on_idle: Callable[[], Awaitable[None] | None] | None = None
+                      ) -> bool:
+    """Feed messages to ``handle`` until ``done()``; False on stop or after ``timeout`` s without success."""
+    deadline = time.monotonic() + timeout
+    while not done():
+        if stop.is_set():
+            return False
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return False
+        if await inbox.wait(timeout=min(left, 0.25)):
+            for m in inbox.drain():
+                handle(m)
+        if on_idle is not None:
+            r = on_idle()
+            if r is not None:
+                await r
+    return True
+
+
+def as_array(x: Any) -> np.ndarray:
+    return np.asarray(x, dtype=float)

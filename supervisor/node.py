@@ -1,0 +1,156 @@
+"""The supervisor process of one team: a thin asyncio shell over :class:`SupervisorCore`.
+
+Startup: wait until its agents and the other supervisors are up, then publish
+the initial guidance (tick −1).  Lockstep tick k: once poses(k) of every live
+agent and the other supervisors' increments and claims of tick k−1 are in, step
+and publish.  Realtime: step every dt/speed wall seconds with whatever arrived.
+An agent whose liveliness token disappears is marked lost: its target is freed
+and the planner works with the others.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+from supcov.node import (Alive, NodeConfig, Out, Runtime, add_node_arguments, agent_name, node_config_from_namespace,
+                         run_role, supervisor_name)
+from supcov.zenoh_io import Inbox, Message, ZenohNode
+from supervisor.core import SupervisorCore
+
+
+class SupervisorNode:
+    def __init__(self, rt: Runtime, z: ZenohNode, team: str):
+        self.rt, sc, keys = rt, rt.sc, rt.keys
+        if team not in {t.name for t in sc.teams}:
+            raise SystemExit(f"supcov supervisor: no team {team!r} in scenario {sc.name!r}")
+        self.team = team
+        self.peers = [t.name for t in sc.teams if t.name != team]
+        self.core = SupervisorCore(sc, team, rt.cfg.strategy, rt.grid, rt.phi, peers=[t.name for t in sc.teams])
+        self.handlers = self.core.inputs(keys)
+        self.inbox = Inbox()
+        for key in (*self.handlers, keys.clock()):
+            z.subscribe(key, self.inbox.on_sample)
+        self.out: dict[str, Out] = {}
+        self.z = z
+        self.alive = Alive(z, keys)
+        self.pose_k = {i: -1 for i in range(self.core.n)}    # newest pose tick per agent
+        self.peer_k = {p: (-2, -2) for p in self.peers}        # newest (coverage, claims) tick per peer
+        self.clock_t, self.clock_k, self.over = 0.0, 0, False
+        z.declare_token(keys.alive(*supervisor_name(team).split("/")))
+
+    def _send(self, key: str, msg) -> None:
+        out = self.out.get(key)
+        if out is None:
+            out = self.out[key] = Out(self.z, key)
+        out.send(msg)
+
+    def handle(self, m: Message) -> None:
+        got = self.rt.decode(m.key, m.payload)
+        if got is None:
+            return
+        kind, obj = got
+        if kind == "clock":
+            self.clock_t, self.clock_k = max(self.clock_t, obj.t), max(self.clock_k, obj.k)
+            self.over = self.over or obj.done
+            return
+        if kind == "pose":
+            if obj.k <= self.pose_k[obj.agent]:
+                self.rt.dropped += 1
+                return
+            self.pose_k[obj.agent] = obj.k
+        elif kind in ("coverage", "claims"):
+            cov, cl = self.peer_k[obj.team]
+            self.peer_k[obj.team] = (max(cov, obj.k), cl) if kind == "coverage" else (cov, max(cl, obj.k))
+        self.handlers[m.key](obj)
+
+    def _check_liveliness(self, t: float) -> None:
+        for name in self.alive.update():
+            for i in range(self.core.n):
+                if name == agent_name(self.team, i):
+                    self.core.mark_lost(i, t)
+                    self.rt.log.warning("agent %s/%d is gone at t=%.2f s: target released, replanning",
+                                        self.team, i, t)
+
+    def _live_agents(self) -> list[int]:
+        return [i for i, tr in enumerate(self.core.tracks) if not tr.lost]
+
+    def _live_peers(self) -> list[str]:
+        return [p for p in self.peers if supervisor_name(p) in self.alive.present]
+
+    def _ready(self, k: int) -> bool:
+        agents = all(self.pose_k[i] >= k for i in self._live_agents())
+        peers = all(min(self.peer_k[p]) >= k - 1 for p in self._live_peers()) if k > 0 else True
+        return agents and peers
+
+    async def run(self, stop: asyncio.Event) -> int:
+        cfg, sc = self.rt.cfg, self.rt.sc
+        names = {agent_name(self.team, i) for i in range(self.core.n)} | {supervisor_name(p) for p in self.peers}
+        if cfg.expect_recorder:
+            names.add("recorder")
+        if not await self.alive.wait_for(names, cfg.startup_timeout, stop):
+            return 0 if stop.is_set() else 3
+        self.core.initial().publish(self._send, self.rt.keys)
+        if cfg.mode == "lockstep":
+            await self._lockstep(stop)
+        else:
+            await self._realtime(stop)
+        return 0
+
+    def _step(self, t: float, k: int) -> None:
+        self.rt.t, self.rt.k = t, k
+        out = self.core.step(t, k)
+        for e in out.events:
+            self.rt.log.info("%s", e)
+        out.publish(self._send, self.rt.keys)
+
+    async def _lockstep(self, stop: asyncio.Event) -> None:
+        dt, k = self.rt.sc.run.dt, 0
+        waiting_since = time.monotonic()
+        while not stop.is_set() and not self.over:
+            if await self.inbox.wait(timeout=0.25):
+                for m in self.inbox.drain():
+                    self.handle(m)
+            self._check_liveliness(k * dt)
+            if self._ready(k):
+                self._step(k * dt, k)
+                k += 1
+                waiting_since = time.monotonic()
+            elif time.monotonic() - waiting_since > self.rt.cfg.stall_warning:
+                self.rt.misses += 1
+                late = [agent_name(self.team, i) for i in self._live_agents() if self.pose_k[i] < k]
+                late += [supervisor_name(p) for p in self._live_peers() if min(self.peer_k[p]) < k - 1]
+                self.rt.log.warning("tick %d stalled, waiting for: %s", k, ", ".join(late) or "nothing?")
+                waiting_since = time.monotonic()
+
+    async def _realtime(self, stop: asyncio.Event) -> None:
+        period = self.rt.sc.run.dt / self.rt.cfg.speed
+        loop = asyncio.get_running_loop()
+        deadline = loop.time()
+        last_k = -1
+        while not stop.is_set() and not self.over:
+            deadline += period
+            while (left := deadline - loop.time()) > 0:
+                if await self.inbox.wait(timeout=left):
+                    for m in self.inbox.drain():
+                        self.handle(m)
+            self._check_liveliness(self.clock_t)
+            if self.clock_k > last_k:
+                self._step(self.clock_t, self.clock_k)
+                last_k = self.clock_k
+            if loop.time() - deadline > period:
+                self.rt.misses += 1
+                deadline = loop.time()
+
+
+def main(cfg: NodeConfig, team: str) -> int:
+    return run_role(cfg, "supervisor", team, lambda rt, z: SupervisorNode(rt, z, team))
+
+
+def add_arguments(p) -> None:
+    add_node_arguments(p)
+    p.add_argument("--team", required=True, help="the team this supervisor leads")
+
+
+def run_from_args(ns) -> int:
+    return main(node_config_from_namespace(ns), ns.team)

@@ -1,0 +1,178 @@
+"""The world process: the clock master in lockstep, the wall-clock simulator in realtime.
+
+Lockstep tick k (DESIGN §4): publish clock(k) and every agent's state(k); wait
+for cmd(k) from every live agent and status(k) — the acknowledgement — from every
+supervisor; integrate to k+1.  Realtime: every dt/speed wall seconds, publish and
+integrate with the latest command of each agent (zero-order hold).  Either way
+the run ends when every supervisor reports done or t_max is reached, with a last
+clock message carrying ``done``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+from supcov.messages import AgentCmd, Clock, Status
+from supcov.node import (Alive, NodeConfig, Out, Runtime, add_node_arguments, agent_name, node_config_from_namespace,
+                         run_role, supervisor_name)
+from supcov.scenario import initial_poses
+from supcov.zenoh_io import Inbox, Message, ZenohNode
+from world.core import WorldCore
+
+
+class WorldNode:
+    def __init__(self, rt: Runtime, z: ZenohNode):
+        self.rt, sc, keys = rt, rt.sc, rt.keys
+        self.core = WorldCore(sc, initial_poses(sc, rt.seed))
+        self.inbox = Inbox()
+        z.subscribe(f"{keys.prefix}/agent/*/*/cmd", self.inbox.on_sample)
+        z.subscribe(f"{keys.prefix}/supervisor/*/status", self.inbox.on_sample)
+        self.clock_out = Out(z, keys.clock())
+        self.state_out = {aid: Out(z, keys.state(*aid)) for aid in self.core.ids}
+        self.alive = Alive(z, keys)
+        self.cmd_k = {aid: -1 for aid in self.core.ids}       # tick of the last command taken per agent
+        self.status: dict[str, Status] = {}
+        self.teams = [t.name for t in sc.teams]
+        self.limit = int(round(sc.run.t_max / sc.run.dt))
+        self._silent_since: dict[tuple[str, int], float] = {}
+        z.declare_token(keys.alive("world"))
+
+    # --- inputs ---------------------------------------------------------------
+    def handle(self, m: Message) -> None:
+        got = self.rt.decode(m.key, m.payload)
+        if got is None:
+            return
+        kind, obj = got
+        if kind == "cmd":
+            self._on_cmd(obj)
+        elif kind == "status" and (obj.team not in self.status or obj.k >= self.status[obj.team].k):
+            self.status[obj.team] = obj
+
+    def _on_cmd(self, cmd: AgentCmd) -> None:
+        aid = (cmd.team, cmd.agent)
+        lockstep = self.rt.cfg.mode == "lockstep"
+        if cmd.k <= self.cmd_k[aid] or (lockstep and cmd.k != self.core.k) or cmd.k > self.core.k:
+            self.rt.dropped += 1  # stale, duplicate, or not for this tick
+            return
+        if self.core.apply(cmd):
+            self.cmd_k[aid] = cmd.k
+
+    def _check_liveliness(self) -> None:
+        for name in self.alive.update():
+            for team, agent in self.core.ids:
+                if name == agent_name(team, agent) and not self.core.lost[self.core.index[(team, agent)]]:
+                    self.core.mark_lost(team, agent)
+                    self.rt.log.warning("agent %s/%d is gone at t=%.2f s; its robot stops", team, agent, self.core.t)
+            if name.startswith("supervisor/"):
+                self.rt.log.error("%s is gone at t=%.2f s", name, self.core.t)
+
+    # --- run ----------------------------------------------------------------------
+    @property
+    def finished(self) -> bool:
+        return len(self.status) == len(self.teams) and all(s.done for s in self.status.values())
+
+    async def run(self, stop: asyncio.Event) -> int:
+        cfg = self.rt.cfg
+        expected = set(self.rt.alive_names()) - {"world"} | ({"recorder"} if cfg.expect_recorder else set())
+        if not await self.alive.wait_for(expected, cfg.startup_timeout, stop):
+            return 0 if stop.is_set() else 3
+        self.rt.log.info("all %d processes are up; starting %s run", len(expected), cfg.mode)
+        runner = self._lockstep if cfg.mode == "lockstep" else self._realtime
+        ended = await runner(stop)
+        if ended:
+            self.clock_out.send(Clock(t=self.core.t, k=self.core.k, dt=self.core.dt, done=True))
+            self.rt.log.info("run over at t=%.2f s (%s)", self.core.t,
+                             "every supervisor done" if self.finished else "t_max reached")
+        return 0
+
+    def _publish_tick(self) -> None:
+        core = self.core
+        self.rt.t, self.rt.k = core.t, core.k
+        self.clock_out.send(core.clock())
+        for st in core.sense():
+            if not core.lost[core.index[(st.team, st.agent)]]:
+                self.state_out[(st.team, st.agent)].send(st)
+
+    def _tick_complete(self) -> bool:
+        k, core = self.core.k, self.core
+        agents_ok = all(self.cmd_k[aid] == k or core.lost[core.index[aid]] for aid in core.ids)
+        sups_ok = all(t in self.status and self.status[t].k >= k for t in self.teams)
+        return agents_ok and sups_ok
+
+    def _missing(self) -> list[str]:
+        k, core = self.core.k, self.core
+        out = [f"cmd from {agent_name(*aid)}" for aid in core.ids
+               if self.cmd_k[aid] != k and not core.lost[core.index[aid]]]
+        out += [f"status from {supervisor_name(t)}" for t in self.teams if t not in self.status or self.status[t].k < k]
+        return out
+
+    async def _lockstep(self, stop: asyncio.Event) -> bool:
+        cfg = self.rt.cfg
+        while not stop.is_set():
+            self._publish_tick()
+            started = time.monotonic()
+            warned = False
+            while not self._tick_complete():
+                if stop.is_set():
+                    return False
+                if await self.inbox.wait(timeout=0.25):
+                    for m in self.inbox.drain():
+                        self.handle(m)
+                self._check_liveliness()
+                waited = time.monotonic() - started
+                if waited > cfg.stall_warning and not warned:
+                    warned = True
+                    self.rt.misses += 1
+                    self.rt.log.warning("tick %d stalled for %.0f s, waiting for: %s", self.core.k, waited,
+                                        ", ".join(self._missing()))
+                if waited > cfg.lost_timeout:
+                    self._declare_silent_lost()
+            if self.finished or self.core.k >= self.limit:
+                return True
+            self.core.advance()
+        return False
+
+    def _declare_silent_lost(self) -> None:
+        """Past the lost timeout a live but silent agent is declared lost rather than hanging the run."""
+        for aid in self.core.ids:
+            n = self.core.index[aid]
+            if self.cmd_k[aid] != self.core.k and not self.core.lost[n]:
+                self.core.mark_lost(*aid)
+                self.rt.log.error("agent %s/%d silent for %.0f s at tick %d: declared lost", aid[0], aid[1],
+                                  self.rt.cfg.lost_timeout, self.core.k)
+
+    async def _realtime(self, stop: asyncio.Event) -> bool:
+        period = self.core.dt / self.rt.cfg.speed
+        loop = asyncio.get_running_loop()
+        deadline = loop.time()
+        while not stop.is_set():
+            self._publish_tick()
+            deadline += period
+            while (left := deadline - loop.time()) > 0:
+                if await self.inbox.wait(timeout=left):
+                    for m in self.inbox.drain():
+                        self.handle(m)
+            self._check_liveliness()
+            core = self.core
+            late = sum(1 for aid in core.ids if self.cmd_k[aid] < core.k and not core.lost[core.index[aid]])
+            self.rt.misses += late  # agents whose command for this tick did not arrive in its period
+            if loop.time() - deadline > period:
+                self.rt.misses += 1  # the world itself overran a whole period: resynchronise
+                deadline = loop.time()
+            if self.finished or core.k >= self.limit:
+                return True
+            core.advance()
+        return False
+
+
+def main(cfg: NodeConfig) -> int:
+    return run_role(cfg, "world", "", WorldNode)
+
+
+def add_arguments(p) -> None:
+    add_node_arguments(p)
+
+
+def run_from_args(ns) -> int:
+    return main(node_config_from_namespace(ns))
