@@ -18,6 +18,7 @@ and the figures, as ``supcov sim`` writes them.
 from __future__ import annotations
 
 import asyncio
+import json
 import os
 import secrets
 import signal
@@ -141,8 +142,15 @@ async def _wait_exit(children: list[Child], timeout: float) -> bool:
     return not pending
 
 
+def write_run_info(run_dir: Path, keys: Keys, endpoint: str, pgid: int, children: list[Child], **info) -> None:
+    """run.json: where the run's processes and router are, for tools and for joining from elsewhere."""
+    data = {"run_id": keys.run, "root": keys.root, "router": endpoint, "launcher_pid": os.getpid(),
+            "process_group": pgid, "children": {c.name: c.proc.pid for c in children if c.proc}, **info}
+    (run_dir / "run.json").write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+
+
 async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoint: str, progress: Progress,
-                    stop: asyncio.Event, timeout: float | None) -> LaunchResult:
+                    stop: asyncio.Event, timeout: float | None, run_dir: Path, info: dict) -> LaunchResult:
     """Watch the run until it completes, fails, times out or is interrupted; leaves every child stopped."""
     result = LaunchResult()
     start = time.monotonic()
@@ -152,6 +160,7 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
         z.subscribe(f"{keys.prefix}/supervisor/*/status", inbox.on_sample)
         z.subscribe(keys.clock(), inbox.on_sample)
         result.pgid = await _start(children)
+        write_run_info(run_dir, keys, endpoint, result.pgid, children, **info)
         t_sim = 0.0
         while True:
             if await inbox.wait(timeout=0.2):
@@ -207,8 +216,9 @@ async def _launch(sc, scenario_path: Path, run_dir: Path, *, mode: str, speed: f
             children = build_children(scenario_path, run_dir, run_id=run_id, endpoint=router.endpoint, mode=mode,
                                       speed=speed, seed=seed, strategy=strategy, planner=planner, sc=sc)
             try:
+                info = {"scenario": sc.name, "mode": mode, "speed": speed, "seed": seed, "strategy": strategy}
                 return await supervise(children, keys, WireContext.from_scenario(sc), router.endpoint, progress,
-                                       stop, timeout)
+                                       stop, timeout, run_dir, info)
             finally:
                 await stop_children(children)
     finally:

@@ -1,0 +1,271 @@
+"""The distributed system end to end: `supcov run` with real processes over Zenoh on 127.0.0.1.
+
+Every run gets its own router on a free loopback port (the launcher picks it) and
+its own run id, so parallel tests cannot hear each other.  Waits are bounded
+waits on observable events (a file appearing, a clock message, a process exit).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import msgpack
+import numpy as np
+import pytest
+
+from supcov import wire
+from supcov.analysis.recording import load_recording
+from supcov.app.engine import Engine
+from supcov.keys import Keys
+from supcov.scenario import load_scenario
+from supcov.zenoh_io import Inbox, ZenohArgs, ZenohNode, make_config
+
+TINY = str(Path(__file__).resolve().parents[2] / "data" / "tiny.toml")
+CLI = [sys.executable, "-m", "supcov.app.cli"]
+
+
+def run_cli(*args: str, timeout: float) -> subprocess.CompletedProcess:
+    return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=timeout)
+
+
+def wait_for(cond, timeout: float, what: str, step: float = 0.05):
+    """Bounded wait for an observable condition (polls; never used to order events)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = cond()
+        if value:
+            return value
+        time.sleep(step)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+class LiveRun:
+    """A `supcov run` in the background, with a Zenoh client on its router once it is up."""
+
+    def __init__(self, tmp_path: Path, *args: str):
+        self.dir = tmp_path / "run"
+        self.proc = subprocess.Popen([*CLI, "run", *args, "--out", str(self.dir), "--quiet", "--no-figures"],
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                     start_new_session=True)
+        info_path = self.dir / "run.json"
+        self.info = wait_for(lambda: info_path.exists() and json.loads(info_path.read_text() or "null"),
+                             60, "run.json")
+        self.keys = Keys(run=self.info["run_id"], root=self.info["root"])
+        self.sc = load_scenario(str(self.dir / "scenario.toml"))
+        self.ctx = wire.WireContext.from_scenario(self.sc)
+        self.inbox = Inbox()
+        self.z = ZenohNode(make_config(ZenohArgs(mode="client", connect=[self.info["router"]]))).start()
+        self.z.subscribe(self.keys.clock(), self.inbox.on_sample)
+        self.t = -1.0
+
+    def sim_time(self) -> float:
+        for m in self.inbox.drain():
+            clock, _ = wire.decode("clock", m.payload, self.ctx)
+            self.t = max(self.t, clock.t)
+        return self.t
+
+    def wait_sim_time(self, t: float, timeout: float = 120) -> None:
+        wait_for(lambda: self.sim_time() >= t, timeout, f"simulated time {t} s")
+
+    def finish(self, timeout: float = 300) -> tuple[int, str, str]:
+        try:
+            out, err = self.proc.communicate(timeout=timeout)
+        finally:
+            self.z.close()
+        return self.proc.returncode, out, err
+
+    def summary(self) -> dict:
+        return json.loads((self.dir / "summary.json").read_text())
+
+
+def process_gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    # A zombie still answers kill(0); it is gone for our purposes once its parent reaped it.
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().split()[2] == "Z"
+    except FileNotFoundError:
+        return True
+
+
+def group_empty(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return True
+    return all(process_gone(int(p)) for p in os.listdir("/proc") if p.isdigit() and _pgid(int(p)) == pgid)
+
+
+def _pgid(pid: int) -> int | None:
+    try:
+        return os.getpgid(pid)
+    except ProcessLookupError:
+        return None
+
+
+# ---------------------------------------------------------------------------
+# Lockstep reproduces the engine exactly.
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["default", "two-teams"])
+def test_lockstep_run_reproduces_the_engine(tmp_path, scenario):
+    out = tmp_path / "run"
+    res = run_cli("run", scenario, "--out", str(out), "--quiet", "--no-figures", timeout=900)
+    assert res.returncode == 0, res.stderr[-3000:]
+    rec = load_recording(out / "run.mcap")
+    dist = rec.log.arrays()
+    ref = Engine(rec.scenario, seed=rec.seed).run().log.arrays()
+    assert dist.p.shape == ref.p.shape, "different number of ticks"
+    assert np.isfinite(dist.p).all()
+    assert float(np.max(np.abs(dist.p - ref.p))) <= 1e-9
+    assert (dist.mode == ref.mode).all()
+    s = json.loads((out / "summary.json").read_text())
+    assert s["mode"] == "lockstep" and s["goal_reached"] and s["collision_free"] and s["proximity_kept"]
+    assert s["invalid_messages"] == 0 and s["lost_agents"] == []
+
+
+# ---------------------------------------------------------------------------
+# Realtime.
+
+@pytest.mark.slow
+def test_realtime_default_reaches_the_goal(tmp_path):
+    out = tmp_path / "run"
+    res = run_cli("run", "default", "--mode", "realtime", "--speed", "8", "--out", str(out), "--quiet",
+                  "--no-figures", timeout=900)
+    assert res.returncode == 0, res.stderr[-3000:]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["mode"] == "realtime"
+    assert s["goal_reached"] and s["collision_free"] and s["proximity_kept"]
+    assert isinstance(s["deadline_misses"], int) and s["deadline_misses"] >= 0
+    assert "deadline misses" in res.stdout
+
+
+# ---------------------------------------------------------------------------
+# Faults.
+
+def test_sigkilled_agent_is_detected_and_the_run_completes(tmp_path):
+    run = LiveRun(tmp_path, TINY)
+    run.wait_sim_time(5.0)
+    victim = run.info["children"]["agent/t0/1"]
+    killed_at = time.time_ns()
+    os.kill(victim, signal.SIGKILL)
+    code, out, err = run.finish()
+    assert code == 0, err[-3000:]
+    assert "agent/t0/1 killed by SIGKILL" in err
+    s = run.summary()
+    assert [a["agent"] for a in s["lost_agents"]] == ["t0/1"]
+    assert s["goal_reached"] and s["collision_free"] and s["proximity_kept"]
+    # The supervisor noticed through the token: the first status naming it, by wall clock.
+    rec = load_recording(run.dir / "run.mcap")
+    from supcov.mcap_io import read_records
+
+    first = next(r.log_time_ns for r in read_records(run.dir / "run.mcap", keys=[run.keys.status("t0")])
+                 if 1 in wire.decode("status", r.payload, run.ctx)[0].lost)
+    assert (first - killed_at) / 1e9 < 1.0
+    arr = rec.log.arrays()
+    after = arr.t > s["lost_agents"][0]["t"] + 1.0
+    assert np.isnan(arr.p[after, 1]).all(), "the lost agent kept publishing"
+    assert np.isfinite(arr.p[after][:, [0, 2]]).all(), "the others stopped"
+
+
+def hostile_payloads(kind: str, sample) -> list[bytes]:
+    """Bytes that must each be rejected by the codec: junk, wrong types, bad numbers, bad ids, old versions."""
+    good = msgpack.unpackb(wire.encode(sample, 0))
+    out = [os.urandom(n) for n in (0, 1, 7, 200)]
+    out += [msgpack.packb(x) for x in ([1, 2, 3], 42, "pose", None, {"v": 1})]
+    out.append(msgpack.packb({**good, "v": 0}))                     # an old schema version
+    out.append(msgpack.packb({**good, "type": "teleport"}))
+    out.append(msgpack.packb({**good, "t": float("nan")}))
+    out.append(msgpack.packb({**good, "k": "seven"}))
+    if "team" in good:
+        out.append(msgpack.packb({**good, "team": "nobody"}))        # an unknown id
+    if "agent" in good:
+        out.append(msgpack.packb({**good, "agent": 99}))
+    for name, value in good.items():
+        if isinstance(value, dict) and "shape" in value:            # a huge claimed array
+            out.append(msgpack.packb({**good, name: {**value, "shape": [10 ** 7, 2]}}))
+        if isinstance(value, float):
+            out.append(msgpack.packb({**good, name: float("inf")}))
+    return out
+
+
+def test_garbage_on_every_key_only_changes_counters(tmp_path):
+    run = LiveRun(tmp_path, TINY)
+    run.wait_sim_time(2.0)
+    keys, sc = run.keys, run.sc
+    engine = Engine(sc)
+    samples: dict[str, object] = {}
+    engine.bus.tap(lambda key, msg: samples.setdefault(wire.kind_of(msg), msg))
+    engine.run(max_ticks=3)
+    from supcov.messages import NodeStats
+
+    samples["stats"] = NodeStats(t=1.0, k=20, role="agent", name="t0/0", invalid=0, dropped=0, deadline_misses=0,
+                                 final=False)
+    targets = {keys.clock(): "clock", keys.supervisor_pose("t0"): "supervisor_pose", keys.status("t0"): "status",
+               keys.stats("agent", "t0/0"): "stats"}
+    for i in range(3):
+        targets |= {keys.state("t0", i): "state", keys.pose("t0", i): "pose", keys.cmd("t0", i): "cmd",
+                    keys.guidance("t0", i): "guidance", keys.patch("t0", i): "patch"}
+    sent = 0
+    for key, kind in targets.items():
+        for payload in hostile_payloads(kind, samples[kind]):
+            with pytest.raises(wire.WireError):
+                wire.decode_sample(keys, key, payload, run.ctx)  # really garbage
+            run.z.put(key, payload)
+            sent += 1
+    code, out, err = run.finish()
+    assert code == 0, err[-3000:]
+    s = run.summary()
+    assert s["goal_reached"] and s["lost_agents"] == [] and s["failed"] == []
+    # Each garbage message was counted at least once (by a subscriber or as undecodable in the file).
+    assert s["invalid_messages"] >= sent
+    assert {"world", "supervisor/t0", "agent/t0/0", "agent/t0/1", "agent/t0/2"} <= set(s["processes_reporting"])
+
+
+def test_ctrl_c_stops_every_child_within_10_s(tmp_path):
+    run = LiveRun(tmp_path, TINY)
+    run.wait_sim_time(1.0)
+    pgid = run.info["process_group"]
+    pids = list(run.info["children"].values())
+    os.killpg(run.proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the launcher's own group
+    start = time.monotonic()
+    code, out, err = run.finish(timeout=30)
+    wait_for(lambda: group_empty(pgid) and all(process_gone(p) for p in pids), 10 - (time.monotonic() - start),
+             "every child to exit")
+    assert time.monotonic() - start < 10
+    assert code == 130
+    assert (run.dir / "run.mcap").exists()
+    from supcov.mcap_io import is_finished
+
+    assert is_finished(run.dir / "run.mcap"), "the recorder did not finish the file on Ctrl-C"
+
+
+def test_a_required_child_dying_stops_the_run(tmp_path):
+    run = LiveRun(tmp_path, TINY)
+    run.wait_sim_time(1.0)
+    pids = list(run.info["children"].values())
+    os.kill(run.info["children"]["world"], signal.SIGKILL)
+    code, out, err = run.finish(timeout=60)
+    assert code == 1
+    assert "world killed by SIGKILL" in err
+    wait_for(lambda: all(process_gone(p) for p in pids), 15, "every child to exit")
+
+
+def test_bad_scenario_is_one_clear_line(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(Path(TINY).read_text().replace("r_a = 0.9", "r_a = 3.0"))
+    res = run_cli("run", str(bad), "--out", str(tmp_path / "x"), timeout=60)
+    assert res.returncode == 2
+    lines = [line for line in res.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and "r_a" in lines[0], res.stderr
+    assert not (tmp_path / "x").exists(), "nothing may start before the input is validated"
