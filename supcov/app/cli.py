@@ -54,6 +54,10 @@ def _cmd_bench(ns: argparse.Namespace) -> int:
     if ns.what == "coverage":
         return run_coverage_bench(scenarios=ns.scenarios, seeds=ns.seeds, strategies=ns.strategies,
                                   out=ns.out, jobs=ns.jobs)
+    if ns.what == "speed":
+        from supcov.app.bench_speed import run_speed_bench
+
+        return run_speed_bench(repeat=ns.repeat)
     raise AssertionError(ns.what)
 
 
@@ -142,7 +146,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_scenarios)
 
     p = sub.add_parser("bench", help="benchmarks (printed side by side, medians over seeds)")
-    p.add_argument("what", choices=["coverage"], help="coverage: strategies × scenarios × seeds")
+    p.add_argument("what", choices=["coverage", "speed"],
+                   help="coverage: strategies × scenarios × seeds; speed: in-process speed and grid-size scaling")
+    p.add_argument("--repeat", type=int, default=3, help="speed: runs per measurement (default 3)")
     p.add_argument("--scenarios", nargs="+", default=None, help="scenario names (default: all shipped)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds (default: 0 1 2)")
     p.add_argument("--strategies", nargs="+", default=None,

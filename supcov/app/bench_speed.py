@@ -1,0 +1,56 @@
+"""``supcov bench speed``: how fast the in-process engine runs, and that no tick costs O(grid).
+
+Two measurements side by side in one run, medians over ``repeat`` runs:
+
+1. the full ``default`` scenario: simulated seconds per wall second (the target is ≥ 100);
+2. the same 4 agents for a fixed number of ticks on square domains of side 40, 80 and 160 m
+   (grids of 25,600 to 409,600 cells): wall time per tick and its ratio to the 40 m domain.
+   Ticks cost about the same whatever the grid size, because sensing, e and the covered
+   fraction are updated on windows around the agents; only replanning scans the grid.
+"""
+
+from __future__ import annotations
+
+import re
+import statistics
+import time
+
+from supcov.app.engine import Engine
+from supcov.scenario import load_scenario, parse_scenario
+
+
+def _scaled_default(side: float) -> str:
+    """default.toml with a square domain of ``side`` m, supervisor in the middle, r_p/R_p scaled."""
+    text = load_scenario("default").source
+    half = side / 2
+    r_p = half * 2 ** 0.5 - 1.5  # keeps every cell within r_p + R/2 of the centre
+    text = text.replace("bounds = [0.0, 0.0, 40.0, 40.0]", f"bounds = [0.0, 0.0, {side}, {side}]")
+    text = re.sub(r"r_p = 26\.5 ", f"r_p = {r_p:.2f} ", text)
+    text = re.sub(r"R_p = 30\.0 ", f"R_p = {r_p + 3.5:.2f} ", text)
+    return text.replace("[[20.0, 20.0]]", f"[[{half}, {half}]]").replace("center = [20.0, 20.0]",
+                                                                          f"center = [{half}, {half}]")
+
+
+def run_speed_bench(repeat: int = 3, ticks: int = 2000) -> int:
+    sc = load_scenario("default")
+    factors = []
+    for _ in range(repeat):
+        res = Engine(sc).run()
+        factors.append(res.ticks * sc.run.dt / res.wall_time)
+    print(f"default, full run ({res.ticks} ticks): {statistics.median(factors):.0f}× real time "
+          f"(median of {repeat}; runs: {', '.join(f'{f:.0f}' for f in factors)})")
+    rows = []
+    for side in (40.0, 80.0, 160.0):
+        s = parse_scenario(_scaled_default(side), origin=f"default scaled to {side:g} m")
+        per_tick = []
+        for _ in range(repeat):
+            eng = Engine(s)
+            start = time.perf_counter()
+            eng.run(max_ticks=ticks)
+            per_tick.append((time.perf_counter() - start) / ticks)
+        rows.append((side, int(side / s.domain.cell) ** 2, statistics.median(per_tick)))
+    base = rows[0][2]
+    print(f"\n{'domain':>10} {'cells':>9} {'µs/tick':>9} {'× 40 m':>7}   ({ticks} ticks, 4 agents, median of {repeat})")
+    for side, cells, t in rows:
+        print(f"{side:>8.0f} m {cells:>9,} {t * 1e6:>9.0f} {t / base:>7.2f}")
+    return 0
