@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 
-# Inside a barrier's singular radius (a start that broke the precondition) the
-# barrier is evaluated this fraction away from the singularity: huge but finite,
-# so the saturated command points straight out of the violation.
+# At or within this fraction (of the squared radius) of a barrier's singular radius —
+# reachable only from a start that broke the precondition, or in the last 0.05 % of the
+# band — the barrier is evaluated there: huge but finite, so the saturated command
+# points straight out of the violation instead of overflowing.
 _BARRIER_FLOOR = 1e-3
 
 

@@ -26,6 +26,7 @@ from supcov.transition import RAMP_SHAPES
 
 PLANNERS = ("nearest", "dwell")
 from supcov.strategy import STRATEGIES  # noqa: E402,F401  (re-exported)
+MAX_AGENTS_PER_TEAM = 1024  # drawing start poses is O(count²)
 _NAME = re.compile(r"^[a-z0-9][a-z0-9_-]{0,31}$")
 
 
@@ -388,7 +389,7 @@ def _build(raw: dict, text: str) -> Scenario:
     dom = top.table("domain")
     imp = dom.table("importance")
     bumps = []
-    for i, b in enumerate(imp._get("bumps", [])):
+    for i, b in enumerate(_list(imp, "bumps")):
         bt = _Table(b, f"domain.importance.bumps[{i}]")
         bumps.append(Bump(center=bt.vector("center", None, 2), sigma=bt.number("sigma", 1.0),
                           weight=bt.number("weight", 0.0)))
@@ -465,12 +466,13 @@ def validate(sc: Scenario) -> None:
     rb = sc.robot
     _check(rb.look_ahead > 0 and rb.v_max > 0 and rb.omega_max > 0, "robot", "look_ahead, v_max, omega_max must be > 0")
     g = sc.gains
-    _check(min(g.k_c, g.k_t, g.k_a, g.k_p) >= 0, "gains", "gains must be ≥ 0")
+    for key in ("k_c", "k_t", "k_a", "k_p"):
+        _check(getattr(g, key) >= 0, "gains", f"{key} must be ≥ 0, got {getattr(g, key)}")
     _check(g.k_t > 0, "gains", "k_t must be > 0 (tracking must converge)")
     av, px = sc.avoidance, sc.proximity
     _check(0 < av.r_a < av.R_a, "avoidance", f"need 0 < r_a < R_a, got {av.r_a} and {av.R_a}")
     _check(av.r_a >= rb.body_diameter + 2 * rb.look_ahead - 1e-12, "avoidance",
-           f"r_a = {av.r_a} m must be ≥ body_diameter + 2·look_ahead = {rb.body_diameter + 2 * rb.look_ahead} m")
+           f"r_a = {av.r_a:g} m must be ≥ body_diameter + 2·look_ahead = {rb.body_diameter + 2 * rb.look_ahead:g} m")
     _check(0 < px.r_p < px.R_p, "proximity", f"need 0 < r_p < R_p, got {px.r_p} and {px.R_p}")
     tr = sc.transition
     _check(tr.tau_gamma > 0, "transition", "tau_gamma must be > 0 s")
@@ -492,6 +494,7 @@ def validate(sc: Scenario) -> None:
         _check(bool(st.poses) != (st.count > 0), f"{w}.start", "give either poses or count > 0 (not both)")
         if st.count:
             _check(st.radius > 0, f"{w}.start", "radius must be > 0 m when drawing poses")
+            _check(st.count <= MAX_AGENTS_PER_TEAM, f"{w}.start", f"count must be ≤ {MAX_AGENTS_PER_TEAM}")
         sv = t.supervisor
         _check(sv.speed >= 0, f"{w}.supervisor", "speed must be ≥ 0 m/s")
         _check(len(sv.path) == 1 or sv.speed > 0, f"{w}.supervisor", "a path of several points needs speed > 0")

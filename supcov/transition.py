@@ -32,10 +32,11 @@ def ramp(tau: float, shape: str = "smoothstep") -> float:
         return 0.0
     if tau >= 1.0:
         return 1.0
+    # Clamped: rounding near τ = 1 must not push γ out of [0, 1] or make the ramp run backwards.
     if shape == "smoothstep":
-        return tau * tau * (3.0 - 2.0 * tau)
+        return min(1.0, tau * tau * (3.0 - 2.0 * tau))
     if shape == "quintic":
-        return tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
+        return min(1.0, tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau)))
     raise ValueError(f"unknown ramp shape {shape!r}; expected one of {RAMP_SHAPES}")
 
 

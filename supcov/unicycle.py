@@ -58,5 +58,6 @@ def integrate_arc(state: np.ndarray, cmd: np.ndarray, dt: float) -> np.ndarray:
     out = np.empty_like(state)
     out[:, 0] = state[:, 0] + chord * np.cos(mid)
     out[:, 1] = state[:, 1] + chord * np.sin(mid)
-    out[:, 2] = np.mod(mid + half + np.pi, 2.0 * np.pi) - np.pi
+    wrapped = np.mod(mid + half + np.pi, 2.0 * np.pi) - np.pi
+    out[:, 2] = np.where(wrapped >= np.pi, wrapped - 2.0 * np.pi, wrapped)  # rounding can land on +π
     return out

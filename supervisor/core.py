@@ -365,7 +365,10 @@ class SupervisorCore:
     # --- messages ---------------------------------------------------------------
     def _patches(self, t: float, k: int) -> list[Patch]:
         po, R = self.sc.policy, self.sc.sensor.R
-        radius = R + self.sc.robot.v_max * po.patch_period + po.patch_margin
+        rb = self.sc.robot
+        # The control point moves at up to √(v_max² + (L ω_max)²), faster than the axle.
+        top_speed = math.hypot(rb.v_max, rb.look_ahead * rb.omega_max)
+        radius = R + top_speed * po.patch_period + po.patch_margin
         out = []
         for i, tr in enumerate(self.tracks):
             if tr.lost or tr.last is None or t < tr.next_patch - _EPS_T:

@@ -31,6 +31,15 @@ def supervisor_distance(arr: RunArrays) -> np.ndarray:
     return np.linalg.norm(arr.p - arr.ps[:, arr.team_of], axis=-1)
 
 
+def control_rates(arr: RunArrays) -> np.ndarray:
+    """‖u(t+Δt) − u(t)‖/Δt (m/s²) for every agent and pair of consecutive ticks before DONE, flattened."""
+    if len(arr.t) < 2:
+        return np.zeros(0)
+    du = np.linalg.norm(np.diff(arr.u, axis=0), axis=-1) / np.diff(arr.t)[:, None]
+    live = (arr.mode[1:] != Mode.DONE) & (arr.mode[:-1] != Mode.DONE) & (arr.mode[1:] > 0) & (arr.mode[:-1] > 0)
+    return du[live & np.isfinite(du)]
+
+
 def max_control_rate(arr: RunArrays, dt: float) -> tuple[float, np.ndarray]:
     """max ‖u(t+Δt) − u(t)‖/Δt over agents and consecutive ticks before DONE (m/s²), and per tick."""
     if len(arr.t) < 2:
@@ -67,6 +76,8 @@ def summarise(sc: Scenario, arr: RunArrays, *, strategy: str, seed: int, wall_ti
     vehicle_d = sup_d[:, physical]
     clearance = float(np.nanmin(vehicle_d)) if vehicle_d.size and np.isfinite(vehicle_d).any() else None
     max_du, _ = max_control_rate(arr, sc.run.dt)
+    rates = control_rates(arr)
+    p99_du = float(np.percentile(rates, 99)) if rates.size else 0.0
     ids = sc.agent_ids()
     agents = {}
     dt = sc.run.dt
@@ -100,6 +111,7 @@ def summarise(sc: Scenario, arr: RunArrays, *, strategy: str, seed: int, wall_ti
         "R_p": sc.proximity.R_p,
         "proximity_kept": bool(max_sup < sc.proximity.R_p),
         "max_du_dt": max_du,
+        "p99_du_dt": p99_du,
         "sim_time": float(arr.t[-1]) if len(arr.t) else 0.0,
         "wall_time": wall_time,
         "realtime_factor": (float(arr.t[-1]) / wall_time) if len(arr.t) and wall_time > 0 else None,
@@ -130,7 +142,7 @@ def summary_table(s: dict) -> str:
         ("coverage error e0 → e", f"{s['e0']:.4g} → {s['e_final']:.4g}"),
         ("min pair distance", f"{fmt(s['min_pair_distance'], ' m')} (r_a {s['r_a']} m, collision-free {fmt(s['collision_free'])})"),
         ("max supervisor distance", f"{fmt(s['max_supervisor_distance'], ' m')} (R_p {s['R_p']} m, kept {fmt(s['proximity_kept'])})"),
-        ("max |du/dt|", fmt(s["max_du_dt"], " m/s²")),
+        ("|du/dt| max / 99th pct", f"{fmt(s['max_du_dt'], ' m/s²')} / {fmt(s['p99_du_dt'], ' m/s²')}"),
         ("sim time / wall time", f"{s['sim_time']:.1f} s / {s['wall_time']:.2f} s"
                                   + (f" ({s['realtime_factor']:.0f}× real time)" if s.get("realtime_factor") else "")),
     ]

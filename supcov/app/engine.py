@@ -81,9 +81,10 @@ class Engine:
         start = time.perf_counter()
         for s in self.supervisors:
             s.initial().publish(bus.publish, keys)
-        limit = int(round(sc.run.t_max / sc.run.dt)) if max_ticks is None else max_ticks
+        # Ticks 0 … round(t_max/dt), as the world node runs them; or exactly max_ticks.
+        limit = int(round(sc.run.t_max / sc.run.dt)) + 1 if max_ticks is None else max_ticks
         ticks = 0
-        while ticks <= limit and not self.done:
+        while ticks < limit and not self.done:
             self.tick()
             ticks += 1
             if progress is not None:
