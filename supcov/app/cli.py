@@ -7,6 +7,7 @@ scenario or argument as one line naming the problem (exit status 2).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from typing import Callable
 
@@ -142,6 +143,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("router_args", nargs=argparse.REMAINDER, help="options of the router (see `supcov router --help`)")
     p.set_defaults(func=_cmd_router)
 
+    from supcov.app import postrun
+
+    postrun.register(sub)
+
     p = sub.add_parser("scenarios", help="list the shipped scenarios")
     p.set_defaults(func=_cmd_scenarios)
 
@@ -171,6 +176,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("supcov: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `supcov info FILE | head`: the reader left; that is not an error
+        sys.stderr = open(os.devnull, "w")
+        return 0
 
 
 if __name__ == "__main__":

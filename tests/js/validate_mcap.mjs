@@ -8,6 +8,9 @@
 // 2. McapStreamReader over the whole file: every record in file order (chunk CRCs again), and
 //    the data-section CRC from the DataEnd record, computed here.
 // 3. The two message counts per topic must agree with each other and with the statistics.
+// 4. Channels with message encoding "json" (the Foxglove export): the channel has a schema with
+//    encoding "jsonschema" whose data is a JSON schema titled with the schema's name; every
+//    message is UTF-8 JSON, an object holding every top-level field the schema requires.
 //
 // Prints one JSON line per file on stdout: {"ok": true, "file": ..., ...counts...} or
 // {"ok": false, "file": ..., "error": "..."}; exit 1 if any file failed.
@@ -46,6 +49,31 @@ function increment(map, key, by = 1) {
   map[key] = (map[key] ?? 0) + by;
 }
 
+// Check one message of a JSON channel (section 4); the parsed schema is cached per schema id.
+function checkJsonMessage(reader, channel, data, schemaCache) {
+  if (channel.schemaId === 0) throw new Error(`json channel ${channel.topic} has no schema`);
+  let parsed = schemaCache.get(channel.schemaId);
+  if (!parsed) {
+    const schema = reader.schemasById.get(channel.schemaId);
+    if (!schema) throw new Error(`json channel ${channel.topic}: unknown schema ${channel.schemaId}`);
+    if (schema.encoding !== "jsonschema") {
+      throw new Error(`json channel ${channel.topic}: schema encoding ${schema.encoding}, not jsonschema`);
+    }
+    const body = JSON.parse(new TextDecoder("utf-8", { fatal: true }).decode(schema.data));
+    if (body.title !== schema.name) throw new Error(`schema ${schema.name} is titled ${body.title}`);
+    parsed = { name: schema.name, required: body.required ?? [] };
+    schemaCache.set(channel.schemaId, parsed);
+  }
+  const msg = JSON.parse(new TextDecoder("utf-8", { fatal: true }).decode(data));
+  if (msg === null || typeof msg !== "object" || Array.isArray(msg)) {
+    throw new Error(`${channel.topic}: message is not a JSON object`);
+  }
+  for (const key of parsed.required) {
+    if (!(key in msg)) throw new Error(`${channel.topic}: message lacks required field ${key} of ${parsed.name}`);
+  }
+  return parsed.name;
+}
+
 function sameCounts(a, b) {
   const keys = new Set([...Object.keys(a), ...Object.keys(b)]);
   for (const k of keys) if ((a[k] ?? 0) !== (b[k] ?? 0)) return false;
@@ -62,6 +90,8 @@ async function validate(path) {
   const topics = {};
   let messageCount = 0;
   const metadata = {};
+  const json = { messages: 0, schemas: {} };
+  const schemaCache = new Map();
   try {
     const reader = await McapIndexedReader.Initialize({
       readable: fileReadable(fh, bytes.byteLength),
@@ -75,6 +105,10 @@ async function validate(path) {
       if (!channel) throw new Error(`message on unknown channel ${msg.channelId}`);
       increment(topics, channel.topic);
       messageCount++;
+      if (channel.messageEncoding === "json") {
+        json.schemas[channel.topic] = checkJsonMessage(reader, channel, msg.data, schemaCache);
+        json.messages++;
+      }
     }
     for await (const m of reader.readMetadata()) {
       metadata[m.name] = { ...(metadata[m.name] ?? {}), ...Object.fromEntries(m.metadata) };
@@ -152,6 +186,7 @@ async function validate(path) {
     dataSectionCrc,
     topics,
     metadata,
+    json,
   };
 }
 
