@@ -5,7 +5,6 @@ from __future__ import annotations
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import numpy as np
@@ -275,12 +274,24 @@ def test_all_nan_agent_and_no_status(short_run, tmp_path):
     assert all(_png(p) for p in paths)
 
 
-def test_long_run_is_downsampled(short_run, tmp_path):
+def test_long_run_is_downsampled(short_run, tmp_path, monkeypatch):
+    """A 60,000-tick run is drawn from thinned lines (no line carries more than MAX_LINE_POINTS + a few)."""
     sc = short_run[0]
     arr = synthetic_arrays(sc, 60_000, gap=(0, 30_000, 30_003))
-    start = time.perf_counter()
-    F.write_figures(sc, arr, np.zeros((160, 160)), tmp_path, dpi=FAST_DPI)
-    assert time.perf_counter() - start < 8.0
+    kept = []
+    real = F._keep_idx
+
+    def spy(n, *args, **kwargs):
+        idx = real(n, *args, **kwargs)
+        kept.append((n, len(idx)))
+        return idx
+
+    monkeypatch.setattr(F, "_keep_idx", spy)
+    paths = F.write_figures(sc, arr, np.zeros((160, 160)), tmp_path, dpi=FAST_DPI)
+    assert all(_png(p) for p in paths)
+    long_lines = [(n, k) for n, k in kept if n >= 60_000 - 1]
+    assert long_lines, "the long series were not thinned at all"
+    assert all(k <= F.MAX_LINE_POINTS + 16 for _, k in long_lines)
 
 
 def test_keep_idx_keeps_extremes_gaps_and_ends():
