@@ -33,6 +33,7 @@ import queue
 import struct
 import threading
 import time
+import zlib
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import asdict, dataclass, field, replace
@@ -1109,3 +1110,88 @@ def recover(src: str | os.PathLike[str], dst: str | os.PathLike[str], *, compres
         metadata=n_meta, attachments=n_att, chunks_read=counters.chunks, corrupt_chunks=counters.corrupt_chunks,
         corrupt_records=counters.corrupt_records, orphan_messages=counters.orphan_messages,
         truncated_bytes=layout.truncated_bytes, src_bytes=size, dst_bytes=dst.stat().st_size)
+
+
+class FileOrderReader:
+    """(topic, payload, log time ns) of the messages ``want(topic)`` accepts, in file order; ``total`` counts all.
+
+    Finished files are read chunk by chunk through the summary's chunk index, in file order
+    (the export sorts by tick itself), parsing message headers with ``struct`` and copying
+    only wanted payloads: several times faster than the library's record objects, which
+    dominate the run time otherwise.  Unfinished files go through the recovering linear scan
+    of :func:`supcov.mcap_io.read_records`.
+    """
+
+    _RECORD = struct.Struct("<BQ")     # opcode u8, body length u64
+    _MESSAGE = struct.Struct("<HIQQ")  # channel id u16, sequence u32, log time u64, publish time u64
+
+    def __init__(self, path: Path, want: Callable[[str], bool]):
+        self.path, self.want = path, want
+        self.total = 0   # messages in the file, wanted or not
+
+    def __iter__(self) -> Iterator[tuple[str, bytes, int]]:
+        if not is_finished(self.path):
+            for r in read_records(self.path):
+                self.total += 1
+                if self.want(r.key):
+                    yield r.key, r.payload, r.log_time_ns
+            return
+        with open(self.path, "rb") as fh:
+            reader = SeekingReader(fh, validate_crcs=True)
+            summary = reader.get_summary()
+            if summary is None or not summary.chunk_indexes:
+                # Not a chunked file (ours always are): the library's reader handles it all.
+                for _schema, channel, m in reader.iter_messages(log_time_order=False):
+                    self.total += 1
+                    if self.want(channel.topic):
+                        yield channel.topic, m.data, m.log_time
+                return
+            topics = {cid: ch.topic for cid, ch in summary.channels.items() if self.want(ch.topic)}
+            for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+                yield from self._chunk(fh, ci.chunk_start_offset, topics)
+
+    def _chunk(self, fh, offset: int, topics: dict[int, str]) -> Iterator[tuple[str, bytes, int]]:
+        fh.seek(offset)
+        opcode, length = self._RECORD.unpack(fh.read(self._RECORD.size))
+        if opcode != Opcode.CHUNK:
+            raise McapError(f"{self.path}: chunk index points at offset {offset}, which holds no chunk")
+        chunk = Chunk.read(ReadDataStream(io.BytesIO(fh.read(length))))
+        data = _decompress(chunk)
+        pos, end, total = 0, len(data), 0
+        unpack_rec, unpack_msg = self._RECORD.unpack_from, self._MESSAGE.unpack_from
+        while pos < end:
+            op, n = unpack_rec(data, pos)
+            body = pos + 9
+            if op == Opcode.MESSAGE:
+                total += 1
+                cid, _seq, log_ns, _pub = unpack_msg(data, body)
+                topic = topics.get(cid)
+                if topic is not None:
+                    yield topic, data[body + 22:body + n], log_ns
+            pos = body + n
+        self.total += total
+
+
+def _decompress(chunk: Chunk) -> bytes:
+    """A chunk's records, CRC-checked (a corrupt chunk raises McapError, as reading a finished file must)."""
+    where = f"chunk starting at log time {chunk.message_start_time} ns"
+    try:
+        if chunk.compression == "zstd":
+            import zstandard
+
+            data = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
+        elif chunk.compression == "lz4":
+            import lz4.frame
+
+            data = lz4.frame.decompress(chunk.data)
+        elif chunk.compression == "":
+            data = bytes(chunk.data)
+        else:
+            raise McapError(f"{where}: unsupported compression {chunk.compression!r}")
+    except McapError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - the codecs' own errors on corrupt data
+        raise McapError(f"{where}: cannot decompress ({type(exc).__name__}: {exc})") from None
+    if len(data) != chunk.uncompressed_size or (chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc):
+        raise McapError(f"{where}: size or CRC mismatch (corrupt file)")
+    return data

@@ -25,6 +25,7 @@ Conventions on the wire:
 
 from __future__ import annotations
 
+import functools
 import math
 import operator
 import re
@@ -805,6 +806,11 @@ _LEAF_KIND = {("world", "state"): "state", ("agent", "pose"): "pose", ("agent", 
 
 def kind_of_key(keys: Keys, key: str) -> KeyInfo | None:
     """(kind, team, agent) of a key made by ``keys``; None for any other key (liveliness, other runs)."""
+    return _kind_of_key(keys, key) if isinstance(key, str) else None
+
+
+@functools.lru_cache(maxsize=65536)  # a run has few distinct keys and each is parsed once per message
+def _kind_of_key(keys: Keys, key: str) -> KeyInfo | None:
     prefix = keys.prefix + "/"
     if not isinstance(key, str) or not key.startswith(prefix):
         return None

@@ -18,7 +18,7 @@ import numpy as np
 from supcov.field import CoverageField, segment_increment, uncovered_within
 from supcov.grid import Grid, Window, distance_to_polyline
 from supcov.keys import Keys
-from supcov.messages import (EMPTY2, AgentPose, Claims, CoverageIncrement, Guidance, Patch, Status,
+from supcov.messages import (AgentPose, Claims, CoverageIncrement, Guidance, Patch, Status,
                              SupervisorPose)
 from supcov.reference import MinJerk, Polyline, minjerk_duration
 from supcov.scenario import Scenario
@@ -239,7 +239,6 @@ class SupervisorCore:
             if older:
                 claimed.extend(older[-1].targets)
                 covering.extend(older[-1].covering)
-        po = self.sc.policy
         ctx = PlanContext(grid=self.grid, a=self.field.a, phi=self.phi, cp=self.sc.coverage, R=self.sc.sensor.R,
                           r_p=self.sc.proximity.r_p, ps=self.position, p=tr.last[1],
                           claimed=np.asarray(claimed).reshape(-1, 2), covering=np.asarray(covering).reshape(-1, 2))

@@ -84,7 +84,7 @@ class SupervisorNode:
         return agents and peers
 
     async def run(self, stop: asyncio.Event) -> int:
-        cfg, sc = self.rt.cfg, self.rt.sc
+        cfg = self.rt.cfg
         names = {agent_name(self.team, i) for i in range(self.core.n)} | {supervisor_name(p) for p in self.peers}
         if cfg.expect_recorder:
             names.add("recorder")

@@ -37,34 +37,30 @@ from __future__ import annotations
 import base64
 import bisect
 import functools
-import io
 import json
 import math
 import os
-import struct
 import time
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable
 
 import msgpack
 import numpy as np
-from mcap.data_stream import ReadDataStream
-from mcap.exceptions import McapError
-from mcap.opcode import Opcode
-from mcap.reader import SeekingReader
-from mcap.records import Chunk
 from mcap.writer import CompressionType, Writer
 
 from supcov import wire
 from supcov.analysis.figures import accumulate
 from supcov.analysis.log import RunArrays, RunLog
+from supcov.analysis.recording import scenario_from_metadata
 from supcov.field import q_of_a
-from supcov.keys import DEFAULT_ROOT, Keys
-from supcov.mcap_io import LIBRARY, is_finished, read_metadata, read_records
+from supcov.mcap_io import (
+    LIBRARY,
+    FileOrderReader,
+    read_metadata,
+)
 from supcov.messages import AgentPose, Guidance, Status, SupervisorPose
-from supcov.scenario import Scenario, make_grid, make_importance, parse_scenario
+from supcov.scenario import Scenario, make_grid, make_importance
 from supcov.transition import Mode
 
 __all__ = ["SCHEMAS", "ExportStats", "export_foxglove"]
@@ -370,107 +366,11 @@ class _Collected:
     undecodable: int = 0
 
 
-class _Reader:
-    """The messages of a recording on the channels ``want(topic)`` accepts, counting all of them.
-
-    Finished files are read chunk by chunk through the summary's chunk index, in file order
-    (the export sorts by tick itself), parsing message headers with ``struct`` and copying
-    only wanted payloads: several times faster than the library's record objects, which
-    dominate the run time otherwise.  Unfinished files go through the recovering linear scan
-    of :func:`supcov.mcap_io.read_records`.
-    """
-
-    _RECORD = struct.Struct("<BQ")     # opcode u8, body length u64
-    _MESSAGE = struct.Struct("<HIQQ")  # channel id u16, sequence u32, log time u64, publish time u64
-
-    def __init__(self, path: Path, want: Callable[[str], bool]):
-        self.path, self.want = path, want
-        self.total = 0   # messages in the file, wanted or not
-
-    def __iter__(self) -> Iterator[tuple[str, bytes, int]]:
-        if not is_finished(self.path):
-            for r in read_records(self.path):
-                self.total += 1
-                if self.want(r.key):
-                    yield r.key, r.payload, r.log_time_ns
-            return
-        with open(self.path, "rb") as fh:
-            reader = SeekingReader(fh, validate_crcs=True)
-            summary = reader.get_summary()
-            if summary is None or not summary.chunk_indexes:
-                # Not a chunked file (ours always are): the library's reader handles it all.
-                for _schema, channel, m in reader.iter_messages(log_time_order=False):
-                    self.total += 1
-                    if self.want(channel.topic):
-                        yield channel.topic, m.data, m.log_time
-                return
-            topics = {cid: ch.topic for cid, ch in summary.channels.items() if self.want(ch.topic)}
-            for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
-                yield from self._chunk(fh, ci.chunk_start_offset, topics)
-
-    def _chunk(self, fh, offset: int, topics: dict[int, str]) -> Iterator[tuple[str, bytes, int]]:
-        fh.seek(offset)
-        opcode, length = self._RECORD.unpack(fh.read(self._RECORD.size))
-        if opcode != Opcode.CHUNK:
-            raise McapError(f"{self.path}: chunk index points at offset {offset}, which holds no chunk")
-        chunk = Chunk.read(ReadDataStream(io.BytesIO(fh.read(length))))
-        data = _decompress(chunk)
-        pos, end, total = 0, len(data), 0
-        unpack_rec, unpack_msg = self._RECORD.unpack_from, self._MESSAGE.unpack_from
-        while pos < end:
-            op, n = unpack_rec(data, pos)
-            body = pos + 9
-            if op == Opcode.MESSAGE:
-                total += 1
-                cid, _seq, log_ns, _pub = unpack_msg(data, body)
-                topic = topics.get(cid)
-                if topic is not None:
-                    yield topic, data[body + 22:body + n], log_ns
-            pos = body + n
-        self.total += total
-
-
-def _decompress(chunk: Chunk) -> bytes:
-    """A chunk's records, CRC-checked (a corrupt chunk raises McapError, as reading a finished file must)."""
-    where = f"chunk starting at log time {chunk.message_start_time} ns"
-    try:
-        if chunk.compression == "zstd":
-            import zstandard
-
-            data = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
-        elif chunk.compression == "lz4":
-            import lz4.frame
-
-            data = lz4.frame.decompress(chunk.data)
-        elif chunk.compression == "":
-            data = bytes(chunk.data)
-        else:
-            raise McapError(f"{where}: unsupported compression {chunk.compression!r}")
-    except McapError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - the codecs' own errors on corrupt data
-        raise McapError(f"{where}: cannot decompress ({type(exc).__name__}: {exc})") from None
-    if len(data) != chunk.uncompressed_size or (chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc):
-        raise McapError(f"{where}: size or CRC mismatch (corrupt file)")
-    return data
-
-
-def _scenario_of(path: Path, meta: dict[str, dict[str, str]]) -> tuple[Scenario, Keys]:
-    if "scenario" not in meta or "toml" not in meta["scenario"]:
-        raise ValueError(f"{path}: no scenario metadata; not a supcov recording")
-    sc = parse_scenario(meta["scenario"]["toml"], origin=f"{path} (metadata)")
-    info = meta.get("supcov", {})
-    planner = info.get("planner")
-    if planner and planner != sc.policy.planner:
-        sc = sc.with_policy(planner=planner)
-    return sc, Keys(run=info.get("run_id", "run"), root=info.get("root", DEFAULT_ROOT))
-
-
 def _collect(path: Path, scene_stride: int) -> _Collected:
     """Decode what the export shows: every pose, status and supervisor pose; guidance only at scene ticks
     (decoding is the expensive part, and targets are drawn only there)."""
     meta = read_metadata(path)
-    sc, keys = _scenario_of(path, meta)
+    sc, keys = scenario_from_metadata(path, meta)
     ctx = wire.WireContext.from_scenario(sc)
     out = _Collected(sc=sc, meta=meta, log=RunLog(sc), log_ns={}, statuses={}, sup_poses={})
     kinds: dict[str, str | None] = {}
@@ -484,7 +384,7 @@ def _collect(path: Path, scene_stride: int) -> _Collected:
             kind = kinds[key] = info.kind if info is not None and info.kind in wanted else None
         return kind is not None
 
-    reader = _Reader(path, want)
+    reader = FileOrderReader(path, want)
     for key, payload, log_ns in reader:
         kind = kinds[key]
         if kind in sparse and not _tick_is_scene(payload, scene_stride):
@@ -616,7 +516,7 @@ def export_foxglove(src: str | os.PathLike[str], dst: str | os.PathLike[str], *,
         if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate >= 0):
             raise ValueError(f"{name} must be a finite number ≥ 0 Hz, got {rate!r}")
     meta = read_metadata(src)  # fails early, with a clear error, on a bad source
-    sc, _ = _scenario_of(src, meta)
+    sc, _ = scenario_from_metadata(src, meta)
     scene_stride, grid_stride = _stride(scene_rate_hz, sc.run.dt), _stride(grid_rate_hz, sc.run.dt)
     col = _collect(src, scene_stride)
     tmp = dst.with_name(dst.name + ".partial")

@@ -1,8 +1,10 @@
 """A run read back from its MCAP file: scenario, run log and process health, as for the engine.
 
 The file describes itself: the scenario's TOML text and the run id are in its
-metadata, so no other input is needed.  Every payload is decoded with the wire
-codec; undecodable ones are counted, never fatal.
+metadata, so no other input is needed.  Payloads of the kinds the analysis uses
+are decoded with the wire codec (undecodable ones are counted, never fatal);
+the others — states, patches, clock ticks, team exchange — are only counted,
+their receivers already counted any invalid ones in their stats.
 """
 
 from __future__ import annotations
@@ -13,9 +15,13 @@ from pathlib import Path
 from supcov import wire
 from supcov.analysis.log import RunLog
 from supcov.keys import DEFAULT_ROOT, Keys
-from supcov.mcap_io import read_metadata, read_records
+from supcov.mcap_io import FileOrderReader, read_metadata
 from supcov.messages import NodeStats, Status
 from supcov.scenario import Scenario, parse_scenario
+
+
+# Message kinds load_recording decodes: what RunLog and the health counters read.
+ANALYSED = frozenset({"pose", "cmd", "status", "supervisor_pose", "guidance", "stats"})
 
 
 @dataclass
@@ -68,9 +74,8 @@ class Recording:
                 "processes_reporting": sorted(f"{s.role}/{s.name}" if s.name else s.role for s in st)}
 
 
-def load_recording(path: str | Path) -> Recording:
-    path = Path(path)
-    meta = read_metadata(path)
+def scenario_from_metadata(path: Path, meta: dict[str, dict[str, str]]) -> tuple[Scenario, Keys]:
+    """The recorded scenario (with the run's planner) and the run's keys."""
     if "scenario" not in meta or "toml" not in meta["scenario"]:
         raise ValueError(f"{path}: no scenario metadata; not a supcov recording")
     sc = parse_scenario(meta["scenario"]["toml"], origin=f"{path} (metadata)")
@@ -78,25 +83,37 @@ def load_recording(path: str | Path) -> Recording:
     planner = info.get("planner")
     if planner and planner != sc.policy.planner:
         sc = sc.with_policy(planner=planner)
-    keys = Keys(run=info.get("run_id", "run"), root=info.get("root", DEFAULT_ROOT))
+    return sc, Keys(run=info.get("run_id", "run"), root=info.get("root", DEFAULT_ROOT))
+
+
+def load_recording(path: str | Path) -> Recording:
+    path = Path(path)
+    meta = read_metadata(path)
+    sc, keys = scenario_from_metadata(path, meta)
     ctx = wire.WireContext.from_scenario(sc)
     rec = Recording(path=path, scenario=sc, keys=keys, meta=meta, log=RunLog(sc))
-    for r in read_records(path):
+    # File order is enough: the run log stacks by tick, and stats keep the newest report by tick.
+    for key, payload, log_ns in FileOrderReader(path, lambda _key: True):
         rec.messages += 1
-        rec.start_ns = r.log_time_ns if rec.start_ns is None else rec.start_ns
-        rec.end_ns = r.log_time_ns
-        if wire.kind_of_key(keys, r.key) is None:
+        rec.start_ns = log_ns if rec.start_ns is None else min(rec.start_ns, log_ns)
+        rec.end_ns = log_ns if rec.end_ns is None else max(rec.end_ns, log_ns)
+        info = wire.kind_of_key(keys, key)
+        if info is None:
             rec.other_keys += 1
             continue
+        if info.kind not in ANALYSED:
+            continue
         try:
-            kind, obj, _ = wire.decode_sample(keys, r.key, r.payload, ctx)
+            kind, obj, _ = wire.decode_sample(keys, key, payload, ctx)
         except wire.WireError:
             rec.undecodable += 1
             continue
         if kind == "stats":
-            rec.stats[f"{obj.role}/{obj.name}"] = obj
+            name = f"{obj.role}/{obj.name}"
+            if name not in rec.stats or (obj.final, obj.k) >= (rec.stats[name].final, rec.stats[name].k):
+                rec.stats[name] = obj
         else:
-            rec.log.add(r.key, obj)
+            rec.log.add(key, obj)
     return rec
 
 

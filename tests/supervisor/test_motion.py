@@ -50,7 +50,6 @@ def test_moves_at_speed_when_everything_behind_is_covered():
 
 def test_waits_for_uncovered_cells_it_would_leave_behind():
     """The supervisor never advances so far that an uncovered cell that was within reach drops out."""
-    rng = np.random.default_rng(0)
     m = PathMotion(PATH, 0.5, GRID, PHI, REACH)
     a = np.full(GRID.shape, 2 * A_STAR)
     # A few uncovered spots spread along the strip; they get covered one by one over time.

@@ -8,7 +8,6 @@ waits on observable events (a file appearing, a clock message, a process exit).
 from __future__ import annotations
 
 import json
-import math
 import os
 import signal
 import subprocess
