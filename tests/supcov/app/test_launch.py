@@ -268,3 +268,24 @@ def test_bad_scenario_is_one_clear_line(tmp_path):
     lines = [line for line in res.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and "r_a" in lines[0], res.stderr
     assert not (tmp_path / "x").exists(), "nothing may start before the input is validated"
+
+
+def test_sigkilled_recorder_loses_at_most_one_flush_interval(tmp_path):
+    """The real recorder process, killed mid-run: its file is still read, and it lacks at most ~1 s of traffic.
+
+    The launcher's recorder flushes every 0.5 s; the bound allows as much again for a loaded machine.
+    """
+    from supcov.mcap_io import is_finished, read_records
+
+    run = LiveRun(tmp_path, TINY)
+    run.wait_sim_time(5.0)
+    os.kill(run.info["children"]["recorder"], signal.SIGKILL)
+    killed_at = time.time_ns()
+    code, out, err = run.finish(timeout=60)
+    assert code == 1 and "recorder killed by SIGKILL" in err
+    path = run.dir / "run.mcap"
+    assert not is_finished(path)
+    last = max(r.log_time_ns for r in read_records(path))
+    assert 0 <= (killed_at - last) / 1e9 <= 1.0, "more than a second of traffic was lost"
+    rec = load_recording(path)
+    assert rec.log.arrays().t[-1] >= 4.0  # the poses up to the kill are there
