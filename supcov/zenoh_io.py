@@ -689,11 +689,20 @@ class ZenohNode:
         return self
 
     def close(self) -> None:
-        """Undeclare everything (newest first), then close the session. Idempotent."""
+        """Undeclare the subscriptions (newest first), then close the session. Idempotent.
+
+        Publishers and tokens are left to ``session.close()``: undeclaring a publisher
+        first was seen to drop its messages still in flight (a process's last words,
+        such as the world's final clock or a final stats report).
+        """
         session, self._session = self._session, None
         try:
             while self._entities:
                 ent = self._entities[-1]
+                if not isinstance(ent, Subscription):
+                    ent._z = None
+                    self._forget(ent)
+                    continue
                 try:
                     ent.undeclare()
                 except Exception:  # noqa: BLE001 - keep going: the session must close

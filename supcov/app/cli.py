@@ -143,9 +143,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("router_args", nargs=argparse.REMAINDER, help="options of the router (see `supcov router --help`)")
     p.set_defaults(func=_cmd_router)
 
-    from supcov.app import postrun
+    from supcov.app import postrun, replay, report
 
     postrun.register(sub)
+    replay.register(sub)
+    report.register(sub)
 
     p = sub.add_parser("scenarios", help="list the shipped scenarios")
     p.set_defaults(func=_cmd_scenarios)

@@ -1,0 +1,487 @@
+"""``supcov report``: rebuild a recorded run's coverage from its poses, check it, draw it (DESIGN §7).
+
+The coverage field is rebuilt **independently** of the supervisors: from the recorded
+agent poses (control point and sensing intensity per tick) with the field core
+(:func:`supcov.field.segment_increment`), never from the supervisors' patches, fields or
+increments.  The rebuild integrates exactly as a supervisor does
+(:class:`supervisor.core.SupervisorCore`): per team, at tick k, first the other teams'
+increments of earlier ticks (sorted by time, then team: the "one tick late" exchange of
+SPEC §8), then its own agents' segments from their previous pose, in agent order.  So
+each team's rebuilt A is the very field its supervisor held at tick k, which the
+recording can be checked against:
+
+* every ``patch`` (team A on a window around an agent, sent at tick k) against the
+  rebuilt team A on that window at tick k;
+* ``status`` covered fraction and e against those recomputed on the whole grid from the
+  rebuilt team A (at up to ``status_checks`` ticks, evenly spaced, the last always).
+
+In a lockstep recording every number above is reproduced to rounding (the tolerance,
+1e-9, applies to |ΔA|, |Δfrac| and |Δe|/e0; measured on the default scenario run as
+processes: patches and fractions exact, e within 1.4e-15 of e0).  In a realtime recording a supervisor integrates whatever poses
+had arrived at its step, so differences of the order of one tick's sensing are expected
+and only reported.  With several teams each team is compared with its own rebuilt view:
+the union of all teams' sensing (drawn in the figures) differs from any one supervisor's
+field by the peers' increments of the current tick, merged one tick later.
+
+Outputs (in ``out``): ``summary.json`` with the fields ``supcov run`` derives from its
+recording (``launch.write_run_outputs``; the launcher's own extras are not in the file),
+``consistency.json`` (the numbers above), the PNG figures and an animation of the agents
+over the evolving coverage map (GIF, or MP4 with ffmpeg).
+"""
+
+from __future__ import annotations
+
+import argparse
+import heapq
+import json
+import shutil
+import sys
+import time
+import warnings
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from supcov import wire
+from supcov.analysis.log import RunArrays
+from supcov.analysis.recording import Recording, load_recording
+from supcov.analysis.summary import summarise, summary_table
+from supcov.app.rundir import write_summary
+from supcov.field import error_density, segment_increment
+from supcov.grid import Window
+from supcov.mcap_io import FileOrderReader, McapError
+from supcov.messages import Patch
+from supcov.scenario import Scenario, make_grid, make_importance
+
+EPS_T = 1e-9            # s: the supervisors' slack on "earlier tick" (supervisor.core._EPS_T)
+TOLERANCE = 1e-9        # largest difference a lockstep recording may show (A in s, fractions, e in m²)
+PATCH_LAG = 8           # ticks: patches are reordered within this many ticks of the newest one seen
+STATUS_CHECKS = 200     # statuses recomputed on the whole grid (O(grid) each), evenly spaced
+N_FRAMES = 120          # animation frames, evenly spaced in time
+
+
+# --------------------------------------------------------------------------- the rebuild
+
+
+class Rebuild:
+    """Every team's A, rebuilt tick by tick from the poses in ``arr`` as the supervisors integrate.
+
+    ``team_a[ti]`` is team ti's field after its step at the current tick; ``total`` is the
+    sum of all teams' own sensing (what :func:`supcov.analysis.figures.accumulate` gives).
+    Call :meth:`step` to integrate the next tick; :attr:`i` is the tick index done (−1: none).
+    """
+
+    def __init__(self, sc: Scenario, arr: RunArrays):
+        self.sc, self.arr = sc, arr
+        self.grid = make_grid(sc)
+        self.teams = [t.name for t in sc.teams]
+        self.team_a = [np.zeros(self.grid.shape) for _ in self.teams]
+        self.total = np.zeros(self.grid.shape)
+        self.members = [np.flatnonzero(arr.team_of == ti) for ti in range(len(self.teams))]  # agent order
+        self.ok = np.isfinite(arr.p).all(axis=2) & np.isfinite(arr.sense)
+        self.last: list[tuple[float, np.ndarray, float] | None] = [None] * arr.p.shape[1]
+        # Per receiving team: other teams' increments (t, team name, windows) not merged yet.
+        self.pending: list[list[tuple[float, str, list]]] = [[] for _ in self.teams]
+        self.i = -1
+
+    @property
+    def k(self) -> int:
+        """Tick number of the state held (−1 before the first)."""
+        return int(self.arr.k[self.i]) if self.i >= 0 else -1
+
+    def _own(self, ti: int, t: float) -> list[tuple[Window, np.ndarray]]:
+        """Segments of team ti's agents ending at tick index i (SupervisorCore._integrate)."""
+        sc, arr, i = self.sc, self.arr, self.i
+        out = []
+        for n in self.members[ti]:
+            if not self.ok[i, n]:
+                continue
+            p, s = arr.p[i, n], float(arr.sense[i, n])
+            prev = self.last[n]
+            if prev is not None and t > prev[0]:
+                win, inc = segment_increment(self.grid, prev[1], p, prev[2], s, t - prev[0], sc.sensor.M, sc.sensor.R)
+                if inc is not None:
+                    out.append((win, inc))
+            if prev is None or t > prev[0]:
+                self.last[n] = (t, p, s)
+        return out
+
+    def step(self) -> None:
+        self.i += 1
+        t = float(self.arr.t[self.i])
+        own = [self._own(ti, t) for ti in range(len(self.teams))]
+        for ti, name in enumerate(self.teams):
+            a = self.team_a[ti]
+            # Peers first, as SupervisorCore._merge_peers: increments of earlier ticks, by (time, team).
+            ready = [m for m in self.pending[ti] if m[0] < t - EPS_T]
+            if ready:
+                self.pending[ti] = [m for m in self.pending[ti] if not m[0] < t - EPS_T]
+                for _, _, windows in sorted(ready, key=lambda m: (m[0], m[1])):
+                    for win, inc in windows:
+                        a[win.index] += inc
+            for win, inc in own[ti]:
+                a[win.index] += inc
+                self.total[win.index] += inc
+            for tj in range(len(self.teams)):
+                if tj != ti and own[ti]:
+                    self.pending[tj].append((t, name, own[ti]))
+
+
+def coverage_stats(sc: Scenario, a: np.ndarray, phi: np.ndarray, cell_area: float) -> tuple[float, float]:
+    """(covered fraction, e in m²) of a field A on the whole grid, as CoverageField.recompute."""
+    cp = sc.coverage
+    e = float((error_density(a, cp) * phi).sum()) * cell_area
+    total = float(phi.sum()) * cell_area
+    frac = float(phi[a >= cp.a_star].sum()) * cell_area / total if total > 0 else 1.0
+    return frac, e
+
+
+# --------------------------------------------------------------------------- the checks
+
+
+@dataclass
+class TeamConsistency:
+    """How one team's published coverage compares with the rebuilt one (differences are absolute)."""
+
+    team: str
+    patches: int = 0                    # patches compared
+    patch_cells: int = 0                # cells compared over all patches
+    patch_max_abs: float = 0.0          # max |A_rebuilt − A_patch| (s)
+    patch_max_rel: float = 0.0          # same, relative to max(1, |A|)
+    patch_worst: dict | None = None     # {"k", "agent", "t"} of the largest difference
+    patches_not_compared: int = 0       # patches on a tick without poses, or too far out of order
+    statuses: int = 0                   # status messages at ticks ≥ 0
+    statuses_checked: int = 0           # of those, recomputed on the whole grid
+    frac_max_abs: float = 0.0           # max |Δ covered fraction|
+    e_max_abs: float = 0.0              # max |Δe| (m²)
+    e_max_rel: float = 0.0              # max |Δe| / e0: the supervisor tracks e by subtracting decreases
+                                        # from e0, so its rounding error scales with e0, not with e
+    final: dict | None = None           # {"k", "t", "frac_status", "frac_rebuilt", "e_status", "e_rebuilt"}
+
+    @property
+    def max_difference(self) -> float:
+        """The largest of max |ΔA| (s), max |Δfrac| and max |Δe| / e0: what the tolerance applies to."""
+        return max(self.patch_max_abs, self.frac_max_abs, self.e_max_rel)
+
+
+@dataclass
+class Consistency:
+    mode: str
+    tolerance: float
+    teams: list[TeamConsistency] = field(default_factory=list)
+    ticks: int = 0
+    undecodable_patches: int = 0
+
+    @property
+    def max_difference(self) -> float:
+        return max((t.max_difference for t in self.teams), default=0.0)
+
+    @property
+    def ok(self) -> bool:
+        return self.max_difference <= self.tolerance
+
+    def as_dict(self) -> dict:
+        return {"mode": self.mode, "tolerance": self.tolerance, "ticks": self.ticks,
+                "undecodable_patches": self.undecodable_patches,
+                "max_difference": self.max_difference, "within_tolerance": self.ok,
+                "teams": {t.team: {k: v for k, v in asdict(t).items() if k != "team"} for t in self.teams}}
+
+
+def _patch_stream(rec: Recording, cons: Consistency) -> Iterator[Patch]:
+    """The recorded patches, decoded: a second pass over the file, patch channels only, in file order
+    (``check`` reorders them by tick).  Undecodable ones are counted in ``cons``."""
+    sc, keys = rec.scenario, rec.keys
+    ctx = wire.WireContext.from_scenario(sc)
+    topics = {keys.patch(team, i) for team, i in sc.agent_ids()}
+    for key, payload, _ in FileOrderReader(rec.path, topics.__contains__):
+        try:
+            _, obj, _ = wire.decode_sample(keys, key, payload, ctx)
+        except wire.WireError:
+            cons.undecodable_patches += 1
+            continue
+        yield obj
+
+
+def _status_ticks(rec: Recording, n_checks: int) -> dict[str, dict[int, object]]:
+    """Per team, the statuses (k ≥ 0) to recompute: ``n_checks`` evenly spaced (0 = all), the last always."""
+    out = {}
+    for team, sts in rec.log.statuses.items():
+        by_k = {s.k: s for s in sts if s.k >= 0}
+        ks = sorted(by_k)
+        if n_checks and len(ks) > n_checks:
+            idx = np.unique(np.linspace(0, len(ks) - 1, n_checks).round().astype(int))
+            ks = [ks[j] for j in idx]
+        out[team] = {k: by_k[k] for k in ks}
+    return out
+
+
+def frame_ticks(arr: RunArrays, n_frames: int) -> set[int]:
+    """Tick indices of ``n_frames`` frames evenly spaced in time, the last at the final tick."""
+    K = len(arr.t)
+    if K == 0 or n_frames <= 0:
+        return set()
+    targets = np.linspace(arr.t[0], arr.t[-1], n_frames)
+    return set(np.unique(np.minimum(np.searchsorted(arr.t, targets), K - 1)).tolist())
+
+
+@dataclass
+class ReportResult:
+    recording: Recording
+    arrays: RunArrays
+    rebuild: Rebuild
+    consistency: Consistency
+    frames: list = field(default_factory=list)   # (t, A float32, p, ps) for the animation
+    final_team_a: dict[str, np.ndarray] = field(default_factory=dict)   # at each team's last status tick
+
+
+def check(rec: Recording, *, n_frames: int = N_FRAMES, status_checks: int = STATUS_CHECKS,
+          tolerance: float = TOLERANCE) -> ReportResult:
+    """Rebuild coverage from ``rec``'s poses and compare it with its patches and statuses (one forward pass)."""
+    sc, arr = rec.scenario, rec.log.arrays()
+    rb = Rebuild(sc, arr)
+    grid, phi = rb.grid, make_importance(sc, rb.grid)
+    teams = {name: ti for ti, name in enumerate(rb.teams)}
+    cons = Consistency(mode=rec.mode, tolerance=tolerance, ticks=len(arr.k),
+                       teams=[TeamConsistency(name) for name in rb.teams])
+    statuses = _status_ticks(rec, status_checks)
+    for name, tc in zip(rb.teams, cons.teams, strict=True):
+        tc.statuses = sum(1 for s in rec.log.statuses.get(name, []) if s.k >= 0)
+    last_status_k = {name: max(sts) for name, sts in statuses.items() if sts}
+    want_frames = frame_ticks(arr, n_frames)
+    tick_of = {int(k): i for i, k in enumerate(arr.k)}
+    res = ReportResult(rec, arr, rb, cons)
+
+    def advance_to(index: int) -> None:
+        while rb.i < index:
+            rb.step()
+            k = rb.k
+            for name, ti in teams.items():
+                st = statuses.get(name, {}).get(k)
+                if st is not None:
+                    _check_status(cons.teams[ti], st, sc, rb.team_a[ti], phi, grid.cell_area)
+                if last_status_k.get(name) == k:
+                    res.final_team_a[name] = rb.team_a[ti].copy()
+            if rb.i in want_frames:
+                res.frames.append((float(arr.t[rb.i]), rb.total.astype(np.float32), arr.p[rb.i].copy(),
+                                   arr.ps[rb.i].copy()))
+
+    def compare(p: Patch) -> None:
+        tc = cons.teams[teams[p.team]]
+        index = tick_of.get(p.k)
+        if index is None or index < rb.i:
+            tc.patches_not_compared += 1   # no poses at that tick, or arrived too late to be reordered
+            return
+        advance_to(index)
+        _check_patch(tc, p, rb.team_a[teams[p.team]])
+
+    heap: list[tuple[int, int, Patch]] = []   # (tick, arrival, patch): reordered within PATCH_LAG ticks
+    newest = -1
+    for n, p in enumerate(_patch_stream(rec, cons)):
+        heapq.heappush(heap, (p.k, n, p))
+        newest = max(newest, p.k)
+        while heap and heap[0][0] <= newest - PATCH_LAG:
+            compare(heapq.heappop(heap)[2])
+    while heap:
+        compare(heapq.heappop(heap)[2])
+    advance_to(len(arr.k) - 1)
+    return res
+
+
+def _check_patch(tc: TeamConsistency, p: Patch, a: np.ndarray) -> None:
+    rows, cols = p.a.shape
+    mine = a[p.i0:p.i0 + rows, p.j0:p.j0 + cols]
+    if mine.shape != p.a.shape:   # the codec keeps blocks inside the grid; never crash on it anyway
+        tc.patches_not_compared += 1
+        return
+    tc.patches += 1
+    if not p.a.size:
+        return
+    d = np.abs(mine - p.a)
+    worst = float(d.max())
+    tc.patch_cells += d.size
+    if tc.patch_worst is None or worst > tc.patch_max_abs:
+        tc.patch_max_abs = worst
+        tc.patch_worst = {"k": p.k, "t": p.t, "agent": p.agent}
+    tc.patch_max_rel = max(tc.patch_max_rel, float((d / np.maximum(1.0, np.abs(p.a))).max()))
+
+
+def _check_status(tc: TeamConsistency, st, sc: Scenario, a: np.ndarray, phi: np.ndarray, cell_area: float) -> None:
+    frac, e = coverage_stats(sc, a, phi, cell_area)
+    tc.statuses_checked += 1
+    tc.frac_max_abs = max(tc.frac_max_abs, abs(frac - st.covered_fraction))
+    de = abs(e - st.e)
+    tc.e_max_abs = max(tc.e_max_abs, de)
+    e0 = sc.coverage.c_star ** 3 * float(phi.sum()) * cell_area
+    tc.e_max_rel = max(tc.e_max_rel, de / e0 if e0 > 0 else de)
+    tc.final = {"k": st.k, "t": st.t, "frac_status": st.covered_fraction, "frac_rebuilt": frac,
+                "e_status": st.e, "e_rebuilt": e}
+
+
+# --------------------------------------------------------------------------- outputs
+
+
+def write_summary_json(rec: Recording, arr: RunArrays, out: Path) -> dict:
+    """summary.json with the same fields ``supcov run`` writes from a recording (launch.write_run_outputs)."""
+    fields = {"lost_agents": rec.lost_agents(), **rec.health()}
+    summary = summarise(rec.scenario, arr, strategy=rec.strategy, seed=rec.seed, wall_time=rec.wall_time,
+                        mode=rec.mode, extra=fields)
+    write_summary(out, summary)
+    return summary
+
+
+def write_animation_file(res: ReportResult, out: Path, fmt: str, fps: float = 12.0) -> Path | None:
+    """coverage.gif (or .mp4 with ffmpeg) of the agents over the rebuilt map; None if no frames."""
+    from supcov.analysis.figures import write_animation
+
+    if not res.frames:
+        return None
+    path = out / f"coverage.{fmt}"
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RuntimeWarning)
+        written = write_animation(res.recording.scenario, res.frames, path, fps=fps, field="A")
+    for w in caught:
+        print(f"supcov report: {w.message}", file=sys.stderr)
+    return written
+
+
+def format_consistency(c: Consistency) -> str:
+    """A readable block of the consistency numbers."""
+    def g(x: float) -> str:
+        return f"{x:.3g}"
+
+    head = f"  consistency: coverage rebuilt from the poses vs what the supervisors published ({c.mode} " \
+           f"recording, {c.ticks} ticks)"
+    lines = [head]
+    for t in c.teams:
+        worst = (f" (worst at k={t.patch_worst['k']}, agent {t.patch_worst['agent']})"
+                 if t.patch_worst and t.patch_max_abs > 0 else "")
+        skipped = f", {t.patches_not_compared} not comparable" if t.patches_not_compared else ""
+        lines.append(f"  team {t.team}: {t.patches} patches{skipped}: max |ΔA| {g(t.patch_max_abs)} s{worst}")
+        lines.append(f"  team {t.team}: {t.statuses_checked} of {t.statuses} statuses recomputed: max |Δfrac| "
+                     f"{g(t.frac_max_abs)}, max |Δe| {g(t.e_max_abs)} m² ({g(t.e_max_rel)} of e0)")
+        if t.final:
+            f = t.final
+            lines.append(f"  team {t.team}: final status (k={f['k']}, t={f['t']:.2f} s): frac {f['frac_status']:.6f} "
+                         f"published vs {f['frac_rebuilt']:.6f} rebuilt, e {f['e_status']:.6g} vs "
+                         f"{f['e_rebuilt']:.6g} m²")
+    if c.undecodable_patches:
+        lines.append(f"  {c.undecodable_patches} patches could not be decoded (not compared)")
+    verdict = "within" if c.ok else "EXCEEDS"
+    note = "" if c.mode == "lockstep" else " (not lockstep: differences are expected, see `supcov report --help`)"
+    lines.append(f"  largest difference {g(c.max_difference)}: {verdict} tolerance {c.tolerance:g}{note}")
+    return "\n".join(lines)
+
+
+def default_out(path: Path) -> Path:
+    """``runs/x/run.mcap`` → ``runs/x/run-report`` (never the run folder itself: its summary.json is kept)."""
+    return path.with_name(path.stem + "-report")
+
+
+def report(path: str | Path, out: str | Path | None = None, *, figures: bool = True, animation: bool = True,
+           animation_format: str = "gif", n_frames: int = N_FRAMES, status_checks: int = STATUS_CHECKS,
+           tolerance: float = TOLERANCE, dpi: int | None = None,
+           quiet: bool = False) -> tuple[dict, ReportResult, list[Path]]:
+    """Check and draw one recording; returns (summary, result, files written)."""
+    path = Path(path)
+    out = Path(out) if out is not None else default_out(path)
+    say = (lambda s: None) if quiet else (lambda s: print(s, file=sys.stderr, flush=True))
+    t0 = time.monotonic()
+    say(f"supcov report: reading {path}")
+    rec = load_recording(path)
+    say(f"supcov report: {rec.messages} messages read in {time.monotonic() - t0:.1f} s; rebuilding coverage")
+    res = check(rec, n_frames=n_frames if animation else 0, status_checks=status_checks, tolerance=tolerance)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = write_summary_json(rec, res.arrays, out)
+    files = [out / "summary.json", out / "consistency.json"]
+    (out / "consistency.json").write_text(json.dumps(res.consistency.as_dict(), indent=2) + "\n", encoding="utf-8")
+    if figures and len(res.arrays.t):
+        from supcov.analysis.figures import write_figures
+
+        say("supcov report: drawing figures")
+        files += write_figures(rec.scenario, res.arrays, res.rebuild.total, out, **({"dpi": dpi} if dpi else {}))
+    if animation:
+        say(f"supcov report: writing the animation ({len(res.frames)} frames)")
+        written = write_animation_file(res, out, animation_format)
+        if written is not None:
+            files.append(written)
+    return summary, res, files
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", metavar="FILE", help="MCAP recording of a run (e.g. runs/<...>/run.mcap)")
+    p.add_argument("--out", "-o", default=None, metavar="DIR",
+                   help="folder for summary.json, consistency.json, figures and animation "
+                   "(default: next to FILE, <FILE stem>-report/)")
+    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    p.add_argument("--dpi", type=int, default=None, help="resolution of the PNG figures (default: as `supcov run`)")
+    p.add_argument("--no-animation", action="store_true", help="skip the animation")
+    p.add_argument("--animation-format", choices=["gif", "mp4"], default="gif",
+                   help="gif (Pillow, always available) or mp4 (needs ffmpeg on PATH; else a GIF is written)")
+    p.add_argument("--frames", type=int, default=N_FRAMES, help=f"animation frames (default {N_FRAMES})")
+    p.add_argument("--status-checks", type=int, default=STATUS_CHECKS, metavar="N",
+                   help=f"statuses recomputed on the whole grid, evenly spaced, the last always (0 = all; "
+                   f"default {STATUS_CHECKS})")
+    p.add_argument("--tolerance", type=float, default=TOLERANCE,
+                   help=f"largest difference accepted in a lockstep recording (default {TOLERANCE:g})")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def run_from_args(ns: argparse.Namespace) -> int:
+    """Exit status: 0 done, 1 a lockstep recording is inconsistent with its poses, 2 bad input."""
+    if ns.frames < 1 or ns.status_checks < 0 or not (ns.tolerance >= 0) or (ns.dpi is not None and ns.dpi < 10):
+        print("supcov report: --frames must be ≥ 1, --status-checks ≥ 0, --tolerance ≥ 0, --dpi ≥ 10",
+              file=sys.stderr)
+        return 2
+    if not Path(ns.file).is_file():
+        print(f"supcov report: no such file: {ns.file}", file=sys.stderr)
+        return 2
+    if ns.animation_format == "mp4" and not ns.no_animation and shutil.which("ffmpeg") is None:
+        print("supcov report: ffmpeg is not on PATH: writing a GIF instead of an MP4", file=sys.stderr)
+    try:
+        summary, res, files = report(ns.file, ns.out, figures=not ns.no_figures, animation=not ns.no_animation,
+                                     animation_format=ns.animation_format, n_frames=ns.frames,
+                                     status_checks=ns.status_checks, tolerance=ns.tolerance, dpi=ns.dpi,
+                                     quiet=ns.quiet)
+    except (McapError, ValueError) as e:
+        print(f"supcov report: {e}", file=sys.stderr)
+        return 2
+    print(summary_table(summary))
+    print(format_consistency(res.consistency))
+    print(f"  report folder                  {files[0].parent}")
+    if res.consistency.mode == "lockstep" and not res.consistency.ok:
+        print("supcov report: the recorded coverage does not follow from the recorded poses", file=sys.stderr)
+        return 1
+    return 0
+
+
+def register(sub) -> argparse.ArgumentParser:
+    """Add ``report`` to an argparse sub-parsers object; returns its parser."""
+    p = sub.add_parser(
+        "report", help="rebuild coverage from a recording's poses, check it against the supervisors, draw it",
+        description="Rebuild every team's coverage field A from the recorded agent poses (independently of the "
+        "supervisors), compare it with every recorded patch and status, and write summary.json (as `supcov run` "
+        "does), consistency.json, the figures and an animation. In a lockstep recording the published coverage "
+        "must follow from the poses to within --tolerance (exit status 1 otherwise); in a realtime one the "
+        "differences are only reported, since a supervisor integrates whatever poses had arrived. "
+        "Exit status 2 on bad input.")
+    add_arguments(p)
+    p.set_defaults(func=run_from_args)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Stand-alone entry point (``python -m supcov.app.report``), until the CLI wires :func:`register`."""
+    parser = argparse.ArgumentParser(prog="supcov")
+    sub = parser.add_subparsers(dest="command", required=True)
+    register(sub)
+    ns = parser.parse_args(["report", *(sys.argv[1:] if argv is None else argv)])
+    return ns.func(ns)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

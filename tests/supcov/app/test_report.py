@@ -1,0 +1,180 @@
+"""``supcov report`` (DESIGN §7): coverage rebuilt from the recorded poses alone, checked, drawn.
+
+Recordings come from the in-process engine (lockstep, the oracle of the distributed run),
+its bus tapped and every message encoded as on the wire, so the supervisors' true fields
+are at hand to compare the rebuilt ones with.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from supcov import wire
+from supcov.analysis.figures import accumulate
+from supcov.analysis.recording import load_recording
+from supcov.app import report as rpt
+from supcov.app.engine import Engine
+from supcov.app.launch import write_run_outputs
+from supcov.mcap_io import McapRecorder, read_metadata, read_records, run_metadata
+from supcov.messages import Patch
+from supcov.scenario import load_scenario
+
+TICK_NS = 50_000_000   # log time per tick
+MSG_NS = 100_000       # between the messages of a tick
+
+
+def make_recording(path: Path, scenario: str, ticks: int, run_id: str = "rec", mode: str = "lockstep"):
+    """An engine run written as the recorder would; returns the engine (its supervisors hold the truth)."""
+    sc = load_scenario(scenario)
+    eng = Engine(sc, run_id=run_id)
+    msgs: list[tuple[str, bytes]] = []
+    seq: Counter = Counter()
+
+    def tap(key: str, msg) -> None:
+        msgs.append((key, wire.encode(msg, seq[key])))
+        seq[key] += 1
+
+    eng.bus.tap(tap)
+    eng.run(max_ticks=ticks)
+    meta = run_metadata(scenario_name=sc.name, run_id=run_id, mode=mode, seed=eng.seed, scenario_toml=sc.source,
+                        extra={"strategy": "supervised", "planner": sc.policy.planner, "root": "supcov"})
+    write_mcap(path, meta, msgs)
+    return eng
+
+
+def write_mcap(path: Path, meta: dict, msgs: list[tuple[str, bytes]]) -> None:
+    with McapRecorder(path, meta, fsync=False, overwrite=True) as rec:
+        for n, (key, payload) in enumerate(msgs):
+            rec.write(key, payload, 1_700_000_000 * 10**9 + n * MSG_NS)
+
+
+@pytest.fixture(scope="module")
+def single(tmp_path_factory):
+    path = tmp_path_factory.mktemp("report") / "run.mcap"
+    return path, make_recording(path, "default", 120)
+
+
+@pytest.fixture(scope="module")
+def teams(tmp_path_factory):
+    path = tmp_path_factory.mktemp("report2") / "run.mcap"
+    return path, make_recording(path, "two-teams", 60)
+
+
+def test_lockstep_report_reproduces_the_supervisors_final_map(single, tmp_path):
+    path, eng = single
+    out = tmp_path / "out"
+    summary, res, files = rpt.report(path, out, n_frames=6, dpi=50, quiet=True)
+    truth = eng.supervisors[0].field.a
+    assert truth.max() > 1.0                                           # something was covered
+    assert np.abs(res.rebuild.team_a[0] - truth).max() <= 1e-9         # the requirement (measured: 0)
+    assert np.abs(res.final_team_a["t0"] - truth).max() <= 1e-9        # at the last status tick
+    c = res.consistency
+    (t0,) = c.teams
+    n_patches = sum(1 for r in read_records(path) if r.key.endswith("/patch"))
+    assert t0.patches == n_patches > 0 and t0.patches_not_compared == 0
+    assert t0.patch_max_abs <= 1e-9 and t0.frac_max_abs <= 1e-9 and t0.e_max_rel <= 1e-9
+    assert t0.final["k"] == max(s.k for s in eng.log.statuses["t0"])
+    assert t0.final["frac_rebuilt"] == pytest.approx(t0.final["frac_status"], abs=1e-12)
+    assert c.ok and c.mode == "lockstep"
+    # summary.json is exactly what `supcov run` writes from the same recording.
+    written = json.loads((out / "summary.json").read_text())
+    (tmp_path / "run").mkdir()
+    assert written == summary == write_run_outputs(path, tmp_path / "run", figures=False)
+    assert json.loads((out / "consistency.json").read_text())["within_tolerance"] is True
+    names = {f.name for f in files}
+    assert {"summary.json", "consistency.json", "trajectories.png", "error.png", "gamma.png", "distances.png",
+            "coverage.gif"} <= names
+    assert all((out / n).stat().st_size > 0 for n in names)
+    from PIL import Image
+
+    with Image.open(out / "coverage.gif") as gif:
+        assert gif.n_frames == len(res.frames) == 6
+
+
+def test_rebuild_is_the_figures_accumulation_for_one_team(single):
+    """One team: the rebuilt field, the sum over teams and figures.accumulate agree to the bit."""
+    path, _ = single
+    rec = load_recording(path)
+    res = rpt.check(rec, n_frames=0)
+    (_, a_acc), = list(accumulate(rec.scenario, rec.log.arrays()))
+    assert np.array_equal(res.rebuild.total, a_acc) and np.array_equal(res.rebuild.team_a[0], a_acc)
+
+
+def test_multi_team_report_compares_each_team_with_its_own_view(teams, tmp_path):
+    """Each team's rebuilt field (own sensing + the others' one tick late) is that team's field exactly;
+    the union of all sensing is not any supervisor's field, by the other teams' current tick."""
+    path, eng = teams
+    summary, res, files = rpt.report(path, tmp_path / "out", figures=False, animation=False, quiet=True)
+    assert [t.team for t in res.consistency.teams] == ["a", "b"]
+    for ti, sup in enumerate(eng.supervisors):
+        assert np.abs(res.rebuild.team_a[ti] - sup.field.a).max() <= 1e-9
+        tc = res.consistency.teams[ti]
+        assert tc.patches > 0 and tc.patch_max_abs <= 1e-9 and tc.e_max_rel <= 1e-9 and tc.frac_max_abs <= 1e-9
+        lag = np.abs(res.rebuild.total - sup.field.a).max()
+        others = eng.sc.n_agents - eng.sc.teams[ti].size
+        assert 1e-6 < lag <= others * eng.sc.sensor.M * eng.sc.run.dt   # at most one tick of the others' sensing
+    assert summary["n_teams"] == 2 and {f.name for f in files} == {"summary.json", "consistency.json"}
+
+
+def _tamper(src: Path, dst: Path, *, mode: str | None = None, delta: float = 1e-6) -> None:
+    """Copy a recording, adding ``delta`` to one cell of one patch in the middle (and maybe another mode)."""
+    meta = read_metadata(src)
+    meta.pop("recorder", None)
+    if mode:
+        meta["supcov"]["mode"] = mode
+    rec = load_recording(src)
+    ctx = wire.WireContext.from_scenario(rec.scenario)
+    records = list(read_records(src))
+    patches = [n for n, r in enumerate(records) if r.key.endswith("/patch")]
+    target = patches[len(patches) // 2]
+    msgs = []
+    for n, r in enumerate(records):
+        payload = r.payload
+        if n == target:
+            _, p, seq = wire.decode_sample(rec.keys, r.key, r.payload, ctx)
+            a = p.a.copy()
+            a.flat[a.size // 2] += delta
+            payload = wire.encode(Patch(t=p.t, k=p.k, team=p.team, agent=p.agent, epoch=p.epoch, i0=p.i0, j0=p.j0,
+                                        a=a), seq)
+        msgs.append((r.key, payload))
+    write_mcap(dst, meta, msgs)
+
+
+def _run_cli(*argv: str) -> int:
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="supcov")
+    rpt.register(parser.add_subparsers(dest="command", required=True))
+    ns = parser.parse_args(["report", *argv])
+    return ns.func(ns)
+
+
+def test_a_patch_that_does_not_follow_from_the_poses_is_found(single, tmp_path, capsys):
+    path, _ = single
+    bad = tmp_path / "bad.mcap"
+    _tamper(path, bad)
+    assert _run_cli(str(bad), "--no-figures", "--no-animation", "--quiet") == 1
+    out = capsys.readouterr()
+    assert "EXCEEDS tolerance" in out.out and "does not follow" in out.err
+    c = json.loads((tmp_path / "bad-report" / "consistency.json").read_text())   # default folder: next to FILE
+    assert c["teams"]["t0"]["patch_max_abs"] == pytest.approx(1e-6, rel=1e-6)
+    # In a realtime recording differences are expected: reported, not an error.
+    rt = tmp_path / "rt.mcap"
+    _tamper(path, rt, mode="realtime")
+    assert _run_cli(str(rt), "--no-figures", "--no-animation", "--quiet", "--out", str(tmp_path / "rt")) == 0
+    assert "not lockstep" in capsys.readouterr().out
+
+
+def test_cli_prints_the_table_and_the_consistency(single, tmp_path, capsys):
+    path, _ = single
+    assert _run_cli(str(path), "--out", str(tmp_path / "o"), "--no-figures", "--no-animation", "--quiet") == 0
+    out = capsys.readouterr().out
+    assert "coverage time T_cov" in out and "max |ΔA| 0 s" in out and "within tolerance" in out
+    assert _run_cli(str(tmp_path / "missing.mcap")) == 2
+    assert "no such file" in capsys.readouterr().err
+    assert _run_cli(str(path), "--frames", "0") == 2
