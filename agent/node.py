@@ -32,6 +32,7 @@ class AgentNode:
         self.pose_out = Out(z, keys.pose(team, agent))
         self.cmd_out = Out(z, keys.cmd(team, agent))
         self.pending: AgentState | None = None
+        self._partial_since: float | None = None
         self.last_k = -1
         self.over = False
         z.declare_token(keys.alive(*agent_name(team, agent).split("/")))
@@ -64,8 +65,24 @@ class AgentNode:
         if self.rt.cfg.mode == "realtime":
             return True
         g, core = self.core.guidance, self.core
-        return (g.k >= self.pending.k - 1 and core.patch_k >= g.patch_k
-                and core.supervisor is not None and core.supervisor.k >= g.k)
+        if g.k < self.pending.k - 1:
+            self._partial_since = None
+            return False
+        if core.patch_k >= g.patch_k and core.supervisor is not None and core.supervisor.k >= g.k:
+            self._partial_since = None
+            return True
+        # The guidance is here but its patch or the supervisor's pose is not. Zenoh orders each key
+        # on its own, so this is usually a matter of microseconds; should one ever be lost, step
+        # without it after the stall warning rather than hold the whole run.
+        now = time.monotonic()
+        self._partial_since = self._partial_since or now
+        if now - self._partial_since < self.rt.cfg.stall_warning:
+            return False
+        self.rt.misses += 1
+        self.rt.log.warning("tick %d: guidance of tick %d arrived without its patch %d or supervisor pose; "
+                            "stepping without them", self.pending.k, g.k, g.patch_k)
+        self._partial_since = None
+        return True
 
     async def run(self, stop: asyncio.Event) -> int:
         cfg = self.rt.cfg
