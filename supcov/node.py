@@ -32,6 +32,9 @@ from supcov.zenoh_io import (Inbox, LivelinessInbox, ZenohArgs, ZenohNode, add_z
                              make_config, zenoh_args_from_namespace)
 
 MODES = ("lockstep", "realtime")
+# Longer than Zenoh-IO's 1 s default: on a saturated 2-core machine a live process can miss
+# keep-alives for a second (seen with 66 processes), and a loss is permanent for the run.
+NODE_LEASE_MS = 3000
 log = logging.getLogger("supcov")
 
 
@@ -73,6 +76,9 @@ def add_node_arguments(p: argparse.ArgumentParser) -> None:
                    help="lockstep: s of silence after which a live agent is declared lost (default 30)")
     p.add_argument("--expect-recorder", action="store_true", help="wait for the recorder before the first tick")
     p.add_argument("--parent-pid", type=int, default=None, help="stop when this process is gone (set by the launcher)")
+    p.add_argument("--lease-ms", type=int, default=NODE_LEASE_MS,
+                   help=f"liveliness lease: a frozen process counts as gone after this long (default {NODE_LEASE_MS} "
+                   "ms; a killed one is noticed at once through its closed connection)")
     add_zenoh_arguments(p, default_mode="client")
 
 
@@ -82,9 +88,12 @@ def node_config_from_namespace(ns: argparse.Namespace) -> NodeConfig:
     for name in ("startup_timeout", "lost_timeout"):
         if not getattr(ns, name) > 0:
             raise SystemExit(f"supcov: --{name.replace('_', '-')} must be > 0")
+    if not ns.lease_ms > 0:
+        raise SystemExit("supcov: --lease-ms must be > 0")
     Keys(run=ns.run_id, root=ns.root)  # validates both, with a message naming the bad one
     return NodeConfig(scenario=ns.scenario, run_id=ns.run_id, root=ns.root, seed=ns.seed, strategy=ns.strategy,
-                      planner=ns.planner, mode=ns.time_mode, speed=ns.speed, zenoh=zenoh_args_from_namespace(ns),
+                      planner=ns.planner, mode=ns.time_mode, speed=ns.speed,
+                      zenoh=zenoh_args_from_namespace(ns, lease_ms=ns.lease_ms),
                       startup_timeout=ns.startup_timeout, lost_timeout=ns.lost_timeout,
                       expect_recorder=ns.expect_recorder, parent_pid=ns.parent_pid)
 

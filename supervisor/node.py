@@ -65,7 +65,10 @@ class SupervisorNode:
         self.handlers[m.key](obj)
 
     def _check_liveliness(self, t: float) -> None:
-        for name in self.alive.update():
+        gone = self.alive.update()
+        if self.over:
+            return  # after the last clock, processes leave by design: that is not a loss
+        for name in gone:
             for i in range(self.core.n):
                 if name == agent_name(self.team, i):
                     self.core.mark_lost(i, t)
@@ -138,8 +141,8 @@ class SupervisorNode:
             if self.clock_k > last_k:
                 self._step(self.clock_t, self.clock_k)
                 last_k = self.clock_k
-            if loop.time() - deadline > period:
-                self.rt.misses += 1
+            if (behind := loop.time() - deadline) > period:
+                self.rt.misses += int(behind // period)  # every period it overran
                 deadline = loop.time()
 
 

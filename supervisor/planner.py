@@ -47,36 +47,34 @@ def project_to_disk(c: np.ndarray, centre: np.ndarray, radius: float) -> np.ndar
     return c.copy() if n <= radius else centre + d * (radius / n)
 
 
-def _uncovered_points(ctx: PlanContext) -> np.ndarray:
-    """Centres (n, 2) of uncovered cells within reach r_p + R/2 of the supervisor, m."""
-    ii, jj = np.nonzero((ctx.phi > 0) & (ctx.a < ctx.cp.a_star))
-    pts = np.stack([ctx.grid.xc[jj], ctx.grid.yc[ii]], axis=1)
-    reach = ctx.r_p + ctx.R / 2
-    d = pts - ctx.ps
-    return pts[np.einsum("ij,ij->i", d, d) <= reach * reach]
-
-
-def _far_from(pts: np.ndarray, centres: np.ndarray, radius: float) -> np.ndarray:
-    keep = np.ones(len(pts), dtype=bool)
+def _within(grid: Grid, centres: np.ndarray, radius: float, shape: tuple[int, int]) -> np.ndarray:
+    """Cells whose centres lie within ``radius`` (m) of any of ``centres``, stamped disk by disk."""
+    mask = np.zeros(shape, dtype=bool)
     r2 = radius * radius
-    for c in centres:
-        d = pts - c
-        keep &= np.einsum("ij,ij->i", d, d) > r2
-    return keep
+    for x, y in np.asarray(centres, dtype=float).reshape(-1, 2):
+        win = grid.disk_window(x, y, radius)
+        if win.empty:
+            continue
+        dx = grid.xc[win.cols] - x
+        dy = grid.yc[win.rows] - y
+        mask[win.index] |= (dy * dy)[:, None] + (dx * dx)[None, :] <= r2
+    return mask
 
 
 def nearest(ctx: PlanContext) -> np.ndarray | None:
-    pts = _uncovered_points(ctx)
-    if len(pts) == 0:
+    grid = ctx.grid
+    candidates = (ctx.phi > 0) & (ctx.a < ctx.cp.a_star)
+    candidates &= _within(grid, ctx.ps[None, :], ctx.r_p + ctx.R / 2, candidates.shape)
+    if not candidates.any():
         return None
-    far_claims = _far_from(pts, ctx.claimed, 2 * ctx.R)
-    far_all = far_claims & _far_from(pts, ctx.covering, 2 * ctx.R)
-    for keep in (far_all, far_claims, np.ones(len(pts), dtype=bool)):
-        if keep.any():
-            cand = pts[keep]
-            d = cand - ctx.p
-            best = cand[int(np.argmin(np.einsum("ij,ij->i", d, d)))]
-            return project_to_disk(best, ctx.ps, ctx.r_p)
+    near_claims = _within(grid, ctx.claimed, 2 * ctx.R, candidates.shape)
+    near_covering = _within(grid, ctx.covering, 2 * ctx.R, candidates.shape)
+    for keep in (candidates & ~near_claims & ~near_covering, candidates & ~near_claims, candidates):
+        ii, jj = np.nonzero(keep)
+        if len(ii):
+            d2 = (grid.xc[jj] - ctx.p[0]) ** 2 + (grid.yc[ii] - ctx.p[1]) ** 2
+            n = int(np.argmin(d2))
+            return project_to_disk(np.array([grid.xc[jj[n]], grid.yc[ii[n]]]), ctx.ps, ctx.r_p)
     return None
 
 

@@ -157,8 +157,8 @@ class WorldNode:
             core = self.core
             late = sum(1 for aid in core.ids if self.cmd_k[aid] < core.k and not core.lost[core.index[aid]])
             self.rt.misses += late  # agents whose command for this tick did not arrive in its period
-            if loop.time() - deadline > period:
-                self.rt.misses += 1  # the world itself overran a whole period: resynchronise
+            if (behind := loop.time() - deadline) > period:
+                self.rt.misses += int(behind // period)  # periods the world itself overran: resynchronise
                 deadline = loop.time()
             if self.finished or core.k >= self.limit:
                 return True

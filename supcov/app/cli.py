@@ -59,6 +59,10 @@ def _cmd_bench(ns: argparse.Namespace) -> int:
         from supcov.app.bench_speed import run_speed_bench
 
         return run_speed_bench(repeat=ns.repeat)
+    if ns.what == "distributed":
+        from supcov.app.bench_distributed import run_from_args
+
+        return run_from_args(ns)
     raise AssertionError(ns.what)
 
 
@@ -153,15 +157,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_scenarios)
 
     p = sub.add_parser("bench", help="benchmarks (printed side by side, medians over seeds)")
-    p.add_argument("what", choices=["coverage", "speed"],
-                   help="coverage: strategies × scenarios × seeds; speed: in-process speed and grid-size scaling")
-    p.add_argument("--repeat", type=int, default=3, help="speed: runs per measurement (default 3)")
+    p.add_argument("what", choices=["coverage", "speed", "distributed"],
+                   help="coverage: strategies × scenarios × seeds; speed: in-process speed and grid-size scaling; "
+                   "distributed: processes over Zenoh against in-process, and realtime deadline misses")
+    p.add_argument("--repeat", type=int, default=3, help="speed, distributed: runs per measurement (default 3)")
     p.add_argument("--scenarios", nargs="+", default=None, help="scenario names (default: all shipped)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds (default: 0 1 2)")
     p.add_argument("--strategies", nargs="+", default=None,
                    help="rows as strategy[/planner], e.g. supervised/nearest switching (default: all)")
     p.add_argument("--jobs", type=int, default=2, help="parallel runs (default: 2, one per core)")
     p.add_argument("--out", default=None, help="also write the results as JSON here")
+    from supcov.app.bench_distributed import add_arguments as add_distributed_arguments
+
+    add_distributed_arguments(p, skip=("--out", "--repeat"))
     p.set_defaults(func=_cmd_bench)
     return parser
 

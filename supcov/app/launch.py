@@ -85,9 +85,11 @@ class LaunchResult:
 
 def build_children(scenario_path: Path, run_dir: Path, *, run_id: str, endpoint: str, mode: str, speed: float,
                    seed: int, strategy: str, planner: str | None, sc) -> list[Child]:
+    # Starting a process costs ~0.4 s of CPU: the wait for everyone grows with their number.
+    startup = 60.0 + 2.0 * (sc.n_agents + len(sc.teams))
     common = [str(scenario_path), "--run-id", run_id, "--seed", str(seed), "--strategy", strategy,
               "--time-mode", mode, "--speed", repr(speed), "--connect", endpoint, "--expect-recorder",
-              "--parent-pid", str(os.getpid())]
+              "--parent-pid", str(os.getpid()), "--startup-timeout", repr(startup)]
     if planner:
         common += ["--planner", planner]
     logs = run_dir / "logs"

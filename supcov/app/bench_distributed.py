@@ -1,0 +1,441 @@
+"""``supcov bench distributed``: the process-per-robot system against the in-process engine, side by side.
+
+Two measurements in one run, on scenarios generated from ``default.toml`` for N
+agents (the square domain grows with N so the density stays default's: side
+40·√(N/4) m, cell 0.25 m, supervisor at the centre, r_p/R_p grown with it so the
+feasibility rule holds, agents drawn in a disk of radius 2·√N m):
+
+* **lockstep throughput** — ``supcov run --mode lockstep`` end to end, as a
+  child process.  Ticks per second are taken from the recording: the recorder's
+  log times of the world's clock messages, (k_last − k_first) / (t_last −
+  t_first), so that process startup and shutdown are excluded; they are shown
+  apart (launcher start → first clock, last clock → launcher exit).  Against
+  ``Engine(sc).run(max_ticks=K)`` in this process, same scenario and the same K
+  ticks (0 … round(t_max/dt)).  Also the median tick duration of each, which
+  a few slow ticks (deployment planning) do not dominate.  Medians over
+  ``--repeat`` repetitions.
+* **realtime deadline misses** — ``supcov run --mode realtime --speed 1`` for
+  ``--realtime-seconds`` simulated (= wall) seconds at dt = 0.05 s (20 Hz).
+  The misses are the summary's ``deadline_misses`` (every process's counter,
+  summed): the world counts, per tick, each live agent whose command for that
+  tick had not arrived by the end of its period, plus one per period the world
+  itself overran; a supervisor counts its own overruns.  The achieved tick rate
+  comes from the clock messages' log times, as above.  One run per N.
+
+Nothing runs concurrently with a measured run (the machine's cores are the
+resource being measured); the load average is printed with the table.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from supcov.scenario import ScenarioError, load_scenario, parse_scenario, resolve_scenario_path
+
+DEFAULT_AGENTS = (4, 16, 64)
+REALTIME_AGENTS = (16, 64)
+BASE_SIDE = 40.0      # m, default.toml's square
+BASE_AGENTS = 4
+DT = 0.05             # s, default.toml's step (20 Hz)
+
+
+# --------------------------------------------------------------------------- scenarios
+
+def _sub(text: str, pattern: str, repl: str) -> str:
+    """Replace the one line matching ``pattern`` (anchored at a line start); fail loudly otherwise."""
+    new, n = re.subn(rf"(?m)^{pattern}.*$", repl, text)
+    if n != 1:
+        raise ScenarioError(f"bench distributed: default.toml has {n} lines matching {pattern!r}, expected 1")
+    return new
+
+
+def scenario_text(n: int, ticks: int, *, dense: bool = False, base: str | None = None) -> str:
+    """default.toml for ``n`` agents running ``ticks`` ticks (t_max = ticks·dt).
+
+    ``dense``: keep the 40 m square (crowded) instead of growing it with N.
+    """
+    text = base if base is not None else resolve_scenario_path("default").read_text(encoding="utf-8")
+    scale = 1.0 if dense else math.sqrt(n / BASE_AGENTS)
+    side = BASE_SIDE * scale
+    c = side / 2
+    sensor_r = 4.0  # default.toml's [sensor] R
+    # Feasibility (SPEC §5): every cell centre within r_p + R/2 of the supervisor; the farthest cell centre
+    # is a corner one, (side/2 − h/2)·√2 away.  Default: 26.5 for 40 m; keep its 3.5 m band up to R_p.
+    r_p = max(26.5, round(c * math.sqrt(2) - sensor_r / 2 + 0.25, 2))
+    radius = round(max(4.0, 2.0 * math.sqrt(n)), 2)
+    text = _sub(text, r'name = "default"', f'name = "bench-n{n}"')
+    text = _sub(text, r"description = ", f'description = "bench distributed: {n} unicycles, {side:g} m x {side:g} m, '
+                f'fixed supervisor at the centre"')
+    text = _sub(text, r"t_max = ", f"t_max = {ticks * DT:.6g}")
+    text = _sub(text, r"bounds = ", f"bounds = [0.0, 0.0, {side:g}, {side:g}]")
+    text = _sub(text, r"r_p = ", f"r_p = {r_p:g}")
+    text = _sub(text, r"R_p = ", f"R_p = {r_p + 3.5:g}")
+    text = _sub(text, r"path = ", f"path = [[{c:g}, {c:g}]]")
+    text = _sub(text, r"count = ", f"count = {n}")
+    text = _sub(text, r"center = ", f"center = [{c:g}, {c:g}]")
+    text = _sub(text, r"radius = ", f"radius = {radius:g}")
+    parse_scenario(text, origin=f"bench scenario for {n} agents")  # validates (feasibility, initial poses)
+    return text
+
+
+def write_scenario(folder: Path, n: int, ticks: int, *, dense: bool, tag: str) -> Path:
+    path = folder / f"bench-n{n}-{tag}.toml"
+    path.write_text(scenario_text(n, ticks, dense=dense), encoding="utf-8")
+    sc = load_scenario(str(path))
+    if sc.n_agents != n:
+        raise ScenarioError(f"{path}: {sc.n_agents} agents, expected {n}")
+    return path
+
+
+# --------------------------------------------------------------------------- one distributed run
+
+@dataclass
+class RunResult:
+    n: int
+    mode: str
+    status: int
+    wall: float                      # launcher start → exit, s
+    ticks: int = 0                   # ticks the world ran: k_last − k_first + 1 of the recorded clocks
+    recorded: int = 0                # distinct clock ticks in the recording (fewer if the recorder missed some)
+    span: float = 0.0                # first → last clock log time, s
+    startup: float = math.nan        # launcher start → first clock, s
+    shutdown: float = math.nan       # last clock → launcher exit, s (includes reading the recording back)
+    deadline_misses: int = 0
+    misses_by_role: dict = field(default_factory=dict)
+    dropped: int = 0
+    lost: list = field(default_factory=list)
+    failed: list = field(default_factory=list)
+    run_dir: str = ""
+    error: str = ""
+    median_tick: float = math.nan    # s, median gap between consecutive clocks
+    load: tuple = ()                 # load average (1, 5, 15 min) when the run started
+    lost_at_end: int = 0             # agents reported lost at the final time (shutdown order, not a loss)
+
+    @property
+    def rate(self) -> float:
+        return (self.ticks - 1) / self.span if self.ticks > 1 and self.span > 0 else math.nan
+
+    @property
+    def missing(self) -> int:
+        return self.ticks - self.recorded
+
+
+def _read_run(mcap: Path) -> tuple[list[tuple[int, int, bool]], dict]:
+    """(log_time_ns, k, done) of every clock message, and the newest stats per process."""
+    from supcov import wire
+    from supcov.keys import DEFAULT_ROOT, Keys
+    from supcov.mcap_io import read_metadata, read_records
+
+    meta = read_metadata(mcap)
+    info = meta.get("supcov", {})
+    keys = Keys(run=info.get("run_id", "run"), root=info.get("root", DEFAULT_ROOT))
+    sc = parse_scenario(meta["scenario"]["toml"], origin=str(mcap))
+    ctx = wire.WireContext.from_scenario(sc)
+    clock_key, stats_prefix = keys.clock(), keys.stats("")
+    clocks, stats = [], {}
+    for r in read_records(mcap):
+        if r.key == clock_key:
+            _, obj, _ = wire.decode_sample(keys, r.key, r.payload, ctx)
+            clocks.append((r.log_time_ns, obj.k, bool(obj.done)))
+        elif r.key.startswith(stats_prefix):
+            try:
+                _, obj, _ = wire.decode_sample(keys, r.key, r.payload, ctx)
+            except wire.WireError:
+                continue
+            stats[f"{obj.role}/{obj.name}" if obj.name else obj.role] = obj
+    return clocks, stats
+
+
+def run_distributed_once(scenario: Path, n: int, mode: str, out: Path, timeout: float) -> RunResult:
+    argv = [sys.executable, "-m", "supcov.app.cli", "run", str(scenario), "--mode", mode, "--speed", "1",
+            "--quiet", "--no-figures", "--out", str(out), "--timeout", f"{timeout:g}"]
+    load = os.getloadavg()
+    t0 = time.time()
+    with open(out.parent / f"{out.name}.log", "wb") as log:
+        try:
+            status = subprocess.run(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                    timeout=timeout + 120).returncode
+        except subprocess.TimeoutExpired:
+            status = -9
+    t1 = time.time()
+    res = RunResult(n=n, mode=mode, status=status, wall=t1 - t0, run_dir=str(out), load=load)
+    mcap = out / "run.mcap"
+    if not mcap.exists():
+        res.error = f"no recording (see {out.parent / (out.name + '.log')} and {out / 'logs'})"
+        return res
+    try:
+        clocks, stats = _read_run(mcap)
+    except Exception as exc:  # a benchmark reports, it does not crash on one bad run
+        res.error = f"cannot read {mcap}: {exc}"
+        return res
+    ticks = {}
+    for t_ns, k, done in clocks:
+        if not done:
+            ticks.setdefault(k, t_ns)  # first clock of each tick
+    if ticks:
+        ks = sorted(ticks)
+        res.ticks, res.recorded = ks[-1] - ks[0] + 1, len(ks)
+        res.span = (ticks[ks[-1]] - ticks[ks[0]]) / 1e9
+        res.startup = ticks[ks[0]] / 1e9 - t0
+        res.shutdown = t1 - ticks[ks[-1]] / 1e9
+        gaps = [(ticks[b] - ticks[a]) / 1e9 / (b - a) for a, b in zip(ks, ks[1:])]
+        res.median_tick = statistics.median(gaps) if gaps else math.nan
+    by_role: dict[str, int] = {}
+    for s in stats.values():
+        by_role[s.role] = by_role.get(s.role, 0) + s.deadline_misses
+    res.misses_by_role = by_role
+    summary_path = out / "summary.json"
+    if summary_path.exists():
+        summary = json.loads(summary_path.read_text(encoding="utf-8"))
+        res.deadline_misses = int(summary.get("deadline_misses", 0))
+        res.dropped = int(summary.get("dropped_messages", 0))
+        # A supervisor still busy when the run ends sees its agents' tokens go as they exit and reports them
+        # lost at the final time: that is shutdown, not a loss during the run.
+        t_end = (max(ticks) if ticks else 0) * DT - DT / 2
+        res.lost = list(summary.get("launcher_lost", [])) + [a["agent"] for a in summary.get("lost_agents", [])
+                                                              if a["t"] < t_end]
+        res.lost_at_end = sum(1 for a in summary.get("lost_agents", []) if a["t"] >= t_end)
+        res.failed = list(summary.get("failed", []))
+    else:
+        res.deadline_misses = sum(by_role.values())
+        res.error = "no summary.json"
+    return res
+
+
+# --------------------------------------------------------------------------- in-process
+
+def run_inprocess_once(scenario: Path, ticks: int) -> dict:
+    """Ticks per second, ticks, median tick (s) and construction time (s) of ``Engine(sc).run(max_ticks=ticks)``."""
+    from supcov.app.engine import Engine
+
+    sc = load_scenario(str(scenario))
+    t0 = time.perf_counter()
+    engine = Engine(sc)
+    build = time.perf_counter() - t0
+    stamps: list[float] = []
+    result = engine.run(progress=lambda t, status: stamps.append(time.perf_counter()), max_ticks=ticks)
+    gaps = [b - a for a, b in zip(stamps, stamps[1:])]
+    return {"rate": result.ticks / result.wall_time, "ticks": result.ticks, "wall": result.wall_time,
+            "median_tick": statistics.median(gaps) if gaps else math.nan, "construct": build}
+
+
+# --------------------------------------------------------------------------- the bench
+
+def _med(xs) -> float:
+    xs = [x for x in xs if x is not None and not math.isnan(x)]
+    return statistics.median(xs) if xs else math.nan
+
+
+def _f(x: float, spec: str) -> str:
+    return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
+
+
+def _lost_text(r: RunResult) -> str:
+    return f"lost {len(r.lost)}" + (f" (+{r.lost_at_end} reported at the end)" if r.lost_at_end else "")
+
+
+def default_ticks(n: int) -> int:
+    """Lockstep ticks per run: 300 up to 16 agents, fewer beyond (64 agents on 2 cores are slow)."""
+    return 300 if n <= 16 else max(60, 300 * 16 // n)
+
+
+def _load() -> str:
+    try:
+        one, five, fifteen = os.getloadavg()
+        return f"load average {one:.2f} {five:.2f} {fifteen:.2f} on {os.cpu_count()} cores"
+    except OSError:
+        return f"{os.cpu_count()} cores"
+
+
+def format_tables(lock: dict[int, dict], real: dict[int, dict], repeat: int, realtime_seconds: float,
+                  dense: bool) -> str:
+    lines = []
+    if lock:
+        lines.append(f"lockstep throughput (median of {repeat} runs each; distributed: from the recording's clock log "
+                     "times, startup and shutdown excluded)")
+        lines.append(f"{'':>22} {'------- ticks/s (mean) -------':^33}  {'------ median tick ms ------':^30}")
+        lines.append(f"{'agents':>6} {'domain':>8} {'ticks':>6} {'distributed':>12} {'in-process':>10} "
+                     f"{'ratio':>9}  {'distributed':>12} {'in-process':>10} {'ratio':>6}  {'startup s':>9} "
+                     f"{'shutdown s':>10} {'end-to-end s':>12} {'misses':>6} {'lost':>4}")
+        for n, r in sorted(lock.items()):
+            lines.append(f"{n:>6} {r['side']:>6g} m {r['ticks']:>6} {_f(r['dist_rate'], '.1f'):>12} "
+                         f"{_f(r['inproc_rate'], '.1f'):>10} {_f(r['ratio'], '.3f'):>9}  "
+                         f"{_f(r['dist_median_ms'], '.1f'):>12} {_f(r['inproc_median_ms'], '.2f'):>10} "
+                         f"{_f(r['median_ratio'], '.1f'):>6}  {_f(r['startup'], '.1f'):>9} "
+                         f"{_f(r['shutdown'], '.1f'):>10} {_f(r['wall'], '.1f'):>12} {r['misses']:>6} {r['lost']:>4}")
+        lines.append("  ratio (ticks/s) = distributed / in-process; ratio (median tick) = distributed / in-process "
+                     "time; misses, lost: worst run")
+    if real:
+        lines.append("")
+        lines.append(f"realtime at 20 Hz (dt = {DT} s, --speed 1), {realtime_seconds:g} s simulated, one run each; "
+                     "misses = summary deadline_misses")
+        lines.append(f"{'agents':>6} {'ticks':>6} {'achieved Hz':>11} {'of 20 Hz':>8} {'wall s':>7} {'misses':>7} "
+                     f"{'misses/s':>8} {'late cmd %':>10}  {'misses by role':<28} {'startup s':>9} {'lost':>4} "
+                     f"{'unrecorded':>10}")
+        for n, r in sorted(real.items()):
+            roles = " ".join(f"{k}={v}" for k, v in sorted(r["by_role"].items()) if v) or "—"
+            lines.append(f"{n:>6} {r['ticks']:>6} {_f(r['rate'], '.2f'):>11} {_f(r['fraction'], '.1%'):>8} "
+                         f"{_f(r['span'], '.1f'):>7} {r['misses']:>7} {_f(r['per_second'], '.1f'):>8} "
+                         f"{_f(r['late_pct'], '.1%'):>10}  {roles:<28} {_f(r['startup'], '.1f'):>9} {r['lost']:>4} "
+                         f"{r['unrecorded']:>10}")
+        lines.append("  world: one miss per live agent whose cmd(k) had not arrived when period k ended, plus one per "
+                     "period the world overran; supervisor: its own overruns; late cmd % = world misses / (ticks·N);\n"
+                     "  unrecorded = clock ticks absent from the recording (the recorder missed them)")
+    lines.append(f"(domain {'kept at 40 m (dense)' if dense else 'side 40·√(N/4) m'}, cell 0.25 m; {_load()})")
+    return "\n".join(lines)
+
+
+def _lockstep_row(n: int, k: int, dist: list[RunResult], inproc: list[dict], dense: bool) -> dict:
+    d, i = _med(r.rate for r in dist), _med(x["rate"] for x in inproc)
+    dm, im = _med(r.median_tick for r in dist) * 1e3, _med(x["median_tick"] for x in inproc) * 1e3
+    return {"side": BASE_SIDE * (1.0 if dense else math.sqrt(n / BASE_AGENTS)), "ticks": k + 1, "dist_rate": d,
+            "inproc_rate": i, "ratio": d / i if i else math.nan, "dist_median_ms": dm, "inproc_median_ms": im,
+            "median_ratio": dm / im if im else math.nan, "startup": _med(r.startup for r in dist),
+            "shutdown": _med(r.shutdown for r in dist), "wall": _med(r.wall for r in dist),
+            "misses": max(r.deadline_misses for r in dist), "lost": max(len(r.lost) for r in dist),
+            "unrecorded": max(r.missing for r in dist)}
+
+
+def run_distributed_bench(agents: list[int] | None = None, repeat: int = 2, realtime_seconds: float = 20.0,
+                          realtime_agents: list[int] | None = None, ticks: int | None = None,
+                          out: str | None = None, dense: bool = False, timeout: float = 1800.0,
+                          keep: str | None = None, lockstep: bool = True, realtime: bool = True) -> int:
+    """Run the bench and print its tables; returns 0, or 1 when a run failed (the table still shows it)."""
+    agents = list(agents or DEFAULT_AGENTS) if lockstep else []
+    realtime_agents = list(realtime_agents or REALTIME_AGENTS) if realtime else []
+    if repeat < 1 or not realtime_seconds > 0 or any(n < 1 for n in agents + realtime_agents) \
+            or (ticks is not None and ticks < 2):
+        raise SystemExit("supcov bench distributed: need --repeat ≥ 1, --realtime-seconds > 0, --agents ≥ 1, "
+                         "--ticks ≥ 2")
+    work = Path(keep) if keep else Path(tempfile.mkdtemp(prefix="supcov-bench-distributed-"))
+    work.mkdir(parents=True, exist_ok=True)
+    lock_plan = {n: ticks or default_ticks(n) for n in agents}
+    real_ticks = int(round(realtime_seconds / DT))
+    paths = {("lockstep", n): write_scenario(work, n, k, dense=dense, tag="lockstep") for n, k in lock_plan.items()}
+    paths |= {("realtime", n): write_scenario(work, n, real_ticks, dense=dense, tag="realtime")
+              for n in realtime_agents}
+    print(f"bench distributed: lockstep {lock_plan or 'skipped'} (agents: ticks) × {repeat} repetitions, realtime "
+          f"{realtime_agents or 'skipped'} agents × {realtime_seconds:g} s; scenarios and runs in {work}; {_load()}",
+          file=sys.stderr)
+    start = time.perf_counter()
+    raw: list[dict] = []
+    lock: dict[int, dict] = {}
+    bad = False
+    for n, k in lock_plan.items():
+        path = paths[("lockstep", n)]
+        dist: list[RunResult] = []
+        inproc: list[dict] = []
+        for rep in range(repeat):
+            r = run_distributed_once(path, n, "lockstep", work / f"lockstep-n{n}-r{rep}", timeout)
+            dist.append(r)
+            raw.append({"kind": "lockstep-distributed", **asdict(r), "rate": r.rate})
+            ok = r.status in (0, 1) and not r.failed and not r.error and r.ticks == k + 1
+            bad |= not ok
+            print(f"  lockstep N={n:<3} rep {rep}: distributed {_f(r.rate, '.1f')} ticks/s over {r.ticks} ticks "
+                  f"(median tick {_f(r.median_tick * 1e3, '.1f')} ms), startup {_f(r.startup, '.1f')} s, wall "
+                  f"{r.wall:.1f} s, {_lost_text(r)}, status {r.status}, load {r.load[0]:.1f}"
+                  f"{f', {r.missing} clocks missing from the recording' if r.missing else ''}"
+                  f"{'' if ok else ' FAILED ' + (r.error or str(r.failed or '') or f'{r.ticks} ticks')}",
+                  file=sys.stderr)
+            load = os.getloadavg()
+            x = run_inprocess_once(path, k + 1)  # the world runs ticks 0 … k
+            inproc.append(x)
+            raw.append({"kind": "lockstep-inprocess", "n": n, **x, "load": load})
+            print(f"  lockstep N={n:<3} rep {rep}: in-process  {x['rate']:.1f} ticks/s over {x['ticks']} ticks "
+                  f"(median tick {x['median_tick'] * 1e3:.2f} ms), load {load[0]:.1f}", file=sys.stderr)
+        lock[n] = _lockstep_row(n, k, dist, inproc, dense)
+    real: dict[int, dict] = {}
+    for n in realtime_agents:
+        path = paths[("realtime", n)]
+        r = run_distributed_once(path, n, "realtime", work / f"realtime-n{n}", timeout)
+        raw.append({"kind": "realtime", **asdict(r), "rate": r.rate})
+        ok = r.status in (0, 1) and not r.failed and not r.error and r.ticks > 1
+        bad |= not ok
+        print(f"  realtime N={n:<3}: {_f(r.rate, '.2f')} Hz over {r.ticks} ticks, {r.deadline_misses} misses, "
+              f"startup {_f(r.startup, '.1f')} s, {_lost_text(r)}, status {r.status}, load {r.load[0]:.1f}"
+              f"{f', {r.missing} clocks missing from the recording' if r.missing else ''}"
+              f"{'' if ok else ' FAILED ' + (r.error or str(r.failed or ''))}", file=sys.stderr)
+        world_misses = r.misses_by_role.get("world", 0)
+        real[n] = {"ticks": r.ticks, "rate": r.rate, "fraction": r.rate * DT, "span": r.span,
+                   "misses": r.deadline_misses, "per_second": r.deadline_misses / r.span if r.span > 0 else math.nan,
+                   "late_pct": world_misses / (r.ticks * n) if r.ticks else math.nan, "by_role": r.misses_by_role,
+                   "startup": r.startup, "lost": len(r.lost), "unrecorded": r.missing}
+    print(format_tables(lock, real, repeat, realtime_seconds, dense))
+    if keep or bad:
+        print(f"({time.perf_counter() - start:.0f} s wall; run folders in {work})")
+    else:
+        shutil.rmtree(work, ignore_errors=True)
+        print(f"({time.perf_counter() - start:.0f} s wall)")
+    if out:
+        Path(out).write_text(json.dumps({"lockstep": {str(n): v for n, v in lock.items()},
+                                         "realtime": {str(n): v for n, v in real.items()},
+                                         "runs": raw, "repeat": repeat, "realtime_seconds": realtime_seconds,
+                                         "dense": dense, "load_at_end": _load()}, indent=2, default=str) + "\n",
+                             encoding="utf-8")
+    return 1 if bad else 0
+
+
+# --------------------------------------------------------------------------- CLI hook
+
+def add_arguments(p, *, skip: tuple[str, ...] = ()) -> None:
+    """Options of ``supcov bench distributed``.
+
+    ``skip``: options the parser already has and that mean the same here (cli.py's ``bench`` parser has
+    ``--out`` and ``--repeat``); they are then shared with the other benchmarks.
+    """
+    def add(flag: str, **kw) -> None:
+        if flag not in skip:
+            p.add_argument(flag, **kw)
+
+    add("--agents", type=int, nargs="+", default=list(DEFAULT_AGENTS),
+        help="distributed: lockstep agent counts (default: 4 16 64)")
+    add("--realtime-agents", type=int, nargs="+", default=list(REALTIME_AGENTS),
+        help="distributed: realtime agent counts (default: 16 64)")
+    add("--repeat", type=int, default=2, help="lockstep repetitions, medians reported (default 2)")
+    add("--ticks", type=int, default=None,
+        help="distributed: lockstep ticks per run (default: 300 up to 16 agents, 4800/N beyond, ≥ 60)")
+    add("--realtime-seconds", type=float, default=20.0,
+        help="distributed: realtime run length, simulated = wall s (default 20)")
+    add("--dense", action="store_true", help="distributed: keep the 40 m square for every N (crowded)")
+    add("--no-lockstep", dest="lockstep", action="store_false", help="distributed: skip the lockstep part")
+    add("--no-realtime", dest="realtime", action="store_false", help="distributed: skip the realtime part")
+    add("--keep", default=None,
+        help="distributed: keep scenarios and run folders here (default: a temp folder, removed unless a run failed)")
+    add("--run-timeout", type=float, default=1800.0,
+        help="distributed: --timeout of each `supcov run`, s (default 1800)")
+    add("--out", default=None, help="also write the results as JSON here")
+
+
+def run_from_args(ns) -> int:
+    return run_distributed_bench(agents=ns.agents, repeat=ns.repeat, realtime_seconds=ns.realtime_seconds,
+                                 realtime_agents=ns.realtime_agents, ticks=ns.ticks, out=ns.out, dense=ns.dense,
+                                 timeout=ns.run_timeout, keep=ns.keep, lockstep=ns.lockstep, realtime=ns.realtime)
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m supcov.app.bench_distributed",
+                                description="distributed (processes over Zenoh) vs in-process lockstep throughput, "
+                                "and realtime deadline misses, side by side")
+    add_arguments(p)
+    try:
+        return run_from_args(p.parse_args(argv))
+    except ScenarioError as exc:
+        print(f"supcov: bad scenario: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
