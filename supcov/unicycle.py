@@ -14,8 +14,10 @@ import numpy as np
 def control_point(state: np.ndarray, look_ahead: float) -> np.ndarray:
     """Control points of ``state`` (..., 3) with look-ahead ``L`` (m), shape (..., 2)."""
     th = state[..., 2]
-    return np.stack([state[..., 0] + look_ahead * np.cos(th),
-                     state[..., 1] + look_ahead * np.sin(th)], axis=-1)
+    out = np.empty(state.shape[:-1] + (2,))
+    out[..., 0] = state[..., 0] + look_ahead * np.cos(th)
+    out[..., 1] = state[..., 1] + look_ahead * np.sin(th)
+    return out
 
 
 def body_from_control(p: np.ndarray, theta: float, look_ahead: float) -> np.ndarray:
@@ -52,8 +54,9 @@ def integrate_arc(state: np.ndarray, cmd: np.ndarray, dt: float) -> np.ndarray:
     """
     th = state[:, 2]
     half = 0.5 * dt * cmd[:, 1]
-    # sinc(x) = sin(x)/x; np.sinc is sin(πx)/(πx).
-    chord = cmd[:, 0] * dt * np.sinc(half / np.pi)
+    # sin(x)/x, = 1 at x = 0 (np.sinc would do, but costs several times more per call).
+    sinc = np.divide(np.sin(half), half, out=np.ones_like(half), where=half != 0.0)
+    chord = cmd[:, 0] * dt * sinc
     mid = th + half
     out = np.empty_like(state)
     out[:, 0] = state[:, 0] + chord * np.cos(mid)

@@ -49,23 +49,34 @@ class RunLog:
     events: list[str] = field(default_factory=list)
 
     def add(self, key: str, msg) -> None:
-        if isinstance(msg, AgentPose):
-            self.poses.setdefault((msg.team, msg.agent), []).append(
-                (msg.k, msg.t, float(msg.p[0]), float(msg.p[1]), msg.theta, msg.gamma, msg.sense, msg.lhat,
-                 int(msg.mode), float(msg.u[0]), float(msg.u[1])))
-        elif isinstance(msg, AgentCmd):
-            self.cmds.setdefault((msg.team, msg.agent), []).append((msg.k, msg.v, msg.omega))
-        elif isinstance(msg, Status):
-            self.statuses.setdefault(msg.team, []).append(msg)
-        elif isinstance(msg, SupervisorPose):
-            self.sup_poses.setdefault(msg.team, []).append(msg)
-        elif isinstance(msg, Guidance) and msg.reference is not None:
-            lst = self.targets.setdefault((msg.team, msg.agent), [])
-            tgt = tuple(float(x) for x in msg.reference.target)
-            if not lst or lst[-1][1] != tgt:
-                lst.append((msg.t, tgt))
+        """Keep what the analysis needs of one message; any other type is ignored."""
+        handler = _ADD.get(type(msg))
+        if handler is not None:
+            handler(self, msg)
 
-    def arrays(self) -> RunArrays:
+    def _add_pose(self, msg: AgentPose) -> None:
+        self.poses.setdefault((msg.team, msg.agent), []).append(
+            (msg.k, msg.t, float(msg.p[0]), float(msg.p[1]), msg.theta, msg.gamma, msg.sense, msg.lhat,
+             int(msg.mode), float(msg.u[0]), float(msg.u[1])))
+
+    def _add_cmd(self, msg: AgentCmd) -> None:
+        self.cmds.setdefault((msg.team, msg.agent), []).append((msg.k, msg.v, msg.omega))
+
+    def _add_status(self, msg: Status) -> None:
+        self.statuses.setdefault(msg.team, []).append(msg)
+
+    def _add_supervisor_pose(self, msg: SupervisorPose) -> None:
+        self.sup_poses.setdefault(msg.team, []).append(msg)
+
+    def _add_guidance(self, msg: Guidance) -> None:
+        if msg.reference is None:
+            return
+        lst = self.targets.setdefault((msg.team, msg.agent), [])
+        tgt = tuple(float(x) for x in msg.reference.target)
+        if not lst or lst[-1][1] != tgt:
+            lst.append((msg.t, tgt))
+
+    def arrays(self) -> RunArrays:  # noqa: C901 - one pass per array, kept together
         sc = self.sc
         ids = sc.agent_ids()
         teams = [t.name for t in sc.teams]
@@ -111,3 +122,7 @@ class RunLog:
         return RunArrays(k=np.array(ks), t=t, p=p, theta=theta, gamma=gamma, sense=sense, mode=mode, u=u,
                          lhat=lhat, cmd=cmd, ps=ps, status_t=status_t, covered=covered, error=error,
                          done_t=done_t, team_of=team_of)
+
+
+_ADD = {AgentPose: RunLog._add_pose, AgentCmd: RunLog._add_cmd, Status: RunLog._add_status,
+        SupervisorPose: RunLog._add_supervisor_pose, Guidance: RunLog._add_guidance}
