@@ -31,7 +31,22 @@ def _scaled_default(side: float) -> str:
                                                                           f"center = [{half}, {half}]")
 
 
+def host_reference_us() -> float:
+    """Best time of np.exp over one 33 × 33 sensing window (µs): how fast this host is right now.
+
+    Shared machines change speed by up to 2× over minutes; quote it with the factors so
+    they can be compared (about 1.2 µs on the project's 2-core machines when quiet).
+    """
+    import timeit
+
+    import numpy as np
+
+    a = np.random.default_rng(0).random((33, 33))
+    return min(timeit.repeat(lambda: np.exp(a), number=20000, repeat=5)) / 20000 * 1e6
+
+
 def run_speed_bench(repeat: int = 3, ticks: int = 2000) -> int:
+    print(f"host reference: np.exp on a 33×33 window takes {host_reference_us():.2f} µs")
     sc = load_scenario("default")
     factors = []
     for _ in range(repeat):
