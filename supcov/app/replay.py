@@ -569,19 +569,3 @@ def register(sub) -> argparse.ArgumentParser:
     add_arguments(p)
     p.set_defaults(func=run_from_args)
     return p
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry point (``python -m supcov.app.replay``), until the CLI wires :func:`register`."""
-    parser = argparse.ArgumentParser(prog="supcov")
-    sub = parser.add_subparsers(dest="command", required=True)
-    register(sub)
-    ns = parser.parse_args(["replay", *(sys.argv[1:] if argv is None else argv)])
-    try:
-        return ns.func(ns)
-    except KeyboardInterrupt:
-        return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())

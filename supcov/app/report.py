@@ -472,16 +472,3 @@ def register(sub) -> argparse.ArgumentParser:
     add_arguments(p)
     p.set_defaults(func=run_from_args)
     return p
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry point (``python -m supcov.app.report``), until the CLI wires :func:`register`."""
-    parser = argparse.ArgumentParser(prog="supcov")
-    sub = parser.add_subparsers(dest="command", required=True)
-    register(sub)
-    ns = parser.parse_args(["report", *(sys.argv[1:] if argv is None else argv)])
-    return ns.func(ns)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -342,7 +342,7 @@ def test_real_recorder_records_the_replay_at_a_quarter_of_the_duration(recording
 def test_cli_loops_ticks_the_clock_and_stops_cleanly_on_ctrl_c(recording, router):
     path, records = recording
     cap = Capture(router, "supcov/live/**")
-    proc = subprocess.Popen([sys.executable, "-m", "supcov.app.replay", str(path), "--rate", "20", "--loop",
+    proc = subprocess.Popen([sys.executable, "-m", "supcov.app.cli", "replay", str(path), "--rate", "20", "--loop",
                              "--clock", "50", "--run-id", "live", "--connect", router.endpoint],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
