@@ -376,7 +376,9 @@ def test_cli_loops_ticks_the_clock_and_stops_cleanly_on_ctrl_c(recording, router
 def test_cli_prints_the_final_count(recording, router, capsys):
     path, records = recording
     n = sum(r.key.endswith("/status") for r in records)
-    rc = rp.main([str(path), "--rate", "50", "--topics", "**/status", "--quiet", "--connect", router.endpoint])
+    from supcov.app.cli import main as cli_main
+
+    rc = cli_main(["replay", str(path), "--rate", "50", "--topics", "**/status", "--quiet", "--connect", router.endpoint])
     out = capsys.readouterr().out
     assert rc == 0 and f"replayed {n} messages on 1 keys" in out and f"{len(records) - n} filtered out" in out, out
 
