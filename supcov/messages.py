@@ -164,4 +164,8 @@ class NodeStats:
 
 ROLES = ("world", "agent", "supervisor", "recorder")
 
+# Times (s) are compared with this slack, so that the round-off of t = k·dt never moves a
+# decision by a tick ("earlier than now", "ramp over", "reference ended").
+TIME_SLACK = 1e-9
+
 EMPTY2 = np.zeros((0, 2))

@@ -18,7 +18,7 @@ import numpy as np
 from supcov.field import CoverageField, segment_increment, uncovered_within
 from supcov.grid import Grid, Window, distance_to_polyline
 from supcov.keys import Keys
-from supcov.messages import (AgentPose, Claims, CoverageIncrement, Guidance, Patch, Status,
+from supcov.messages import (TIME_SLACK, AgentPose, Claims, CoverageIncrement, Guidance, Patch, Status,
                              SupervisorPose)
 from supcov.reference import MinJerk, Polyline, minjerk_duration
 from supcov.scenario import Scenario
@@ -28,8 +28,6 @@ from supervisor import lawnmower
 from supervisor.motion import PathMotion
 from supervisor.planner import PLANNERS, PlanContext
 
-# Times are compared with this slack so that t = k·dt round-off never delays a switch by a tick.
-_EPS_T = 1e-9
 
 
 @dataclass
@@ -176,10 +174,10 @@ class SupervisorCore:
 
     # --- integration --------------------------------------------------------
     def _merge_peers(self, t: float) -> None:
-        ready = [m for m in self._increments if m.t < t - _EPS_T]
+        ready = [m for m in self._increments if m.t < t - TIME_SLACK]
         if not ready:
             return
-        self._increments = [m for m in self._increments if not m.t < t - _EPS_T]
+        self._increments = [m for m in self._increments if not m.t < t - TIME_SLACK]
         for m in sorted(ready, key=lambda m: (m.t, m.team)):
             for i0, j0, inc in m.windows:
                 rows, cols = inc.shape
@@ -218,7 +216,7 @@ class SupervisorCore:
             return False
         if tr.stuck_since is None:
             tr.stuck_since = t
-        if t - tr.stuck_since < self.sc.policy.tau_stuck - _EPS_T:
+        if t - tr.stuck_since < self.sc.policy.tau_stuck - TIME_SLACK:
             return False
         dwell = self.planner.dwell * self.sc.sensor.R
         return dwell <= 0.0 or not uncovered_within(self.field.a, self.phi, self.grid, tr.last[1], dwell,
@@ -235,7 +233,7 @@ class SupervisorCore:
             elif o.mode in (Mode.COVERAGE, Mode.TO_COVERAGE):
                 covering.append(o.last[1])
         for peer in self.peers:
-            older = [c for c in self._claims[peer] if c.t < self._now - _EPS_T]
+            older = [c for c in self._claims[peer] if c.t < self._now - TIME_SLACK]
             if older:
                 claimed.extend(older[-1].targets)
                 covering.extend(older[-1].covering)
@@ -257,13 +255,13 @@ class SupervisorCore:
                                            duration=minjerk_duration(dist, po.v_ref, po.t_min))
                     tr.stuck_since = None
         elif tr.mode == Mode.TO_TRACKING:
-            if t >= tr.t_switch + tau - _EPS_T:
+            if t >= tr.t_switch + tau - TIME_SLACK:
                 tr.mode, tr.t_switch = Mode.TRACKING, tr.t_switch + tau
         elif tr.mode == Mode.TRACKING:
             if self._arrived(i, tr, t, events):
                 tr.mode, tr.t_switch = Mode.TO_COVERAGE, t
         elif tr.mode == Mode.TO_COVERAGE:
-            if t >= tr.t_switch + tau - _EPS_T:
+            if t >= tr.t_switch + tau - TIME_SLACK:
                 tr.mode, tr.t_switch, tr.target, tr.stuck_since = Mode.COVERAGE, tr.t_switch + tau, None, None
 
     def _arrived(self, i: int, tr: Track, t: float, events: list[str]) -> bool:
@@ -271,12 +269,12 @@ class SupervisorCore:
         ref, po = tr.reference, self.sc.policy
         if ref is None:
             return True
-        if t < ref.t_end - _EPS_T:
+        if t < ref.t_end - TIME_SLACK:
             return False
         dist = float(np.hypot(*(tr.last[1] - np.asarray(ref.target))))
         if dist <= po.delta:
             return True
-        if t >= ref.t_end + po.timeout - _EPS_T:
+        if t >= ref.t_end + po.timeout - TIME_SLACK:
             tr.timeouts += 1
             events.append(f"t={t:.2f} s: agent {self.team}/{i} timed out {dist:.2f} m short of its target "
                           f"({ref.target[0]:.2f}, {ref.target[1]:.2f}); returning to coverage")
@@ -306,7 +304,7 @@ class SupervisorCore:
         if tr.reference is None and not tr.lanes_done:
             self._plan_all_lanes(t)
             return
-        if tr.reference is None or t < tr.reference.t_end - _EPS_T:
+        if tr.reference is None or t < tr.reference.t_end - TIME_SLACK:
             return
         if not tr.lanes_done:
             if self._arrived(i, tr, t, events):
@@ -370,7 +368,7 @@ class SupervisorCore:
         radius = R + top_speed * po.patch_period + po.patch_margin
         out = []
         for i, tr in enumerate(self.tracks):
-            if tr.lost or tr.last is None or t < tr.next_patch - _EPS_T:
+            if tr.lost or tr.last is None or t < tr.next_patch - TIME_SLACK:
                 continue
             if not needs_potential(self.strategy, tr.mode):
                 continue  # the coverage law is off: the patch would go unused

@@ -28,8 +28,9 @@ from typing import NamedTuple
 import numpy as np
 
 from supcov.analysis.log import RunArrays
+from supcov.analysis.rebuild import Rebuild
 from supcov.analysis.summary import min_pair_distance_per_tick, supervisor_distance
-from supcov.field import lower_bound_time, q_of_a, segment_increment
+from supcov.field import lower_bound_time, q_of_a
 from supcov.scenario import Scenario, make_grid, make_importance, sensing_masses
 from supcov.transition import Mode
 
@@ -671,37 +672,18 @@ class Frame(NamedTuple):
 def accumulate(sc: Scenario, arr: RunArrays, ticks: Iterable[int] | None = None) -> Iterator[tuple[int, np.ndarray]]:
     """Rebuild A from the logged poses, yielding ``(tick index, A)`` after each requested index.
 
-    Integrates like a supervisor does (:func:`supcov.field.segment_increment` between
-    consecutive samples of each agent, sensing linear in between; a NaN gap is bridged
-    from the last sample before it), summing all teams.  The yielded array is reused:
-    copy it to keep it.  Without ``ticks`` only the final A is yielded.
+    A is the sum of every team's own sensing (:attr:`supcov.analysis.rebuild.Rebuild.total`),
+    integrated as the supervisors do.  The yielded array is reused: copy it to keep it.
+    Without ``ticks`` only the final A is yielded.
     """
-    grid = make_grid(sc)
-    M, R = sc.sensor.M, sc.sensor.R
-    K, N = arr.p.shape[:2]
+    K = arr.p.shape[0]
     want = sorted({int(k) for k in ticks} if ticks is not None else {K - 1})
     want = [k for k in want if 0 <= k < K]
-    if not want:
-        return
-    a = np.zeros(grid.shape)
-    last: list[tuple[float, np.ndarray, float] | None] = [None] * N
-    ok = np.isfinite(arr.p).all(axis=2) & np.isfinite(arr.sense)
-    w = 0
-    for k in range(K):
-        for n in np.flatnonzero(ok[k]):
-            p, s, t = arr.p[k, n], float(arr.sense[k, n]), float(arr.t[k])
-            prev = last[n]
-            if prev is not None and t > prev[0]:
-                win, inc = segment_increment(grid, prev[1], p, prev[2], s, t - prev[0], M, R)
-                if inc is not None:
-                    a[win.index] += inc
-            if prev is None or t > prev[0]:
-                last[n] = (t, p, s)
-        while w < len(want) and want[w] == k:
-            yield k, a
-            w += 1
-        if w == len(want):   # nothing more was asked for
-            return
+    rebuild = Rebuild(sc, arr)
+    for k in want:
+        while rebuild.i < k:
+            rebuild.step()
+        yield k, rebuild.total
 
 
 def frames_from_arrays(sc: Scenario, arr: RunArrays, n_frames: int = 120) -> Iterator[Frame]:
