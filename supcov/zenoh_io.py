@@ -545,8 +545,8 @@ class Bridge(Generic[T]):
         }
 
 
-class Inbox(Bridge[Message]):
-    """Bridge of :class:`Message`; pass ``inbox.on_sample`` to :meth:`ZenohNode.subscribe`."""
+class _StampedBridge(Bridge[T]):
+    """A bridge whose items carry the arrival time from ``clock``."""
 
     def __init__(
         self,
@@ -558,22 +558,16 @@ class Inbox(Bridge[Message]):
         super().__init__(maxlen, loop=loop)
         self.clock = clock  # e.g. time.time_ns for a recorder's log time
 
+
+class Inbox(_StampedBridge[Message]):
+    """Bridge of :class:`Message`; pass ``inbox.on_sample`` to :meth:`ZenohNode.subscribe`."""
+
     def on_sample(self, key: str, payload: bytes) -> None:
         self.push(Message(key, payload, self.clock()))
 
 
-class LivelinessInbox(Bridge[LivelinessEvent]):
+class LivelinessInbox(_StampedBridge[LivelinessEvent]):
     """Bridge of :class:`LivelinessEvent`; pass ``on_appeared``/``on_gone`` to ``watch_liveliness``."""
-
-    def __init__(
-        self,
-        maxlen: int | None = None,
-        *,
-        loop: asyncio.AbstractEventLoop | None = None,
-        clock: Callable[[], float] = time.monotonic,
-    ) -> None:
-        super().__init__(maxlen, loop=loop)
-        self.clock = clock
 
     def on_appeared(self, key: str) -> None:
         self.push(LivelinessEvent(key, True, self.clock()))
