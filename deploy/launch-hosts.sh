@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Start one host's share of a multi-host supcov run (DESIGN §8), all as clients of one router.
+# Start one host's share of a multi-host supcov run (docs/architecture.md §8), all as clients of one router.
 #
 #   deploy/launch-hosts.sh ROLE... -- SCENARIO RUN_ID ROUTER
 #   ROLE: router | world | record:FILE | supervisor:TEAM | agent:TEAM:INDEX

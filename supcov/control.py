@@ -1,4 +1,4 @@
-"""Tracking, avoidance and proximity laws and the continuous blend (SPEC §4–7).
+"""Tracking, avoidance and proximity laws and the continuous blend (method §4–7).
 
 All positions are control points in metres; every ``u`` is a velocity of the
 control point in m/s.  Neighbour positions are stacked as ``(M, 2)`` arrays.
@@ -21,7 +21,7 @@ def tracking(p: np.ndarray, pd: np.ndarray, vd: np.ndarray, k_t: float) -> np.nd
 
 
 def avoidance_value(d2: np.ndarray, r_a: float, big_r_a: float) -> np.ndarray:
-    """v_ij = (min{0, (d² − R_a²)/(d² − r_a²)})², zero beyond R_a (SPEC §6)."""
+    """v_ij = (min{0, (d² − R_a²)/(d² − r_a²)})², zero beyond R_a (method §6)."""
     d2 = np.maximum(d2, r_a * r_a * (1.0 + _BARRIER_FLOOR))
     ratio = np.minimum(0.0, (d2 - big_r_a ** 2) / (d2 - r_a ** 2))
     return ratio * ratio
@@ -43,7 +43,7 @@ def avoidance_gradient(p: np.ndarray, others: np.ndarray, r_a: float, big_r_a: f
 
 
 def proximity_value(d2: float, r_p: float, big_r_p: float) -> float:
-    """w_i = (max{0, (d² − r_p²)/(R_p² − d²)})², zero inside r_p (SPEC §7)."""
+    """w_i = (max{0, (d² − r_p²)/(R_p² − d²)})², zero inside r_p (method §7)."""
     d2 = min(d2, big_r_p * big_r_p * (1.0 - _BARRIER_FLOOR))
     ratio = max(0.0, (d2 - r_p * r_p) / (big_r_p * big_r_p - d2))
     return ratio * ratio
@@ -63,6 +63,6 @@ def proximity_gradient(p: np.ndarray, ps: np.ndarray, r_p: float, big_r_p: float
 
 def blend(gamma: float, u_cov: np.ndarray, u_track: np.ndarray,
           u_avoid: np.ndarray, u_prox: np.ndarray) -> np.ndarray:
-    """u = γ ū + (1 − γ) u^track + u^avoid + u^prox (SPEC §4); a new (2,) array."""
+    """u = γ ū + (1 − γ) u^track + u^avoid + u^prox (method §4); a new (2,) array."""
     return np.array([gamma * u_cov[0] + (1.0 - gamma) * u_track[0] + u_avoid[0] + u_prox[0],
                      gamma * u_cov[1] + (1.0 - gamma) * u_track[1] + u_avoid[1] + u_prox[1]])

@@ -1,4 +1,4 @@
-"""Coverage field: sensing, accumulated information, error and coverage law (SPEC §2–4, §10).
+"""Coverage field: sensing, accumulated information, error and coverage law (method §2–4, §10).
 
 Pure numpy.  ``A`` is the accumulated sensing ∫ Σ_i S_i dτ on the grid (s · sensing
 level), shape ``(ny, nx)`` (see :mod:`supcov.grid`).  Everything per step touches
@@ -20,7 +20,7 @@ from supcov.grid import Grid, Window
 
 @dataclass(frozen=True)
 class CoverageParams:
-    """Q = C** (1 − exp(−k* A)); a point is covered when Q ≥ C* (SPEC §2)."""
+    """Q = C** (1 − exp(−k* A)); a point is covered when Q ≥ C* (method §2)."""
 
     c_star: float = 1.0   # C*, desired coverage level (-)
     c_max: float = 1.05   # C**, asymptote of Q, > C* (-)
@@ -71,7 +71,7 @@ def error_density(a: np.ndarray, cp: CoverageParams) -> np.ndarray:
 
 
 def w_of_a(a: np.ndarray, cp: CoverageParams) -> np.ndarray:
-    """W = h′(C* − Q) · k* (C** − Q) = 3 max(0, C* − Q)² k* (C** − Q)  (SPEC §3)."""
+    """W = h′(C* − Q) · k* (C** − Q) = 3 max(0, C* − Q)² k* (C** − Q)  (method §3)."""
     d, e = _deficit(a, cp)
     return (3.0 * cp.k_star * cp.c_max) * d * d * e
 
@@ -93,7 +93,7 @@ def segment_increment(grid: Grid, p0: np.ndarray, p1: np.ndarray, s0: float, s1:
     The sensing intensity (γ for the supervised law) goes linearly from ``s0`` to
     ``s1``.  The segment is cut into sub-steps no longer than R/8 and each is
     integrated with the midpoint rule, so the result does not depend on how often
-    poses arrive (SPEC §10).  Returns the touched window and the increment of A on
+    poses arrive (method §10).  Returns the touched window and the increment of A on
     it (None when nothing was sensed); the increment is read-only.
     """
     if dt <= 0.0 or (s0 <= 0.0 and s1 <= 0.0):
@@ -133,7 +133,7 @@ def _segment_increment(grid: Grid, x0: float, y0: float, x1: float, y1: float, s
 
 def coverage_gradient(grid: Grid, a: np.ndarray, phi: np.ndarray, p: np.ndarray,
                       m: float, r: float, cp: CoverageParams) -> tuple[np.ndarray, float]:
-    """∇_p ℓ_i and ℓ_i at control point ``p`` (SPEC §4).
+    """∇_p ℓ_i and ℓ_i at control point ``p`` (method §4).
 
     ℓ_i = ∫ W S̃_i φ dp̃ is what agent i would remove from e per second at full power;
     its gradient is ∫ W (4M/R⁴) max(0, R² − d²)(p̃ − p) φ dp̃, so ū_i = k_c ∇_p ℓ_i.
@@ -162,7 +162,7 @@ def normalised_potential(ell: float, m: float, r: float, cp: CoverageParams) -> 
 
 
 def lower_bound_time(grid: Grid, phi: np.ndarray, cp: CoverageParams, masses: list[float]) -> float:
-    """T_LB = A* · area(φ > 0) / Σ_i π M_i R_i² / 3 (s): sensing-limited lower bound (SPEC §11)."""
+    """T_LB = A* · area(φ > 0) / Σ_i π M_i R_i² / 3 (s): sensing-limited lower bound (method §11)."""
     area = float(np.count_nonzero(phi > 0)) * grid.cell_area
     return cp.a_star * area / float(sum(masses))
 

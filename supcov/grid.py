@@ -1,4 +1,4 @@
-"""Discretisation of the domain D (SPEC §10).
+"""Discretisation of the domain D (method §10).
 
 Array convention, used by every field array in the project: a field is a
 float64 array of shape ``(ny, nx)``; row ``i`` is the y index and column ``j``

@@ -1,4 +1,4 @@
-"""Key expressions of a run (DESIGN §6), the same for the in-memory bus and Zenoh.
+"""Key expressions of a run (architecture §2), the same for the in-memory bus and Zenoh.
 
 Everything of one run lives under ``<root>/<run>/``; several runs can share one
 Zenoh network.  The functions return plain strings.

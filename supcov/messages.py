@@ -1,4 +1,4 @@
-"""Messages exchanged by the processes (DESIGN §6), as plain dataclasses.
+"""Messages exchanged by the processes (architecture §2), as plain dataclasses.
 
 These are the in-memory form used by the pure cores and the in-process engine;
 :mod:`supcov.wire` maps each one to and from a msgpack payload.  Every message

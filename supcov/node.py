@@ -1,4 +1,4 @@
-"""What every process of a distributed run shares (DESIGN §2, §4, §9).
+"""What every process of a distributed run shares (architecture §1, §3, §9).
 
 A node is startup → run → shutdown: :func:`serve` builds one from a
 :class:`NodeConfig`, opens its Zenoh session, installs SIGINT/SIGTERM handlers

@@ -1,4 +1,4 @@
-"""The recorder process: every message of a run into one MCAP file (DESIGN §7, §9).
+"""The recorder process: every message of a run into one MCAP file (architecture §6, §9).
 
 The Zenoh callback hands each sample straight to :class:`McapRecorder`, whose
 ``write`` only enqueues for its writer thread, so the callback never blocks;

@@ -1,4 +1,4 @@
-"""Reference trajectories p^d(t) sent by a supervisor as parameters (SPEC §5).
+"""Reference trajectories p^d(t) sent by a supervisor as parameters (method §5).
 
 Every process evaluates p^d and ṗ^d itself from the same parameters, never from
 samples.  Two kinds:

@@ -3,7 +3,7 @@
 A scenario is a TOML file (``deploy/scenarios/*.toml``); :func:`load_scenario`
 reads and validates it and raises :class:`ScenarioError` naming the first bad
 key and the reason.  The dataclass defaults below are the one place where the
-project's default constants live (SPEC §12 values, tuned where noted in
+project's default constants live (method §12 values, tuned where noted in
 docs/choices.md).
 """
 
@@ -505,7 +505,7 @@ def validate(sc: Scenario) -> None:
 
 
 def _check_feasible(sc: Scenario) -> None:
-    """SPEC §5: every cell with φ > 0 lies within r_p + R/2 of a position the supervisor takes."""
+    """method §5: every cell with φ > 0 lies within r_p + R/2 of a position the supervisor takes."""
     grid = make_grid(sc)
     phi = make_importance(sc, grid)
     if not (phi > 0).any():

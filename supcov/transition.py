@@ -1,4 +1,4 @@
-"""Operating modes and the smooth transition signal γ_i(t) (SPEC §1).
+"""Operating modes and the smooth transition signal γ_i(t) (method §1).
 
 γ is a pure function of (mode, switch time, τ_γ, shape, t), so the agent that
 applies it and the supervisor that integrates the agent's sensing evaluate it

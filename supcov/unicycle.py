@@ -1,4 +1,4 @@
-"""Unicycle kinematics and feedback linearisation (SPEC §9).
+"""Unicycle kinematics and feedback linearisation (method §9).
 
 State convention: ``(x, y, θ)`` in m, m, rad, stacked as ``(N, 3)``.  The
 control point is the look-ahead point ``p = (x + L cos θ, y + L sin θ)``;

@@ -1,4 +1,4 @@
-"""The msgpack wire codec (DESIGN §6): each message of :mod:`supcov.messages` to and from bytes.
+"""The msgpack wire codec (architecture §2): each message of :mod:`supcov.messages` to and from bytes.
 
 Pure (msgpack + numpy, no Zenoh).  A payload is one msgpack map: the envelope
 ``v`` (schema version), ``type`` (message kind), ``t`` (sim time, s), ``k``

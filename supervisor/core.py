@@ -1,4 +1,4 @@
-"""Pure core of a team supervisor (SPEC §5, §8).
+"""Pure core of a team supervisor (method §5, §8).
 
 It integrates its agents' sensing into the team's field A (in agent order, so
 the result does not depend on arrival order), merges other teams' increments,

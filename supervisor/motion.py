@@ -1,4 +1,4 @@
-"""Supervisor motion: fixed, or along a scenario path paced by coverage (SPEC §7, [ours]).
+"""Supervisor motion: fixed, or along a scenario path paced by coverage (method §7, [ours]).
 
 A moving supervisor advances along its path at ``speed`` but never so far that a
 still-uncovered cell falls out of easy reach: each cell gets the last arc length

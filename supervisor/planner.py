@@ -1,4 +1,4 @@
-"""Deployment target choice (SPEC §5).
+"""Deployment target choice (method §5).
 
 ``nearest`` is the faithful default: the nearest uncovered cell (φ > 0), excluding
 cells within 2R of other agents' targets and of agents that are covering, projected
@@ -6,7 +6,7 @@ onto the disk B(p_s, r_p) when it lies outside.  If the exclusions leave nothing
 they are dropped (first the covering agents, then the targets) rather than leaving
 an agent stuck with uncovered ground left.  Candidates are the uncovered cells the
 sensor can reach from that disk, i.e. within r_p + R/2 of the supervisor's current
-position (the feasibility radius of SPEC §5): for a fixed supervisor that is every
+position (the feasibility radius of method §5): for a fixed supervisor that is every
 cell; a moving supervisor brings the rest within reach later.
 
 ``dwell`` is this project's planner (docs/choices.md): the same target, but an agent
@@ -85,7 +85,7 @@ class Planner:
     name: str
     choose: Callable[[PlanContext], np.ndarray | None]
     # An agent is not deployed while an uncovered cell (φ > 0) lies within dwell·R of it,
-    # even with ℓ̂ < ε_stuck; 0 applies SPEC condition 1 alone.
+    # even with ℓ̂ < ε_stuck; 0 applies condition 1 of method §5 alone.
     dwell: float
 
 

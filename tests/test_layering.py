@@ -1,4 +1,4 @@
-"""The dependency rule of DESIGN §3, checked on the source (ast) and on a clean interpreter.
+"""The dependency rule of architecture §7, checked on the source (ast) and on a clean interpreter.
 
 shared package ``supcov`` ← process packages (``agent``, ``world``, ``supervisor``) ← ``supcov.app``.
 Process packages never import each other; pure cores use numpy only (no Zenoh, msgpack, asyncio,

@@ -1,6 +1,6 @@
 """The world process: the clock master in lockstep, the wall-clock simulator in realtime.
 
-Lockstep tick k (DESIGN §4): publish clock(k) and every agent's state(k); wait
+Lockstep tick k (architecture §3): publish clock(k) and every agent's state(k); wait
 for cmd(k) from every live agent and status(k) — the acknowledgement — from every
 supervisor; integrate to k+1.  Realtime: every dt/speed wall seconds, publish and
 integrate with the latest command of each agent (zero-order hold).  Either way

@@ -1,4 +1,4 @@
-"""Paper-style figures of a run and an animation of the coverage map (SPEC §11, DESIGN §7).
+"""Paper-style figures of a run and an animation of the coverage map (method §11, architecture §6).
 
 Inputs are a :class:`~supcov.analysis.log.RunArrays` (K ticks, N agents, T teams),
 the scenario and the final accumulated sensing A, shape ``(ny, nx)``.  Figures are
@@ -624,7 +624,7 @@ def plot_distances(sc: Scenario, arr: RunArrays, path: str | Path, *, dpi: int =
         ax2.plot(t[idx], d[idx], color=colours[n], lw=1.0, label=labels[n] if N <= 12 else None)
     ax2.axhline(px.r_p, color="0.25", ls="--", lw=1.1, label=f"r_p = {px.r_p:g} m (no pull inside)")
     ax2.axhline(px.R_p, color="#b2182b", ls="--", lw=1.1, label=f"R_p = {px.R_p:g} m (never reached)")
-    if any(t.supervisor.physical for t in sc.teams):   # a vehicle is an obstacle too (SPEC §6)
+    if any(t.supervisor.physical for t in sc.teams):   # a vehicle is an obstacle too (method §6)
         ax2.axhline(av.r_a, color="#b2182b", ls=":", lw=1.1, label=f"r_a = {av.r_a:g} m (physical supervisor)")
     if np.isfinite(sup).any():
         i, n = np.unravel_index(np.nanargmax(np.where(np.isfinite(sup), sup, -np.inf)), sup.shape)

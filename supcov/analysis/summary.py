@@ -1,4 +1,4 @@
-"""Run metrics (SPEC §11): the fields of ``summary.json``, documented in docs/summary.md."""
+"""Run metrics (method §11): the fields of ``summary.json``, documented in docs/summary.md."""
 
 from __future__ import annotations
 
@@ -71,7 +71,7 @@ def summarise(sc: Scenario, arr: RunArrays, *, strategy: str, seed: int, wall_ti
     min_pair = float(pair.min()) if pair.size else math.inf
     sup_d = supervisor_distance(arr)
     max_sup = float(np.nanmax(sup_d)) if np.isfinite(sup_d).any() else math.nan
-    # A physical supervisor is an obstacle too (SPEC §6): its clearance counts for collisions.
+    # A physical supervisor is an obstacle too (method §6): its clearance counts for collisions.
     physical = np.array([sc.team(team).supervisor.physical for team, _ in sc.agent_ids()], dtype=bool)
     vehicle_d = sup_d[:, physical]
     clearance = float(np.nanmin(vehicle_d)) if vehicle_d.size and np.isfinite(vehicle_d).any() else None

@@ -70,7 +70,7 @@ def scenario_text(n: int, ticks: int, *, dense: bool = False, base: str | None =
     side = BASE_SIDE * scale
     c = side / 2
     sensor_r = 4.0  # default.toml's [sensor] R
-    # Feasibility (SPEC §5): every cell centre within r_p + R/2 of the supervisor; the farthest cell centre
+    # Feasibility (method §5): every cell centre within r_p + R/2 of the supervisor; the farthest cell centre
     # is a corner one, (side/2 − h/2)·√2 away.  Default: 26.5 for 40 m; keep its 3.5 m band up to R_p.
     r_p = max(26.5, round(c * math.sqrt(2) - sensor_r / 2 + 0.25, 2))
     radius = round(max(4.0, 2.0 * math.sqrt(n)), 2)

@@ -1,7 +1,7 @@
-"""The in-process reference engine (DESIGN §5).
+"""The in-process reference engine (architecture §5).
 
 The same pure cores as the distributed run, passing the same messages over an
-in-memory bus with the same keys, in lockstep order (DESIGN §4):
+in-memory bus with the same keys, in lockstep order (architecture §3):
 
 1. the world publishes the clock and every agent's state for tick k;
 2. each agent, holding the guidance of tick k−1, publishes pose(k) and cmd(k);

@@ -1,4 +1,4 @@
-"""``supcov run``: the whole system as separate processes on this machine (DESIGN §7).
+"""``supcov run``: the whole system as separate processes on this machine (architecture §6).
 
 The launcher opens a Zenoh router on a free loopback port inside its own process,
 then starts the recorder, one supervisor per team, one process per agent and the
@@ -11,7 +11,7 @@ shows progress from the supervisors' status, and stops everything
   and why, shows the end of its log, stops the rest and exits non-zero.
 
 An agent that dies is not fatal: the run goes on without it and the summary
-names it (DESIGN §9).  Afterwards the recording is read back for ``summary.json``
+names it (architecture §9).  Afterwards the recording is read back for ``summary.json``
 and the figures, as ``supcov sim`` writes them.
 """
 

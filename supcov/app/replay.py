@@ -1,4 +1,4 @@
-"""``supcov replay``: re-publish a recording onto Zenoh with its original timing ÷ rate (DESIGN §7).
+"""``supcov replay``: re-publish a recording onto Zenoh with its original timing ÷ rate (architecture §6).
 
 Like ``ros2 bag play``: the recorded payloads go out verbatim, in log-time order, each on
 its recorded key expression (or on the same key under another run id, ``--run-id``), so a
@@ -201,7 +201,7 @@ class Source:
 def announced(src: Source, opts: ReplayOptions) -> list[tuple[str, ...]]:
     """Liveliness names (``("agent", team, i)``, ...) of the recorded processes whose traffic is replayed.
 
-    Nodes wait for their peers' tokens before they start (DESIGN §9), and tokens are not in a
+    Nodes wait for their peers' tokens before they start (architecture §9), and tokens are not in a
     recording.  A process counts as replayed when the filter selects its characteristic key:
     the world's clock, a supervisor's status, an agent's pose.
     """

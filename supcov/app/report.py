@@ -1,4 +1,4 @@
-"""``supcov report``: rebuild a recorded run's coverage from its poses, check it, draw it (DESIGN §7).
+"""``supcov report``: rebuild a recorded run's coverage from its poses, check it, draw it (architecture §6).
 
 The coverage field is rebuilt **independently** of the supervisors: from the recorded
 agent poses (control point and sensing intensity per tick) with the field core
@@ -6,7 +6,7 @@ agent poses (control point and sensing intensity per tick) with the field core
 increments.  The rebuild integrates exactly as a supervisor does
 (:class:`supervisor.core.SupervisorCore`): per team, at tick k, first the other teams'
 increments of earlier ticks (sorted by time, then team: the "one tick late" exchange of
-SPEC §8), then its own agents' segments from their previous pose, in agent order.  So
+method §8), then its own agents' segments from their previous pose, in agent order.  So
 each team's rebuilt A is the very field its supervisor held at tick k, which the
 recording can be checked against:
 

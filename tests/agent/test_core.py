@@ -1,4 +1,4 @@
-"""Agent core: from sensors and guidance to (v, ω), with its own copy of A (SPEC §4–7, §9; DESIGN §2)."""
+"""Agent core: from sensors and guidance to (v, ω), with its own copy of A (method §4–7, §9; architecture §1)."""
 
 from __future__ import annotations
 

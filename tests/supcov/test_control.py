@@ -1,4 +1,4 @@
-"""Tracking, avoidance and proximity laws and the blend (SPEC §4–7)."""
+"""Tracking, avoidance and proximity laws and the blend (method §4–7)."""
 
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ def point_at(rng, centre, d):
     return np.asarray(centre) + d * np.array([math.cos(ang), math.sin(ang)])
 
 
-# --- avoidance (SPEC §6) -------------------------------------------------------------
+# --- avoidance (method §6) -------------------------------------------------------------
 
 @pytest.mark.parametrize("r_a, big_r_a", R_A_PAIRS)
 @settings(max_examples=30, deadline=None, database=None)
@@ -118,7 +118,7 @@ def test_avoidance_inside_r_a_stays_finite_and_repulsive():
         assert np.isfinite(avoidance_value(np.array(d * d), 0.9, 2.5))
 
 
-# --- proximity (SPEC §7) ------------------------------------------------------------
+# --- proximity (method §7) ------------------------------------------------------------
 
 @pytest.mark.parametrize("r_p, big_r_p", R_P_PAIRS)
 @settings(max_examples=40, deadline=None, database=None)
@@ -163,7 +163,7 @@ def test_proximity_gradient_continuous_at_r_p():
     assert np.linalg.norm(g) < 1e-6
 
 
-# --- tracking and blend (SPEC §4, §5) ----------------------------------------------------
+# --- tracking and blend (method §4, §5) ----------------------------------------------------
 
 @pytest.mark.parametrize("k_t", [0.5, 1.0, 3.0])
 def test_tracking_error_decays_exponentially(k_t):

@@ -1,4 +1,4 @@
-"""Coverage field properties (SPEC §2–4, §10, §11): Q, W, ℓ, ū, e and sampling independence."""
+"""Coverage field properties (method §2–4, §10, §11): Q, W, ℓ, ū, e and sampling independence."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from supcov.field import (CoverageField, CoverageParams, coverage_gradient, erro
 from supcov.grid import Grid
 from supcov.transition import ramp
 
-CP = CoverageParams()  # SPEC §12: C* = 1, C** = 1.05, k* = 1
+CP = CoverageParams()  # method §12: C* = 1, C** = 1.05, k* = 1
 
 
 def smooth_random_field(grid: Grid, rng: np.random.Generator, n_bumps: int, scale: float, width=(1.0, 5.0)):
@@ -30,7 +30,7 @@ def smooth_random_field(grid: Grid, rng: np.random.Generator, n_bumps: int, scal
 
 
 def ell_brute(grid: Grid, a, phi, p, m, r, cp):
-    """ℓ = Σ W S̃ φ h² over the whole grid, written from SPEC §3–4 without the module's windowing."""
+    """ℓ = Σ W S̃ φ h² over the whole grid, written from method §3–4 without the module's windowing."""
     c = grid.centres()
     q = cp.c_max * (1.0 - np.exp(-cp.k_star * a))
     w = 3.0 * np.maximum(0.0, cp.c_star - q) ** 2 * cp.k_star * (cp.c_max - q)
@@ -59,7 +59,7 @@ def test_default_a_star_is_ln21():
 
 @pytest.mark.parametrize("cp", [CP, CoverageParams(0.5, 2.0, 0.3)])
 def test_w_is_minus_derivative_of_error_density(cp):
-    """ė = −∫ W S φ (SPEC §3) means W = −∂h(C* − Q(A))/∂A: check against a central difference."""
+    """ė = −∫ W S φ (method §3) means W = −∂h(C* − Q(A))/∂A: check against a central difference."""
     a = np.linspace(0.0, 1.3 * cp.a_star, 400)
     eps = 1e-6
     fd = -(error_density(a + eps, cp) - error_density(a - eps, cp)) / (2 * eps)
@@ -95,7 +95,7 @@ def test_coverage_gradient_is_gradient_of_ell(seed, fx, fy, m, r):
                  - coverage_gradient(GRID, a, phi, p - e, m, r, CP)[1]) / (2 * eps)
     scale = max(np.linalg.norm(fd), 1e-6 * ell / r, 1e-12)
     assert np.linalg.norm(grad - fd) <= 1e-5 * scale
-    # ℓ itself is the SPEC integral (checked against an independent whole-grid sum).
+    # ℓ itself is the integral of method §4 (checked against an independent whole-grid sum).
     assert ell == pytest.approx(ell_brute(GRID, a, phi, p, m, r, CP), rel=1e-10, abs=1e-14)
 
 
@@ -118,7 +118,7 @@ def test_coverage_gradient_vanishes_when_all_covered():
 @settings(max_examples=25, deadline=None, database=None)
 @given(seed=st.integers(0, 2 ** 31 - 1), fx=st.floats(-0.2, 1.2), fy=st.floats(-0.2, 1.2))
 def test_normalised_potential_in_unit_interval(seed, fx, fy):
-    """ℓ̂ ∈ [0, 1] for φ ≤ 1 (SPEC §4), up to the grid's O((h/R)²) quadrature error of π M R²/3."""
+    """ℓ̂ ∈ [0, 1] for φ ≤ 1 (method §4), up to the grid's O((h/R)²) quadrature error of π M R²/3."""
     rng = np.random.default_rng(seed)
     a = smooth_random_field(GRID, rng, 4, 1.2 * CP.a_star) * rng.integers(0, 2)  # sometimes bare ground
     phi = smooth_random_field(GRID, rng, 3, 1.0)
@@ -212,7 +212,7 @@ def test_load_rebuilds_statistics_and_set_is_refused_when_tracked():
 
 
 def test_lower_bound_time_default_is_about_73_s():
-    """SPEC §12: A* = ln 21 and 4 agents with M = 1, R = 4 on 40 m × 40 m give T_LB ≈ 73 s."""
+    """method §12: A* = ln 21 and 4 agents with M = 1, R = 4 on 40 m × 40 m give T_LB ≈ 73 s."""
     grid = Grid(0.0, 0.0, 40.0, 40.0, 0.25)
     t = lower_bound_time(grid, np.ones(grid.shape), CP, [sensing_mass(1.0, 4.0)] * 4)
     assert t == pytest.approx(math.log(21) * 1600 / (4 * math.pi * 16 / 3), rel=1e-12)
@@ -239,7 +239,7 @@ def test_error_non_increasing_over_an_engine_run():
     assert f.covered_fraction == pytest.approx(cov_chk, abs=1e-12)
 
 
-# --- sampling independence (SPEC §10) -----------------------------------------------
+# --- sampling independence (method §10) -----------------------------------------------
 
 SGRID = Grid(0.0, 0.0, 40.0, 40.0, 0.25)
 
@@ -300,7 +300,7 @@ def test_accumulation_independent_of_sampling_rate(path, t_end, intensity):
 
 def test_sparse_samples_need_the_subsampling():
     """On a straight path chords are exact: 4 m segments (8 sub-steps each) match 100 Hz closely,
-    whereas sensing each 4 m segment from its midpoint only (what SPEC §10 forbids) does not."""
+    whereas sensing each 4 m segment from its midpoint only (what method §10 forbids) does not."""
     a100 = accumulate(line, 28.0, 100.0)
     a_sparse = accumulate(line, 28.0, 0.25)
     assert rel_err(a_sparse, a100, floor=0.1) < 0.02

@@ -1,4 +1,4 @@
-"""Discretisation (SPEC §2, §10): cell sums × h² approximate the integrals the method relies on."""
+"""Discretisation (method §2, §10): cell sums × h² approximate the integrals the method relies on."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Reference trajectories sent as parameters (SPEC §5): minimum-jerk deployment and polylines."""
+"""Reference trajectories sent as parameters (method §5): minimum-jerk deployment and polylines."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Scenario loading and validation (SPEC §5 feasibility, §6–7 preconditions; DESIGN §9)."""
+"""Scenario loading and validation (method §5 feasibility, §6–7 preconditions; architecture §9)."""
 
 from __future__ import annotations
 
@@ -79,7 +79,7 @@ def test_shipped_scenario_loads_and_is_self_consistent(name):
     assert again == sc and again.digest() == sc.digest()
     assert sc.avoidance.r_a < sc.avoidance.R_a and sc.proximity.r_p < sc.proximity.R_p
     assert sc.coverage.c_star < sc.coverage.c_max
-    # SPEC §9: body clearance needs r_a ≥ body diameter + 2L.
+    # method §9: body clearance needs r_a ≥ body diameter + 2L.
     assert sc.avoidance.r_a >= sc.robot.body_diameter + 2 * sc.robot.look_ahead - 1e-12
     poses = initial_poses(sc)
     assert poses.shape == (sc.n_agents, 3)
@@ -89,7 +89,7 @@ def test_shipped_scenario_loads_and_is_self_consistent(name):
     assert d[np.triu_indices(len(cps), 1)].min() > sc.avoidance.r_a
     for n, (team, _) in enumerate(sc.agent_ids()):
         assert np.linalg.norm(cps[n] - sc.team(team).supervisor.path[0]) < sc.proximity.R_p
-    # Feasibility (SPEC §5): every φ > 0 cell within r_p + R/2 of the supervisor's positions.
+    # Feasibility (method §5): every φ > 0 cell within r_p + R/2 of the supervisor's positions.
     grid = make_grid(sc)
     phi = make_importance(sc, grid)
     assert ((phi >= 0) & (phi <= 1)).all() and (phi > 0).any()

@@ -1,4 +1,4 @@
-"""The smooth transition signal γ_i(t) (SPEC §1) and its continuity along real runs (SPEC §4, §11)."""
+"""The smooth transition signal γ_i(t) (method §1) and its continuity along real runs (method §4, §11)."""
 
 from __future__ import annotations
 
@@ -61,7 +61,7 @@ def test_quintic_is_c2_and_smoothstep_is_not():
 
 
 def test_gamma_stays_in_unit_interval_near_the_ramp_end():
-    # SPEC §1: γ ∈ [0, 1].  (4.999 − 4.0)/0.999 = 0.9999999999999997 in floating point.
+    # method §1: γ ∈ [0, 1].  (4.999 − 4.0)/0.999 = 0.9999999999999997 in floating point.
     assert ramp(0.9999999999999997, "quintic") <= 1.0
     assert gamma(Mode.TO_TRACKING, 4.0, 4.999, 0.999, "quintic") >= 0.0
     assert gamma(Mode.TO_COVERAGE, 4.0, 4.999, 0.999, "quintic") <= 1.0
@@ -94,7 +94,7 @@ def test_gamma_values_per_mode(ts, dt, tau, shape):
 
 
 def supervisor_schedule(t_stuck: float, t_arrive: float, tau: float):
-    """The supervisor's switch rule (SPEC §1, supervisor/core.py): returns [(mode, t_switch, from_time)].
+    """The supervisor's switch rule (method §1, supervisor/core.py): returns [(mode, t_switch, from_time)].
 
     COVERAGE → TO_TRACKING at t_stuck; → TRACKING with t_switch = t_stuck + τ; → TO_COVERAGE at
     arrival; → COVERAGE with t_switch = arrival + τ.
@@ -191,7 +191,7 @@ def test_engine_gamma_never_jumps(run):
     jump = np.abs(np.diff(arr.gamma, axis=0))
     assert np.isfinite(jump).all()
     assert jump.max() <= MAX_SLOPE[sc.transition.shape] * dt / tau + 1e-9
-    # Under the supervised law the sensing intensity is γ too (SPEC §2: S = γ S̃), until DONE.
+    # Under the supervised law the sensing intensity is γ too (method §2: S = γ S̃), until DONE.
     live = arr.mode != Mode.DONE
     assert np.array_equal(arr.sense[live], arr.gamma[live])
 
@@ -215,7 +215,7 @@ def test_engine_blended_control_has_no_jump_at_switches(run):
 
 
 def test_switching_baseline_fails_the_same_criterion():
-    """The criterion above can fail: the hard-switch baseline (SPEC §11) jumps at its switches."""
+    """The criterion above can fail: the hard-switch baseline (method §11) jumps at its switches."""
     _, arr = engine_arrays("smoothstep", strategy="switching")
     at_switch, within = switch_jumps(arr)
     assert len(at_switch) >= 4

@@ -1,4 +1,4 @@
-"""Unicycle kinematics, feedback linearisation and exact arc integration (SPEC §9)."""
+"""Unicycle kinematics, feedback linearisation and exact arc integration (method §9)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Supervisor core: mode machine, integration, done detection, lost agents, team exchange (SPEC §1, §5, §8)."""
+"""Supervisor core: mode machine, integration, done detection, lost agents, team exchange (method §1, §5, §8)."""
 
 from __future__ import annotations
 
@@ -193,7 +193,7 @@ def test_unreachable_target_times_out_back_to_coverage():
 @pytest.mark.parametrize("shape", ["smoothstep", "quintic"])
 @pytest.mark.parametrize("tau", [1.0, 0.93])
 def test_gamma_seen_by_the_agent_is_continuous_through_a_cycle(shape, tau):
-    """The agent evaluates γ at tick k from the guidance of tick k − 1 (DESIGN §4): with the supervisor's
+    """The agent evaluates γ at tick k from the guidance of tick k − 1 (architecture §3): with the supervisor's
     switch times, γ never moves faster than the ramp's peak slope, even when τ_γ is not a whole number of ticks."""
     text = SC.source.replace("tau_gamma = 1.0 ", f"tau_gamma = {tau} ").replace(
         'shape = "smoothstep"', f'shape = "{shape}"')
@@ -377,7 +377,7 @@ def test_lost_agent_target_is_released():
     assert 0 not in sup._poses
 
 
-# --- multi-team exchange (SPEC §8) ---------------------------------------------------------
+# --- multi-team exchange (method §8) ---------------------------------------------------------
 
 def test_two_teams_share_coverage_increments():
     sc = load_scenario("two-teams")

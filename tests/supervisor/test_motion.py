@@ -1,4 +1,4 @@
-"""Supervisor motion along its path, paced by coverage (SPEC §7, [ours])."""
+"""Supervisor motion along its path, paced by coverage (method §7, [ours])."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Deployment target choice (SPEC §5): planner ``nearest`` and the planner registry."""
+"""Deployment target choice (method §5): planner ``nearest`` and the planner registry."""
 
 from __future__ import annotations
 
@@ -143,7 +143,7 @@ def test_project_to_disk():
 
 
 def test_registry():
-    """`nearest` is the faithful default and must stay (SPEC §5); every planner is a named option."""
+    """`nearest` is the faithful default and must stay (method §5); every planner is a named option."""
     from supcov.scenario import PLANNERS as NAMES
 
     assert set(PLANNERS) == set(NAMES)

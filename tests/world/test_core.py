@@ -1,4 +1,4 @@
-"""World core: kinematics of all robots and their neighbour sensor (DESIGN §2, SPEC §6, §9)."""
+"""World core: kinematics of all robots and their neighbour sensor (architecture §1, method §6, §9)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from supcov.scenario import load_scenario
 from supcov.unicycle import control_point, integrate_arc
 from world.core import WorldCore
 
-SC = load_scenario("two-teams")  # 8 robots in two teams: neighbours span teams (SPEC §6, §8)
+SC = load_scenario("two-teams")  # 8 robots in two teams: neighbours span teams (method §6, §8)
 R_A = SC.avoidance.R_a
 L = SC.robot.look_ahead
 

@@ -1,4 +1,4 @@
-"""``supcov replay`` (DESIGN §7): selection, pacing and delivery, checked by recording the replay.
+"""``supcov replay`` (architecture §6): selection, pacing and delivery, checked by recording the replay.
 
 Recordings come from the in-process engine (its bus tapped, every message encoded as on the
 wire) with log times laid out like a live run's: TICK_NS between ticks, MSG_NS between the

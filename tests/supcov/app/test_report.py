@@ -1,4 +1,4 @@
-"""``supcov report`` (DESIGN §7): coverage rebuilt from the recorded poses alone, checked, drawn.
+"""``supcov report`` (architecture §6): coverage rebuilt from the recorded poses alone, checked, drawn.
 
 Recordings come from the in-process engine (lockstep, the oracle of the distributed run),
 its bus tapped and every message encoded as on the wire, so the supervisors' true fields

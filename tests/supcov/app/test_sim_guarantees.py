@@ -1,4 +1,4 @@
-"""Guarantees over full runs of every shipped scenario (SPEC §6, §7, §11), through the in-process engine."""
+"""Guarantees over full runs of every shipped scenario (method §6, §7, §11), through the in-process engine."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ def test_scenario_reaches_its_goal_safely(name):
     assert summary["goal_reached"], summary
     assert summary["collision_free"] and summary["proximity_kept"], summary
     assert summary["covered_fraction"] >= sc.run.goal
-    # No strategy can beat the sensing-limited lower bound T_LB (SPEC §11).
+    # No strategy can beat the sensing-limited lower bound T_LB (method §11).
     assert summary["ratio"] >= 1.0
     # The same guarantees recomputed from the raw arrays, independently of the summary code.
     arr = result.log.arrays()
@@ -29,15 +29,15 @@ def test_scenario_reaches_its_goal_safely(name):
     iu, ju = np.triu_indices(n, 1)
     pair = np.linalg.norm(p[:, iu] - p[:, ju], axis=-1)
     assert np.isfinite(pair).all()
-    assert pair.min() > sc.avoidance.r_a                  # d > r_a at all times (SPEC §6)
+    assert pair.min() > sc.avoidance.r_a                  # d > r_a at all times (method §6)
     sup = np.linalg.norm(p - arr.ps[:, arr.team_of], axis=-1)
     assert np.isfinite(sup).all()
-    assert sup.max() < sc.proximity.R_p                    # d < R_p always (SPEC §7)
+    assert sup.max() < sc.proximity.R_p                    # d < R_p always (method §7)
     for t, team in enumerate(sc.teams):
         if team.supervisor.physical:                       # a vehicle is an obstacle too
             assert sup[:, arr.team_of == t].min() > sc.avoidance.r_a
     for e, cov in zip(arr.error, arr.covered):
-        assert (np.diff(e) <= 0).all()                     # e non-increasing (SPEC §3)
+        assert (np.diff(e) <= 0).all()                     # e non-increasing (method §3)
         assert (np.diff(cov) >= 0).all()
         assert cov[-1] >= sc.run.goal
     # Once done, agents hold still.
@@ -47,7 +47,7 @@ def test_scenario_reaches_its_goal_safely(name):
 
 
 def test_engine_is_deterministic():
-    """Same scenario + seed ⇒ same run (DESIGN §4): the oracle for the distributed lockstep run."""
+    """Same scenario + seed ⇒ same run (architecture §3): the oracle for the distributed lockstep run."""
     sc = load_scenario("two-teams")
     a = Engine(sc).run(max_ticks=120).log.arrays()
     b = Engine(sc).run(max_ticks=120).log.arrays()
