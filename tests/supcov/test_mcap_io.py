@@ -1,7 +1,7 @@
 """supcov.mcap_io: recorder, reader (finished and killed files), info, recover, and an
 independent check of the files with the official TypeScript reader (@mcap/core, Node).
 
-The Node tests need ``npm ci --prefix tests/js`` and skip, saying so, without it.
+The Node tests need ``sh tests/js/install.sh`` and skip, saying so, without it.
 """
 
 from __future__ import annotations
@@ -503,7 +503,7 @@ def test_info_and_format(tmp_path):
 
 needs_node = pytest.mark.skipif(
     NODE is None or not (JS_DIR / "node_modules" / "@mcap" / "core").is_dir(),
-    reason="needs node and tests/js/node_modules: run `npm ci --prefix tests/js`" if NODE else
+    reason="needs node and tests/js/node_modules: run `sh tests/js/install.sh`" if NODE else
     "needs node (Node.js >= 20) on PATH",
 )
 

@@ -5,7 +5,7 @@ written with McapRecorder exactly as the recorder node writes them (wire codec, 
 run metadata); a SIGKILLed recorder is a child process doing the same.  Every kind of file the
 project writes (finished, recovered after SIGKILL, Foxglove export) is checked with the official
 TypeScript reader through tests/js/validate_mcap.mjs (skipped, saying so, without Node or
-``npm ci --prefix tests/js``).
+``sh tests/js/install.sh``).
 """
 
 from __future__ import annotations
