@@ -283,6 +283,8 @@ def parse_scenario(text: str, origin: str = "<string>") -> Scenario:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{origin}: not valid TOML: {exc}") from None
+    if not raw:  # nothing but white space and comments
+        raise ScenarioError(f"{origin}: the file is empty (see `supcov scenarios` for complete examples)") from None
     try:
         sc = _build(raw, text)
         validate(sc)
@@ -456,8 +458,8 @@ def validate(sc: Scenario) -> None:
     except ValueError as exc:
         raise ScenarioError(f"[domain] bounds/cell: {exc}") from None
     _check(0 <= d.importance_base <= 1, "domain.importance", "base must be in [0, 1]")
-    for b in d.bumps:
-        _check(b.sigma > 0, "domain.importance", "every bump needs sigma > 0 m")
+    for i, b in enumerate(d.bumps):
+        _check(b.sigma > 0, f"domain.importance.bumps[{i}]", "sigma must be > 0 m")
     _check(not d.polygon or len(d.polygon) >= 3, "domain", "polygon needs at least 3 points")
     _check(sc.sensor.M > 0 and sc.sensor.R > 0, "sensor", "M and R must be > 0")
     cp = sc.coverage
@@ -500,8 +502,36 @@ def validate(sc: Scenario) -> None:
         _check(len(sv.path) == 1 or sv.speed > 0, f"{w}.supervisor", "a path of several points needs speed > 0")
         _check(sv.speed < 0.5 * rb.v_max, f"{w}.supervisor",
                f"speed must be < v_max/2 = {0.5 * rb.v_max} m/s so agents can keep up")
+    _check_importance(sc)
     _check_feasible(sc)
     check_initial_poses(sc, initial_poses(sc))
+
+
+def _check_importance(sc: Scenario) -> None:
+    """φ must stay in [0, 1]: a negative bump may lower the base, never below zero (ℓ̂ and e assume φ ≥ 0)."""
+    grid = make_grid(sc)
+    c = grid.centres()
+    phi = np.full(grid.shape, sc.domain.importance_base)
+    for i, b in enumerate(sc.domain.bumps):
+        phi += b.weight * np.exp(-((c - np.asarray(b.center)) ** 2).sum(axis=-1) / (2.0 * b.sigma ** 2))
+        if b.weight < 0 and phi.min() < 0:
+            n = np.unravel_index(np.argmin(phi), phi.shape)
+            x, y = c[n]
+            raise ScenarioError(f"[domain.importance.bumps[{i}]] weight: {b.weight:g} makes φ = {phi[n]:.3g} < 0 "
+                                f"at ({x:g}, {y:g}) m; φ must stay ≥ 0")
+
+
+def _outside_domain(sc: Scenario, xy: np.ndarray) -> str | None:
+    """Why the point ``xy`` (m) is not on the ground to cover, or None if it is."""
+    x0, y0, x1, y1 = sc.domain.bounds
+    if not (x0 <= xy[0] <= x1 and y0 <= xy[1] <= y1):
+        return f"outside the domain bounds [{x0:g}, {y0:g}, {x1:g}, {y1:g}] m"
+    if sc.domain.polygon and not points_in_polygon(xy, np.asarray(sc.domain.polygon)):
+        return "outside the domain polygon"
+    for h, hole in enumerate(sc.domain.holes):
+        if points_in_polygon(xy, np.asarray(hole)):
+            return f"inside hole {h} of the domain"
+    return None
 
 
 def _check_feasible(sc: Scenario) -> None:
@@ -545,3 +575,8 @@ def check_initial_poses(sc: Scenario, poses: np.ndarray) -> None:
         if sc.team(team).supervisor.physical and d <= sc.avoidance.r_a:
             raise ScenarioError(f"[teams.{team}.start]: agent {idx} starts {d:.3f} m from its supervisor "
                                 f"vehicle, not more than r_a = {sc.avoidance.r_a} m")
+    for a, (team, idx) in enumerate(ids):
+        why = _outside_domain(sc, poses[a, :2])
+        if why:
+            x, y = poses[a, :2]
+            raise ScenarioError(f"[teams.{team}.start]: agent {idx} starts at ({x:g}, {y:g}) m, {why}")

@@ -251,8 +251,9 @@ def test_agent_too_far_from_supervisor_rejected():
     text = with_poses(DEFAULT, [(*PS, 0.0), (*(PS + (R_p + 0.1 - L, 0.0)), 0.0)])  # control point R_p + 0.1 away
     msg = error_of(text)
     assert "R_p" in msg and "agent 1" in msg and "[teams.t0.start]" in msg
-    text = with_poses(DEFAULT, [(*PS, 0.0), (*(PS + (R_p - 0.1 - L, 0.0)), 0.0)])
-    assert parse_scenario(text).n_agents == 2
+    # Within R_p but off the 40 m square: refused for that reason, not for proximity.
+    msg = error_of(with_poses(DEFAULT, [(*PS, 0.0), (*(PS + (R_p - 0.1 - L, 0.0)), 0.0)]))
+    assert "outside the domain bounds" in msg and "R_p" not in msg and "agent 1" in msg
 
 
 def test_physical_supervisor_too_close_rejected():
@@ -291,3 +292,32 @@ def test_bumps_not_a_list_gives_scenario_error():
 def test_negative_gain_names_the_key(key):
     msg = error_of(set_key(DEFAULT, key, "-0.5"))
     assert key in msg
+
+
+IRREGULAR = (SCENARIO_DIR / "irregular.toml").read_text()
+
+
+def test_empty_file_says_it_is_empty():
+    for text in ("", "  \n", "# only a comment\n"):
+        assert "the file is empty" in error_of(text)
+
+
+def test_negative_bump_that_makes_phi_negative_is_refused_naming_the_bump():
+    text = add_after(DEFAULT, "base", "bumps = [{ center = [10.0, 10.0], sigma = 3.0, weight = -0.5 }, "
+                                      "{ center = [30.0, 30.0], sigma = 3.0, weight = -1.5 }]")
+    msg = error_of(text)
+    assert "[domain.importance.bumps[1]] weight" in msg and "φ" in msg
+    # A negative bump that only lowers the importance is a legitimate "less important" zone.
+    ok = add_after(DEFAULT, "base", "bumps = [{ center = [10.0, 10.0], sigma = 3.0, weight = -0.5 }]")
+    sc = parse_scenario(ok)
+    assert make_importance(sc, make_grid(sc)).min() >= 0
+
+
+def test_start_outside_polygon_or_in_a_hole_is_refused():
+    sc = parse_scenario(IRREGULAR)
+    hole_centre = np.asarray(sc.domain.holes[0]).mean(axis=0)
+    team = sc.teams[0].name
+    msg = error_of(with_poses(IRREGULAR, [(*hole_centre, 0.0)]))
+    assert f"[teams.{team}.start]" in msg and "inside hole 0" in msg and "agent 0" in msg
+    msg = error_of(with_poses(IRREGULAR, [(1.0, 1.0, 0.0)]))  # in the bounding box, outside the hexagon
+    assert "outside the domain polygon" in msg
