@@ -132,6 +132,8 @@ def summary_table(s: dict) -> str:
             return "yes" if v else "NO"
         if isinstance(v, float):
             return f"{v:.4g}{unit}"
+        if isinstance(v, (list, tuple)):  # for people: "none" or "t0/1, t0/3", never a Python list
+            return ", ".join(map(str, v)) if v else "none"
         return f"{v}{unit}"
     rows = [
         ("scenario / strategy / planner", f"{s['scenario']} / {s['strategy']} / {s['planner']} (seed {s['seed']})"),

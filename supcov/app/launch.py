@@ -212,7 +212,7 @@ async def _launch(sc, scenario_path: Path, run_dir: Path, *, mode: str, speed: f
     loop = asyncio.get_running_loop()
     stop = asyncio.Event()
     signals = install_stop_signals(loop, stop, escalate=False)
-    progress = Progress(sc.run.t_max, enabled=not quiet)
+    progress = Progress(sc.run.t_max, sc.run.goal, enabled=not quiet)
     try:
         with open_router() as router:
             children = build_children(scenario_path, run_dir, run_id=run_id, endpoint=router.endpoint, mode=mode,

@@ -31,7 +31,7 @@ def run_sim(scenario: str, *, seed: int | None, strategy: str, planner: str | No
     sc = prepare(scenario, planner)
     seed = sc.run.seed if seed is None else seed
     run_dir = make_run_dir(out, sc.name, strategy, seed)
-    progress = Progress(sc.run.t_max, enabled=not quiet)
+    progress = Progress(sc.run.t_max, sc.run.goal, enabled=not quiet)
     try:
         result, summary = simulate(sc, seed=seed, strategy=strategy, progress=progress)
     finally:
