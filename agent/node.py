@@ -42,7 +42,12 @@ class AgentNode:
         if got is None:
             return
         kind, obj = got
+        # Every tick is judged against the newest clock first: a forged guidance with k = 2^53
+        # would otherwise look newer than every real one for the rest of the run.
+        if not self.rt.plausible(m.key, kind, obj):
+            return
         if kind == "state":
+            self.rt.watch.saw_clock(obj.k, time.monotonic())  # the world sends state(k) with clock(k)
             if obj.k <= self.last_k or (self.pending is not None and obj.k <= self.pending.k):
                 self.rt.dropped += 1
                 return

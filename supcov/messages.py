@@ -160,6 +160,7 @@ class NodeStats:
     dropped: int           # messages dropped as stale or by a full queue
     deadline_misses: int   # loop periods overrun (realtime) or ticks that stalled past the warning (lockstep)
     final: bool
+    implausible: int = 0   # well-formed messages refused for an implausible tick/time or an impossible motion
 
 
 ROLES = ("world", "agent", "supervisor", "recorder")

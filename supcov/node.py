@@ -25,6 +25,7 @@ import numpy as np
 
 from supcov import wire
 from supcov.keys import DEFAULT_ROOT, Keys
+from supcov.plausible import Clockwatch, tick_rate
 from supcov.messages import NodeStats
 from supcov.scenario import PLANNERS, STRATEGIES, Scenario, load_scenario, make_grid, make_importance
 from supcov.wire import WireContext, WireError
@@ -178,7 +179,11 @@ class Runtime:
         self.invalid = 0
         self.dropped = 0
         self.misses = 0
+        self.implausible = 0   # well-formed messages refused for their tick/time or an impossible motion
         self._bad_senders: set[str] = set()
+        self._implausible_keys: set[str] = set()
+        # What this process knows of the run's clock: the yardstick of every incoming tick.
+        self.watch = Clockwatch(dt=self.sc.run.dt, rate=tick_rate(cfg.mode, self.sc.run.dt, cfg.speed))
         self.log = logging.getLogger(f"supcov.{role}" + (f".{name}" if name else ""))
         self.t, self.k = 0.0, 0  # latest simulation time this process knows
 
@@ -195,9 +200,37 @@ class Runtime:
             return None
         return kind, obj
 
+    def refuse(self, key: str, reason: str) -> None:
+        """Count a well-formed but implausible message; logged once per key."""
+        self.implausible += 1
+        if key not in self._implausible_keys:
+            self._implausible_keys.add(key)
+            self.log.warning("refusing implausible message on %s: %s (further ones on this key are only counted)",
+                             key, reason)
+
+    def plausible(self, key: str, kind: str, obj: Any, now: float | None = None) -> bool:
+        """Judge a decoded message's tick and time against :attr:`watch`; refused ones are counted, False.
+
+        A clock (and an agent's own state, which the world sends with the clock) that passes
+        advances the watch.  Stats are judged only for their time and for being too far
+        ahead: a frozen process's report is old but still true.
+        """
+        now = time.monotonic() if now is None else now
+        if kind == "clock" and obj.dt != self.watch.dt:
+            self.refuse(key, f"clock dt {obj.dt!r} s is not the scenario's {self.watch.dt!r} s")
+            return False
+        reason = self.watch.judge(obj.k, obj.t, now, behind=kind != "stats")
+        if reason is not None:
+            self.refuse(key, reason)
+            return False
+        if kind == "clock":
+            self.watch.saw_clock(obj.k, now)
+        return True
+
     def stats(self, final: bool) -> NodeStats:
         return NodeStats(t=self.t, k=self.k, role=self.role, name=self.name, invalid=self.invalid,
-                         dropped=self.dropped, deadline_misses=self.misses, final=final)
+                         dropped=self.dropped, deadline_misses=self.misses, final=final,
+                         implausible=self.implausible)
 
     def alive_names(self) -> dict[str, str]:
         """Liveliness name of every process the run expects: world, supervisors, agents."""

@@ -55,6 +55,8 @@ class RecorderNode:
             if got is None:
                 continue
             kind, obj = got
+            if not self.rt.plausible(m.key, kind, obj):
+                continue  # a forged clock with done and a far-off tick must not end the recording
             if kind == "clock":
                 self.rt.t, self.rt.k = obj.t, obj.k
                 self.world_done = self.world_done or obj.done

@@ -63,6 +63,9 @@ class Robot:
     v_max: float = 1.0          # m/s
     omega_max: float = 4.0      # rad/s
     body_diameter: float = 0.3  # m
+    # s of simulated time: the world brakes a robot to v = ω = 0 when its last accepted command is
+    # older than this (a frozen or silenced agent); never fires in lockstep, which waits for every command.
+    cmd_timeout: float = 0.25
 
 
 @dataclass(frozen=True)
@@ -465,6 +468,8 @@ def validate(sc: Scenario) -> None:
     _check(0 < cp.c_star < cp.c_max, "coverage", f"need 0 < c_star < c_max, got {cp.c_star} and {cp.c_max}")
     rb = sc.robot
     _check(rb.look_ahead > 0 and rb.v_max > 0 and rb.omega_max > 0, "robot", "look_ahead, v_max, omega_max must be > 0")
+    _check(math.isfinite(rb.cmd_timeout) and rb.cmd_timeout >= r.dt, "robot",
+           f"cmd_timeout must be a time in s of at least one tick (run.dt = {r.dt:g} s), got {rb.cmd_timeout!r}")
     g = sc.gains
     for key in ("k_c", "k_t", "k_a", "k_p"):
         _check(getattr(g, key) >= 0, "gains", f"{key} must be ≥ 0, got {getattr(g, key)}")

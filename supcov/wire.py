@@ -544,7 +544,7 @@ _SPECS: tuple[_Spec, ...] = (
         _T, _K, _team(), _points("targets", "m", _Dec.team_size), _points("covering", "m", _Dec.team_size))),
     _Spec("stats", NodeStats, (), (
         _T, _K, _choice("role", ROLES), _name("name"), _int("invalid", 0, SEQ_MAX), _int("dropped", 0, SEQ_MAX),
-        _int("misses", 0, SEQ_MAX, attr="deadline_misses"), _bool("final"))),
+        _int("misses", 0, SEQ_MAX, attr="deadline_misses"), _int("implausible", 0, SEQ_MAX), _bool("final"))),
 )
 _BY_KIND = {s.kind: s for s in _SPECS}
 _BY_CLASS = {s.cls: s for s in _SPECS}

@@ -15,8 +15,19 @@ import time
 
 from supcov.node import (Alive, NodeConfig, Out, Runtime, add_node_arguments, agent_name, node_config_from_namespace,
                          run_role, supervisor_name)
+from supcov.plausible import MotionGate, max_control_point_speed
+from supcov.scenario import Scenario, initial_poses
+from supcov.unicycle import control_point
 from supcov.zenoh_io import Inbox, Message, ZenohNode
 from supervisor.core import SupervisorCore
+
+
+def motion_gate(sc: Scenario, seed: int, team: str) -> MotionGate:
+    """The pose-speed gate of ``team``'s agents, starting from their initial control points."""
+    cps = control_point(initial_poses(sc, seed), sc.robot.look_ahead)
+    start = {i: tuple(cps[n]) for n, (tm, i) in enumerate(sc.agent_ids()) if tm == team}
+    rb = sc.robot
+    return MotionGate(start, max_control_point_speed(rb.v_max, rb.omega_max, rb.look_ahead), sc.run.dt)
 
 
 class SupervisorNode:
@@ -37,6 +48,7 @@ class SupervisorNode:
         self.pose_k = {i: -1 for i in range(self.core.n)}    # newest pose tick per agent
         self.peer_k = {p: (-2, -2) for p in self.peers}        # newest (coverage, claims) tick per peer
         self.clock_t, self.clock_k, self.over = 0.0, 0, False
+        self.motion = motion_gate(sc, rt.seed, team)
         z.declare_token(keys.alive(*supervisor_name(team).split("/")))
 
     def _send(self, key: str, msg) -> None:
@@ -50,6 +62,8 @@ class SupervisorNode:
         if got is None:
             return
         kind, obj = got
+        if not self.rt.plausible(m.key, kind, obj):
+            return
         if kind == "clock":
             self.clock_t, self.clock_k = max(self.clock_t, obj.t), max(self.clock_k, obj.k)
             self.over = self.over or obj.done
@@ -58,6 +72,13 @@ class SupervisorNode:
             if obj.k <= self.pose_k[obj.agent]:
                 self.rt.dropped += 1
                 return
+            # A pose further from the last one than the robot can drive is refused (a forged
+            # pose jumping across the domain would otherwise "cover" everything it passes).
+            why = self.motion.judge(obj.agent, obj.k, (obj.p[0], obj.p[1]))
+            if why is not None:
+                self.rt.refuse(m.key, why)
+                return
+            self.motion.accept(obj.agent, obj.k, (obj.p[0], obj.p[1]))
             self.pose_k[obj.agent] = obj.k
         elif kind in ("coverage", "claims"):
             cov, cl = self.peer_k[obj.team]

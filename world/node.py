@@ -17,6 +17,7 @@ from supcov.messages import AgentCmd, Clock, Status
 from supcov.node import (Alive, NodeConfig, Out, Runtime, add_node_arguments, agent_name, node_config_from_namespace,
                          run_role, supervisor_name)
 from supcov.scenario import initial_poses
+from supcov.plausible import time_matches_tick
 from supcov.zenoh_io import Inbox, Message, ZenohNode
 from world.core import WorldCore
 
@@ -31,7 +32,8 @@ class WorldNode:
         self.clock_out = Out(z, keys.clock())
         self.state_out = {aid: Out(z, keys.state(*aid)) for aid in self.core.ids}
         self.alive = Alive(z, keys)
-        self.cmd_k = {aid: -1 for aid in self.core.ids}       # tick of the last command taken per agent
+        # The world is the clock: a status may acknowledge only a tick it has published.
+        rt.watch.ahead, rt.watch.rate = 0, 0.0
         self.status: dict[str, Status] = {}
         self.teams = [t.name for t in sc.teams]
         self.limit = int(round(sc.run.t_max / sc.run.dt))
@@ -45,18 +47,27 @@ class WorldNode:
             return
         kind, obj = got
         if kind == "cmd":
-            self._on_cmd(obj)
-        elif kind == "status" and (obj.team not in self.status or obj.k >= self.status[obj.team].k):
-            self.status[obj.team] = obj
+            self._on_cmd(m.key, obj)
+        elif kind == "status":
+            # Only from the team's own key (the codec checks the payload's team against it) and only
+            # for a tick this world has published: a forged k = 2^53 cannot release the barrier.
+            if not self.rt.plausible(m.key, kind, obj):
+                return
+            if obj.team not in self.status or obj.k >= self.status[obj.team].k:
+                self.status[obj.team] = obj
 
-    def _on_cmd(self, cmd: AgentCmd) -> None:
-        aid = (cmd.team, cmd.agent)
-        lockstep = self.rt.cfg.mode == "lockstep"
-        if cmd.k <= self.cmd_k[aid] or (lockstep and cmd.k != self.core.k) or cmd.k > self.core.k:
-            self.rt.dropped += 1  # stale, duplicate, or not for this tick
+    def _on_cmd(self, key: str, cmd: AgentCmd) -> None:
+        if not time_matches_tick(cmd.t, cmd.k, self.core.dt):
+            self.rt.refuse(key, f"t={cmd.t!r} s is not the time of tick {cmd.k}")
             return
-        if self.core.apply(cmd):
-            self.cmd_k[aid] = cmd.k
+        why = self.core.take(cmd, late=self.rt.cfg.mode == "realtime")
+        if why == "for a tick not yet published":
+            self.rt.refuse(key, f"command for tick {cmd.k}, but the world is at tick {self.core.k}")
+        elif why is not None:
+            self.rt.dropped += 1  # stale, duplicate, or from a lost agent
+
+    def _cmd_k(self, aid) -> int:
+        return self.core.cmd_k[self.core.index[aid]]
 
     def _check_liveliness(self) -> None:
         for name in self.alive.update():
@@ -89,6 +100,7 @@ class WorldNode:
     def _publish_tick(self) -> None:
         core = self.core
         self.rt.t, self.rt.k = core.t, core.k
+        self.rt.watch.saw_clock(core.k, time.monotonic())
         self.clock_out.send(core.clock())
         for st in core.sense():
             if not core.lost[core.index[(st.team, st.agent)]]:
@@ -96,14 +108,14 @@ class WorldNode:
 
     def _tick_complete(self) -> bool:
         k, core = self.core.k, self.core
-        agents_ok = all(self.cmd_k[aid] == k or core.lost[core.index[aid]] for aid in core.ids)
+        agents_ok = all(self._cmd_k(aid) == k or core.lost[core.index[aid]] for aid in core.ids)
         sups_ok = all(t in self.status and self.status[t].k >= k for t in self.teams)
         return agents_ok and sups_ok
 
     def _missing(self) -> list[str]:
         k, core = self.core.k, self.core
         out = [f"cmd from {agent_name(*aid)}" for aid in core.ids
-               if self.cmd_k[aid] != k and not core.lost[core.index[aid]]]
+               if self._cmd_k(aid) != k and not core.lost[core.index[aid]]]
         out += [f"status from {supervisor_name(t)}" for t in self.teams if t not in self.status or self.status[t].k < k]
         return out
 
@@ -137,7 +149,7 @@ class WorldNode:
         """Past the lost timeout a live but silent agent is declared lost rather than hanging the run."""
         for aid in self.core.ids:
             n = self.core.index[aid]
-            if self.cmd_k[aid] != self.core.k and not self.core.lost[n]:
+            if self._cmd_k(aid) != self.core.k and not self.core.lost[n]:
                 self.core.mark_lost(*aid)
                 self.rt.log.error("agent %s/%d silent for %.0f s at tick %d: declared lost", aid[0], aid[1],
                                   self.rt.cfg.lost_timeout, self.core.k)
@@ -155,7 +167,7 @@ class WorldNode:
                         self.handle(m)
             self._check_liveliness()
             core = self.core
-            late = sum(1 for aid in core.ids if self.cmd_k[aid] < core.k and not core.lost[core.index[aid]])
+            late = sum(1 for aid in core.ids if self._cmd_k(aid) < core.k and not core.lost[core.index[aid]])
             self.rt.misses += late  # agents whose command for this tick did not arrive in its period
             if (behind := loop.time() - deadline) > period:
                 self.rt.misses += int(behind // period)  # periods the world itself overran: resynchronise

@@ -70,6 +70,7 @@ class Recording:
         recorder_drops = int(self.meta.get("recorder", {}).get("dropped", "0") or 0)
         return {"deadline_misses": sum(s.deadline_misses for s in st),
                 "invalid_messages": sum(s.invalid for s in st) + self.undecodable,
+                "implausible_messages": sum(s.implausible for s in st),
                 "dropped_messages": sum(s.dropped for s in st) + recorder_drops,
                 "processes_reporting": sorted(f"{s.role}/{s.name}" if s.name else s.role for s in st)}
 

@@ -146,7 +146,7 @@ def summary_table(s: dict) -> str:
         ("sim time / wall time", f"{s['sim_time']:.1f} s / {s['wall_time']:.2f} s"
                                   + (f" ({s['realtime_factor']:.0f}× real time)" if s.get("realtime_factor") else "")),
     ]
-    for key in ("lost_agents", "deadline_misses", "invalid_messages", "dropped_messages"):
+    for key in ("lost_agents", "deadline_misses", "invalid_messages", "implausible_messages", "dropped_messages"):
         if key in s:
             rows.append((key.replace("_", " "), fmt(s[key])))
     width = max(len(r[0]) for r in rows)

@@ -34,6 +34,7 @@ from supcov.app.rundir import make_run_dir, write_summary
 from supcov.app.sim import prepare
 from supcov.keys import Keys
 from supcov.node import agent_name, supervisor_name
+from supcov.plausible import Clockwatch, tick_rate
 from supcov.wire import WireContext, WireError, decode_sample
 from supcov.zenoh_io import Inbox, ZenohArgs, ZenohNode, install_stop_signals, make_config, open_router
 
@@ -158,6 +159,7 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
     start = time.monotonic()
     statuses: dict = {}
     inbox = Inbox()
+    watch = Clockwatch(dt=info["dt"], rate=tick_rate(info["mode"], info["dt"], info["speed"]))
     with ZenohNode(make_config(ZenohArgs(mode="client", connect=[endpoint]))) as z:
         z.subscribe(f"{keys.prefix}/supervisor/*/status", inbox.on_sample)
         z.subscribe(keys.clock(), inbox.on_sample)
@@ -171,6 +173,10 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
                         kind, obj, _ = decode_sample(keys, m.key, m.payload, ctx)
                     except WireError:
                         continue
+                    if watch.judge(obj.k, obj.t, time.monotonic()) is not None:
+                        continue  # a forged clock with done and a far-off tick must not end the run
+                    if kind == "clock":
+                        watch.saw_clock(obj.k, time.monotonic())
                     if kind == "status":
                         statuses[obj.team] = obj
                     elif kind == "clock":
@@ -218,7 +224,8 @@ async def _launch(sc, scenario_path: Path, run_dir: Path, *, mode: str, speed: f
             children = build_children(scenario_path, run_dir, run_id=run_id, endpoint=router.endpoint, mode=mode,
                                       speed=speed, seed=seed, strategy=strategy, planner=planner, sc=sc)
             try:
-                info = {"scenario": sc.name, "mode": mode, "speed": speed, "seed": seed, "strategy": strategy}
+                info = {"scenario": sc.name, "mode": mode, "speed": speed, "seed": seed, "strategy": strategy,
+                        "dt": sc.run.dt}
                 return await supervise(children, keys, WireContext.from_scenario(sc), router.endpoint, progress,
                                        stop, timeout, run_dir, info)
             finally:

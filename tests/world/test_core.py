@@ -108,3 +108,60 @@ def test_lost_agent_keeps_still_and_remains_an_obstacle():
 def test_wrong_number_of_poses_rejected():
     with pytest.raises(ValueError):
         WorldCore(SC, np.zeros((SC.n_agents - 1, 3)))
+
+
+# --- a world that never trusts a command (docs/hostile-bus.md) ---------------------------------
+
+def _cmd(world, n, k, v, w):
+    team, agent = world.ids[n]
+    return AgentCmd(t=k * world.dt, k=k, team=team, agent=agent, v=v, omega=w)
+
+
+def test_commands_are_clamped_to_the_robots_limits():
+    world = WorldCore(SC, np.zeros((SC.n_agents, 3)))
+    rb = SC.robot
+    assert world.take(_cmd(world, 0, 0, 20.0, -50.0)) is None
+    assert world.take(_cmd(world, 1, 0, -20.0, 50.0)) is None
+    assert world.take(_cmd(world, 2, 0, 0.5, 1.0)) is None
+    assert tuple(world.cmd[0]) == (rb.v_max, -rb.omega_max)
+    assert tuple(world.cmd[1]) == (-rb.v_max, rb.omega_max)
+    assert tuple(world.cmd[2]) == (0.5, 1.0)  # within the limits: untouched, bit for bit
+    before = world.state.copy()
+    world.advance()
+    moved = np.linalg.norm(world.state[:, :2] - before[:, :2], axis=1)
+    assert moved.max() <= rb.v_max * world.dt * (1 + 1e-12)
+
+
+def test_only_the_current_tick_is_taken_once():
+    world = WorldCore(SC, np.zeros((SC.n_agents, 3)))
+    for _ in range(10):
+        world.advance()
+    assert world.take(_cmd(world, 0, 11, 1.0, 0.0)) == "for a tick not yet published"
+    assert world.take(_cmd(world, 0, 2 ** 53, 1.0, 0.0)) == "for a tick not yet published"
+    assert world.take(_cmd(world, 0, 9, 1.0, 0.0)) == "stale"          # lockstep: only tick 10
+    assert world.take(_cmd(world, 0, 10, 0.3, 0.0)) is None
+    assert world.take(_cmd(world, 0, 10, 0.9, 0.0)) == "duplicate"     # the first one of a tick stands
+    assert world.cmd[0, 0] == 0.3
+    # Realtime: a late answer is taken while it is younger than cmd_timeout, never an older one.
+    hold = world.hold_ticks
+    assert hold == round(SC.robot.cmd_timeout / SC.run.dt)
+    assert world.take(_cmd(world, 1, 10 - hold + 1, 0.2, 0.0), late=True) is None
+    assert world.take(_cmd(world, 2, 10 - hold, 0.2, 0.0), late=True) == "stale"
+
+
+def test_watchdog_brakes_a_robot_whose_commands_stop_after_cmd_timeout():
+    world = WorldCore(SC, np.zeros((SC.n_agents, 3)))
+    hold = world.hold_ticks
+    assert world.take(_cmd(world, 0, 0, 1.0, 0.0)) is None
+    xs = [world.state[0, 0]]
+    for k in range(hold + 5):
+        # robot 1 is commanded every tick: the watchdog must leave it alone
+        assert world.take(_cmd(world, 1, world.k, 1.0, 0.0)) is None
+        world.advance()
+        xs.append(world.state[0, 0])
+    steps = np.diff(xs)
+    # Robot 0 drove for exactly cmd_timeout (hold ticks) after its one command, then stopped.
+    assert np.allclose(steps[:hold], SC.robot.v_max * world.dt)
+    assert (steps[hold:] == 0).all()
+    assert xs[-1] == pytest.approx(SC.robot.v_max * SC.robot.cmd_timeout)
+    assert world.state[1, 0] == pytest.approx(SC.robot.v_max * world.dt * (hold + 5))
