@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from supcov.messages import AgentCmd, AgentPose, Guidance, Status, SupervisorPose
+from supcov.messages import AgentCmd, AgentPose, AgentState, Guidance, Status, SupervisorPose
 from supcov.scenario import Scenario
 
 
@@ -35,6 +35,13 @@ class RunArrays:
     error: list[np.ndarray]            # per team: e
     done_t: list[float | None]         # per team: first time it reported done
     team_of: np.ndarray    # (N,) team index of each agent
+    # The world's own states, on their own tick axis (Kw ticks): the truth the safety metrics use.
+    # A robot the world stopped publishing (lost) holds its last state: it is still there.
+    wk: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))   # (Kw,) ticks
+    wstate: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3)))  # (Kw, N, 3) x, y m; θ rad
+    wfresh: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=bool))  # (Kw, N) published
+    wps: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2)))     # (Kw, T, 2) supervisors, m
+    wconflicts: int = 0    # (agent, tick) with two different recorded states: one of them forged
 
 
 @dataclass
@@ -46,6 +53,7 @@ class RunLog:
     statuses: dict[str, list[Status]] = field(default_factory=dict)
     sup_poses: dict[str, list[SupervisorPose]] = field(default_factory=dict)
     targets: dict[tuple[str, int], list[tuple[float, tuple[float, float]]]] = field(default_factory=dict)
+    states: dict[tuple[str, int], list[tuple[int, float, float, float]]] = field(default_factory=dict)
     events: list[str] = field(default_factory=list)
 
     def add(self, key: str, msg) -> None:
@@ -58,6 +66,9 @@ class RunLog:
         self.poses.setdefault((msg.team, msg.agent), []).append(
             (msg.k, msg.t, float(msg.p[0]), float(msg.p[1]), msg.theta, msg.gamma, msg.sense, msg.lhat,
              int(msg.mode), float(msg.u[0]), float(msg.u[1])))
+
+    def _add_state(self, msg: AgentState) -> None:
+        self.states.setdefault((msg.team, msg.agent), []).append((msg.k, msg.x, msg.y, msg.theta))
 
     def _add_cmd(self, msg: AgentCmd) -> None:
         self.cmds.setdefault((msg.team, msg.agent), []).append((msg.k, msg.v, msg.omega))
@@ -119,10 +130,39 @@ class RunLog:
             error.append(np.array([s.e for s in sts]))
             done_t.append(next((s.t for s in sts if s.done), None))
         team_of = np.array([teams.index(tm) for tm, _ in ids], dtype=int)
+        wk, wstate, wfresh, wps, wconflicts = self._world_arrays(ids, teams)
         return RunArrays(k=np.array(ks), t=t, p=p, theta=theta, gamma=gamma, sense=sense, mode=mode, u=u,
                          lhat=lhat, cmd=cmd, ps=ps, status_t=status_t, covered=covered, error=error,
-                         done_t=done_t, team_of=team_of)
+                         done_t=done_t, team_of=team_of, wk=wk, wstate=wstate, wfresh=wfresh, wps=wps,
+                         wconflicts=wconflicts)
+
+    def _world_arrays(self, ids: list, teams: list[str]):
+        """The world's states per tick; a robot not published at a tick holds its previous state."""
+        wks = sorted({row[0] for lst in self.states.values() for row in lst})
+        wpos = {k: n for n, k in enumerate(wks)}
+        Kw, N = len(wks), len(ids)
+        wstate = np.full((Kw, N, 3), np.nan)
+        wfresh = np.zeros((Kw, N), dtype=bool)
+        conflicts = 0
+        for n, aid in enumerate(ids):
+            for k, x, y, th in self.states.get(aid, []):
+                r = wpos[k]
+                if wfresh[r, n]:
+                    conflicts += tuple(wstate[r, n]) != (x, y, th)
+                    continue  # the first one stands, as for the agent that received it
+                wstate[r, n] = (x, y, th)
+                wfresh[r, n] = True
+        for r in range(1, Kw):  # hold the last state of a robot the world no longer publishes
+            gap = ~wfresh[r]
+            wstate[r, gap] = wstate[r - 1, gap]
+        wps = np.full((Kw, len(teams), 2), np.nan)
+        for ti, name in enumerate(teams):
+            for m in self.sup_poses.get(name, []):
+                r = wpos.get(m.k)
+                if r is not None:
+                    wps[r, ti] = m.p
+        return np.array(wks, dtype=int), wstate, wfresh, wps, conflicts
 
 
-_ADD = {AgentPose: RunLog._add_pose, AgentCmd: RunLog._add_cmd, Status: RunLog._add_status,
+_ADD = {AgentPose: RunLog._add_pose, AgentCmd: RunLog._add_cmd, Status: RunLog._add_status, AgentState: RunLog._add_state,
         SupervisorPose: RunLog._add_supervisor_pose, Guidance: RunLog._add_guidance}

@@ -17,11 +17,13 @@ from supcov.analysis.log import RunLog
 from supcov.keys import DEFAULT_ROOT, Keys
 from supcov.mcap_io import FileOrderReader, read_metadata
 from supcov.messages import NodeStats, Status
+from supcov.plausible import Clockwatch, tick_rate
 from supcov.scenario import Scenario, parse_scenario
 
 
-# Message kinds load_recording decodes: what RunLog and the health counters read.
-ANALYSED = frozenset({"pose", "cmd", "status", "supervisor_pose", "guidance", "stats"})
+# Message kinds load_recording decodes: what RunLog and the health counters read, the world's
+# states (the truth of the safety metrics) and the clock (the yardstick of every tick).
+ANALYSED = frozenset({"pose", "cmd", "status", "supervisor_pose", "guidance", "stats", "state", "clock"})
 
 
 @dataclass
@@ -33,6 +35,7 @@ class Recording:
     log: RunLog
     stats: dict[str, NodeStats] = field(default_factory=dict)  # newest report per process
     undecodable: int = 0          # payloads in the file the codec rejected
+    implausible: int = 0          # decoded messages refused by the tick rule of supcov.plausible
     other_keys: int = 0           # messages on keys that are not ours (other runs)
     messages: int = 0
     start_ns: int | None = None
@@ -70,7 +73,7 @@ class Recording:
         recorder_drops = int(self.meta.get("recorder", {}).get("dropped", "0") or 0)
         return {"deadline_misses": sum(s.deadline_misses for s in st),
                 "invalid_messages": sum(s.invalid for s in st) + self.undecodable,
-                "implausible_messages": sum(s.implausible for s in st),
+                "implausible_messages": sum(s.implausible for s in st) + self.implausible,
                 "dropped_messages": sum(s.dropped for s in st) + recorder_drops,
                 "processes_reporting": sorted(f"{s.role}/{s.name}" if s.name else s.role for s in st)}
 
@@ -93,6 +96,13 @@ def load_recording(path: str | Path) -> Recording:
     sc, keys = scenario_from_metadata(path, meta)
     ctx = wire.WireContext.from_scenario(sc)
     rec = Recording(path=path, scenario=sc, keys=keys, meta=meta, log=RunLog(sc))
+    info = meta.get("supcov", {})
+    try:
+        speed = float(info.get("speed", "1") or 1)
+    except ValueError:
+        speed = 1.0
+    watch = Clockwatch(dt=sc.run.dt, rate=tick_rate(info.get("mode", "lockstep"), sc.run.dt,
+                                                    speed if speed > 0 else 1.0))
     # File order is enough: the run log stacks by tick, and stats keep the newest report by tick.
     for key, payload, log_ns in FileOrderReader(path, lambda _key: True):
         rec.messages += 1
@@ -109,6 +119,16 @@ def load_recording(path: str | Path) -> Recording:
         except wire.WireError:
             rec.undecodable += 1
             continue
+        # The nodes' tick rule, replayed in file order on the log times: what a node refused as
+        # forged (k = 2^53, a time that is not k·dt) stays out of the analysis too.
+        if watch.judge(obj.k, obj.t, log_ns / 1e9, behind=kind != "stats") is not None:
+            rec.implausible += 1
+            continue
+        if kind == "clock":
+            watch.saw_clock(obj.k, log_ns / 1e9)
+            continue
+        if kind == "state":
+            watch.saw_clock(obj.k, log_ns / 1e9)
         if kind == "stats":
             name = f"{obj.role}/{obj.name}"
             if name not in rec.stats or (obj.final, obj.k) >= (rec.stats[name].final, rec.stats[name].k):

@@ -10,6 +10,7 @@ from supcov.analysis.log import RunArrays
 from supcov.field import lower_bound_time
 from supcov.scenario import Scenario, make_grid, make_importance, sensing_masses
 from supcov.transition import Mode
+from supcov.unicycle import control_point
 
 
 def min_pair_distance_per_tick(p: np.ndarray) -> np.ndarray:
@@ -29,6 +30,21 @@ def min_pair_distance_per_tick(p: np.ndarray) -> np.ndarray:
 def supervisor_distance(arr: RunArrays) -> np.ndarray:
     """(K, N) distance from each agent to its own supervisor (m); NaN where either is missing."""
     return np.linalg.norm(arr.p - arr.ps[:, arr.team_of], axis=-1)
+
+
+def world_control_points(sc: Scenario, arr: RunArrays) -> np.ndarray:
+    """(Kw, N, 2) control points from the world's states (lost robots held where they stopped), m."""
+    return control_point(arr.wstate, sc.robot.look_ahead)
+
+
+def world_speeds(arr: RunArrays, dt: float) -> np.ndarray:
+    """(Kw−1, N) body speed between consecutive world ticks, m/s; NaN where a state was not published."""
+    if len(arr.wk) < 2:
+        return np.zeros((0, arr.wstate.shape[1] if arr.wstate.ndim == 3 else 0))
+    d = np.linalg.norm(np.diff(arr.wstate[:, :, :2], axis=0), axis=-1)
+    span = np.diff(arr.wk).astype(float)[:, None] * dt
+    both = arr.wfresh[1:] & arr.wfresh[:-1]
+    return np.where(both, d / span, np.nan)
 
 
 def control_rates(arr: RunArrays) -> np.ndarray:
@@ -51,6 +67,47 @@ def max_control_rate(arr: RunArrays, dt: float) -> tuple[float, np.ndarray]:
     return float(per_tick.max()) if per_tick.size else 0.0, per_tick
 
 
+# A recorded pose further than this from the control point of the world's state of the same tick
+# is not what the robot did (m; a genuine pose differs by rounding of the control point only).
+POSE_WORLD_TOL = 1e-6
+# Rounding slack of the speed limit check (relative): the exact arc integration moves a robot by
+# at most v_max·dt per tick.
+SPEED_REL_TOL = 1e-9
+
+
+def poses_off_world(sc: Scenario, arr: RunArrays, tol: float = POSE_WORLD_TOL) -> int:
+    """How many recorded poses are not at the control point of the world's state of their tick."""
+    if not len(arr.wk) or not len(arr.k):
+        return 0
+    wrow = {int(k): r for r, k in enumerate(arr.wk)}
+    rows = [(i, wrow[int(k)]) for i, k in enumerate(arr.k) if int(k) in wrow]
+    if not rows:
+        return 0
+    pi, wi = np.array(rows).T
+    wcp = world_control_points(sc, arr)[wi]
+    d = np.linalg.norm(arr.p[pi] - wcp, axis=-1)
+    seen = np.isfinite(arr.p[pi, :, 0]) & arr.wfresh[wi]
+    return int(np.count_nonzero(seen & ~(d <= tol)))
+
+
+def impossible_results(s: dict, sc: Scenario, arr: RunArrays) -> list[str]:
+    """One line per result the physics or the world's own record rules out (from a summary and its arrays)."""
+    out = []
+    if s.get("t_cover") is not None and s["t_cover"] < s["t_lb"]:
+        out.append(f"T_cov = {s['t_cover']:.4g} s is below the lower bound T_LB = {s['t_lb']:.4g} s: no team can "
+                   "cover that fast")
+    if s.get("max_speed") is not None and s["max_speed"] > sc.robot.v_max * (1 + SPEED_REL_TOL):
+        out.append(f"a robot moved at {s['max_speed']:.4g} m/s in the world's states, above v_max = "
+                   f"{sc.robot.v_max:g} m/s")
+    off = poses_off_world(sc, arr)
+    if off:
+        out.append(f"{off} recorded poses are not where the world's states put the robot (more than "
+                   f"{POSE_WORLD_TOL:g} m off): forged or corrupted")
+    if arr.wconflicts:
+        out.append(f"{arr.wconflicts} world states were recorded twice with different values: one of each forged")
+    return out
+
+
 def _finite(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
@@ -67,9 +124,19 @@ def summarise(sc: Scenario, arr: RunArrays, *, strategy: str, seed: int, wall_ti
     e0 = float((sc.coverage.c_star ** 3) * phi.sum() * grid.cell_area)
     covered_final = min((float(c[-1]) for c in arr.covered if len(c)), default=0.0)
     e_final = max((float(e[-1]) for e in arr.error if len(e)), default=e0)
-    pair = min_pair_distance_per_tick(arr.p)
+    # Safety from the world's states when the run has them (every run since they are recorded): an
+    # agent's own poses can be forged, stop when it freezes, and miss a robot that is lost.
+    if len(arr.wk):
+        wcp = world_control_points(sc, arr)
+        pair = min_pair_distance_per_tick(wcp)
+        sup_d = np.linalg.norm(wcp - arr.wps[:, arr.team_of], axis=-1)
+        speeds = world_speeds(arr, sc.run.dt)
+        max_speed = float(np.nanmax(speeds)) if np.isfinite(speeds).any() else 0.0
+    else:
+        pair = min_pair_distance_per_tick(arr.p)
+        sup_d = supervisor_distance(arr)
+        max_speed = None
     min_pair = float(pair.min()) if pair.size else math.inf
-    sup_d = supervisor_distance(arr)
     max_sup = float(np.nanmax(sup_d)) if np.isfinite(sup_d).any() else math.nan
     # A physical supervisor is an obstacle too (SPEC §6): its clearance counts for collisions.
     physical = np.array([sc.team(team).supervisor.physical for team, _ in sc.agent_ids()], dtype=bool)
@@ -110,6 +177,9 @@ def summarise(sc: Scenario, arr: RunArrays, *, strategy: str, seed: int, wall_ti
         "max_supervisor_distance": _finite(max_sup),
         "R_p": sc.proximity.R_p,
         "proximity_kept": bool(max_sup < sc.proximity.R_p),
+        "max_speed": max_speed,
+        "v_max": sc.robot.v_max,
+        "safety_from": "world" if len(arr.wk) else "poses",
         "max_du_dt": max_du,
         "p99_du_dt": p99_du,
         "sim_time": float(arr.t[-1]) if len(arr.t) else 0.0,

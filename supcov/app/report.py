@@ -48,13 +48,18 @@ from supcov import wire
 from supcov.analysis.log import RunArrays
 from supcov.analysis.rebuild import Rebuild, coverage_stats
 from supcov.analysis.recording import Recording, load_recording
-from supcov.analysis.summary import summarise, summary_table
+from supcov.analysis.summary import impossible_results, summarise, summary_table
 from supcov.app.rundir import write_summary
 from supcov.mcap_io import FileOrderReader, McapError
 from supcov.messages import Patch
 from supcov.scenario import Scenario, make_importance
 
 TOLERANCE = 1e-9        # largest difference a lockstep recording may show (A in s, fractions, e in m²)
+# Outside lockstep: how far a published covered fraction may exceed the one rebuilt from the
+# recorded poses.  A realtime supervisor integrates a subset of the poses (those that had
+# arrived), so it may lag behind the rebuild by far more, but it cannot get ahead of the poses
+# by more than the ordering of one tick's segments; more means coverage the poses do not explain.
+COVERAGE_SLACK = 0.01
 PATCH_LAG = 8           # ticks: patches are reordered within this many ticks of the newest one seen
 STATUS_CHECKS = 200     # statuses recomputed on the whole grid (O(grid) each), evenly spaced
 N_FRAMES = 120          # animation frames, evenly spaced in time
@@ -77,6 +82,7 @@ class TeamConsistency:
     statuses: int = 0                   # status messages at ticks ≥ 0
     statuses_checked: int = 0           # of those, recomputed on the whole grid
     frac_max_abs: float = 0.0           # max |Δ covered fraction|
+    frac_excess: float = 0.0            # max (published − rebuilt) covered fraction: coverage not explained
     e_max_abs: float = 0.0              # max |Δe| (m²)
     e_max_rel: float = 0.0              # max |Δe| / e0: the supervisor tracks e by subtracting decreases
                                         # from e0, so its rounding error scales with e0, not with e
@@ -104,8 +110,26 @@ class Consistency:
     def ok(self) -> bool:
         return self.max_difference <= self.tolerance
 
+    @property
+    def frac_excess(self) -> float:
+        return max((t.frac_excess for t in self.teams), default=0.0)
+
+    def problems(self, slack: float = COVERAGE_SLACK) -> list[str]:
+        """One line per way the published coverage is not explained by the recorded poses, in any mode."""
+        out = []
+        if self.mode == "lockstep" and not self.ok:
+            out.append(f"the recorded coverage does not follow from the recorded poses: largest difference "
+                       f"{self.max_difference:.3g}, above the lockstep tolerance {self.tolerance:g}")
+        excess = self.frac_excess
+        if excess > (self.tolerance if self.mode == "lockstep" else slack):
+            worst = max(self.teams, key=lambda t: t.frac_excess)
+            out.append(f"team {worst.team} published a covered fraction {excess:.3g} above what its recorded poses "
+                       f"explain (accepted: {self.tolerance if self.mode == 'lockstep' else slack:g})")
+        return out
+
     def as_dict(self) -> dict:
-        return {"mode": self.mode, "tolerance": self.tolerance, "ticks": self.ticks,
+        return {"mode": self.mode, "tolerance": self.tolerance, "coverage_slack": COVERAGE_SLACK,
+                "frac_excess": self.frac_excess, "problems": self.problems(), "ticks": self.ticks,
                 "undecodable_patches": self.undecodable_patches,
                 "max_difference": self.max_difference, "within_tolerance": self.ok,
                 "teams": {t.team: {k: v for k, v in asdict(t).items() if k != "team"} for t in self.teams}}
@@ -233,6 +257,7 @@ def _check_status(tc: TeamConsistency, st, sc: Scenario, a: np.ndarray, phi: np.
     frac, e = coverage_stats(sc, a, phi, cell_area)
     tc.statuses_checked += 1
     tc.frac_max_abs = max(tc.frac_max_abs, abs(frac - st.covered_fraction))
+    tc.frac_excess = max(tc.frac_excess, st.covered_fraction - frac)
     de = abs(e - st.e)
     tc.e_max_abs = max(tc.e_max_abs, de)
     e0 = sc.coverage.c_star ** 3 * float(phi.sum()) * cell_area
@@ -291,7 +316,9 @@ def format_consistency(c: Consistency) -> str:
     if c.undecodable_patches:
         lines.append(f"  {c.undecodable_patches} patches could not be decoded (not compared)")
     verdict = "within" if c.ok else "EXCEEDS"
-    note = "" if c.mode == "lockstep" else " (not lockstep: differences are expected, see `supcov report --help`)"
+    note = "" if c.mode == "lockstep" else (
+        f" (not lockstep: a lag behind the poses is expected; published coverage may exceed the rebuilt one "
+        f"by at most {COVERAGE_SLACK:g}, here {g(c.frac_excess)})")
     lines.append(f"  largest difference {g(c.max_difference)}: {verdict} tolerance {c.tolerance:g}{note}")
     return "\n".join(lines)
 
@@ -354,7 +381,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run_from_args(ns: argparse.Namespace) -> int:
-    """Exit status: 0 done, 1 a lockstep recording is inconsistent with its poses, 2 bad input."""
+    """Exit status: 0 done, 1 an impossible result (any mode; one line each on stderr), 2 bad input."""
     if ns.frames < 1 or ns.status_checks < 0 or not (ns.tolerance >= 0) or (ns.dpi is not None and ns.dpi < 10):
         print("supcov report: --frames must be ≥ 1, --status-checks ≥ 0, --tolerance ≥ 0, --dpi ≥ 10",
               file=sys.stderr)
@@ -375,10 +402,10 @@ def run_from_args(ns: argparse.Namespace) -> int:
     print(summary_table(summary))
     print(format_consistency(res.consistency))
     print(f"  report folder                  {files[0].parent}")
-    if res.consistency.mode == "lockstep" and not res.consistency.ok:
-        print("supcov report: the recorded coverage does not follow from the recorded poses", file=sys.stderr)
-        return 1
-    return 0
+    problems = impossible_results(summary, res.recording.scenario, res.arrays) + res.consistency.problems()
+    for line in problems:
+        print(f"supcov report: IMPOSSIBLE: {line}", file=sys.stderr)
+    return 1 if problems else 0
 
 
 def register(sub) -> argparse.ArgumentParser:
@@ -387,10 +414,12 @@ def register(sub) -> argparse.ArgumentParser:
         "report", help="rebuild coverage from a recording's poses, check it against the supervisors, draw it",
         description="Rebuild every team's coverage field A from the recorded agent poses (independently of the "
         "supervisors), compare it with every recorded patch and status, and write summary.json (as `supcov run` "
-        "does), consistency.json, the figures and an animation. In a lockstep recording the published coverage "
-        "must follow from the poses to within --tolerance (exit status 1 otherwise); in a realtime one the "
-        "differences are only reported, since a supervisor integrates whatever poses had arrived. "
-        "Exit status 2 on bad input.")
+        "does), consistency.json, the figures and an animation. Exit status 1, with one line each, for an "
+        "impossible result in any mode: T_cov below T_LB, a robot faster than v_max in the world's states, "
+        "poses that are not where the world's states put the robot, or published coverage the poses do not "
+        "explain (lockstep: beyond --tolerance; otherwise more than " f"{COVERAGE_SLACK:g}" " above the rebuilt "
+        "covered fraction, since a realtime supervisor integrates only the poses that had arrived and may lag "
+        "but not lead). Exit status 2 on bad input.")
     add_arguments(p)
     p.set_defaults(func=run_from_args)
     return p

@@ -178,3 +178,105 @@ def test_cli_prints_the_table_and_the_consistency(single, tmp_path, capsys):
     assert _run_cli(str(tmp_path / "missing.mcap")) == 2
     assert "no such file" in capsys.readouterr().err
     assert _run_cli(str(path), "--frames", "0") == 2
+
+
+# --------------------------------------------------------------------------- impossible results
+
+
+def _rewrite(src: Path, dst: Path, change, *, mode: str | None = None) -> int:
+    """Copy a recording, passing each decoded message through ``change(key, msg)`` (None: unchanged)."""
+    meta = read_metadata(src)
+    meta.pop("recorder", None)
+    if mode:
+        meta["supcov"]["mode"] = mode
+    rec = load_recording(src)
+    ctx = wire.WireContext.from_scenario(rec.scenario)
+    msgs, changed = [], 0
+    for r in read_records(src):
+        payload = r.payload
+        _, obj, seq = wire.decode_sample(rec.keys, r.key, r.payload, ctx)
+        new = change(r.key, obj)
+        if new is not None:
+            payload, changed = wire.encode(new, seq), changed + 1
+        msgs.append((r.key, payload))
+    write_mcap(dst, meta, msgs)
+    return changed
+
+
+def _report_err(path: Path, out: Path, capsys) -> tuple[int, str]:
+    code = _run_cli(str(path), "--no-figures", "--no-animation", "--quiet", "--out", str(out))
+    return code, capsys.readouterr().err
+
+
+def test_the_untouched_recording_has_no_impossible_result(single, tmp_path, capsys):
+    path, _ = single
+    code, err = _report_err(path, tmp_path / "ok", capsys)
+    assert code == 0 and "IMPOSSIBLE" not in err
+    s = json.loads((tmp_path / "ok" / "summary.json").read_text())
+    assert s["safety_from"] == "world" and 0.5 < s["max_speed"] <= s["v_max"] * (1 + 1e-9)   # rounding only
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_a_pose_the_world_did_not_produce_is_flagged_in_every_mode(single, tmp_path, capsys, mode):
+    path, _ = single
+    from supcov.messages import AgentPose
+
+    def forge(key, m):
+        if isinstance(m, AgentPose) and m.agent == 1 and m.k == 60:
+            m.p = m.p + np.array([0.5, 0.0])
+            return m
+    bad = tmp_path / "pose.mcap"
+    assert _rewrite(path, bad, forge, mode=mode) == 1
+    code, err = _report_err(bad, tmp_path / "pose", capsys)
+    assert code == 1
+    assert "1 recorded poses are not where the world's states put the robot" in err
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_a_robot_faster_than_v_max_in_the_world_states_is_flagged(single, tmp_path, capsys, mode):
+    path, _ = single
+    from supcov.messages import AgentState
+
+    def forge(key, m):
+        if isinstance(m, AgentState) and m.agent == 0 and m.k >= 80:
+            m.x += 2.0   # a jump of 2 m in one tick: 40 m/s
+            return m
+    bad = tmp_path / "fast.mcap"
+    assert _rewrite(path, bad, forge, mode=mode) > 0
+    code, err = _report_err(bad, tmp_path / "fast", capsys)
+    assert code == 1
+    assert "m/s in the world's states, above v_max = 1 m/s" in err
+    s = json.loads((tmp_path / "fast" / "summary.json").read_text())
+    assert s["max_speed"] == pytest.approx(2.0 / 0.05, rel=0.05)
+
+
+def test_coverage_time_below_the_lower_bound_is_flagged(single, tmp_path, capsys):
+    path, _ = single
+    from supcov.messages import Status
+
+    def forge(key, m):
+        if isinstance(m, Status) and m.k >= 10:
+            m.done = True
+            return m
+    bad = tmp_path / "fast-cover.mcap"
+    _rewrite(path, bad, forge, mode="realtime")
+    code, err = _report_err(bad, tmp_path / "tlb", capsys)
+    assert code == 1 and "is below the lower bound T_LB" in err
+
+
+@pytest.mark.parametrize("excess, flagged", [(0.05, True), (rpt.COVERAGE_SLACK / 2, False)])
+def test_realtime_coverage_the_poses_do_not_explain_is_flagged(single, tmp_path, capsys, excess, flagged):
+    path, _ = single
+    from supcov.messages import Status
+
+    last = max(s.k for s in load_recording(path).log.statuses["t0"])
+
+    def forge(key, m):
+        if isinstance(m, Status) and m.k == last:
+            m.covered_fraction += excess
+            return m
+    bad = tmp_path / "cov.mcap"
+    assert _rewrite(path, bad, forge, mode="realtime") == 1
+    code, err = _report_err(bad, tmp_path / "cov", capsys)
+    assert (code == 1) == flagged
+    assert ("above what its recorded poses explain" in err) == flagged
