@@ -29,12 +29,15 @@ class WorldNode:
         self.inbox = Inbox()
         z.subscribe(f"{keys.prefix}/agent/*/*/cmd", self.inbox.on_sample)
         z.subscribe(f"{keys.prefix}/supervisor/*/status", self.inbox.on_sample)
+        z.subscribe(keys.clock(), self.inbox.on_sample)   # its own key: to notice clocks it did not send
         self.clock_out = Out(z, keys.clock())
         self.state_out = {aid: Out(z, keys.state(*aid)) for aid in self.core.ids}
         self.alive = Alive(z, keys)
         # The world is the clock: a status may acknowledge only a tick it has published.
         rt.watch.ahead, rt.watch.rate = 0, 0.0
         self.status: dict[str, Status] = {}
+        self.sent_clocks: set[tuple[int, bool]] = set()   # (tick, done) of every clock this world published
+        self.foreign_clocks = 0
         self.teams = [t.name for t in sc.teams]
         self.limit = int(round(sc.run.t_max / sc.run.dt))
         self._silent_since: dict[tuple[str, int], float] = {}
@@ -46,7 +49,9 @@ class WorldNode:
         if got is None:
             return
         kind, obj = got
-        if kind == "cmd":
+        if kind == "clock":
+            self._on_clock(m.key, obj)
+        elif kind == "cmd":
             self._on_cmd(m.key, obj)
         elif kind == "status":
             # Only from the team's own key (the codec checks the payload's team against it) and only
@@ -65,6 +70,18 @@ class WorldNode:
             self.rt.refuse(key, f"command for tick {cmd.k}, but the world is at tick {self.core.k}")
         elif why is not None:
             self.rt.dropped += 1  # stale, duplicate, or from a lost agent
+
+    def _on_clock(self, key: str, clock: Clock) -> None:
+        """A clock this world did not send is a forgery: counted and logged (the others cannot tell)."""
+        if (clock.k, clock.done) in self.sent_clocks and clock.t == clock.k * self.core.dt \
+                and clock.dt == self.core.dt:
+            return  # its own (or an exact copy of it, which says nothing new)
+        self.foreign_clocks += 1
+        self.rt.refuse(key, f"a clock this world did not send (tick {clock.k}, done={clock.done}): someone "
+                       "else publishes on the clock key")
+        if self.foreign_clocks == 1:
+            self.rt.log.error("foreign clock on %s (tick %d, done=%s): on an insecure bus the other processes "
+                              "cannot tell it from this world's; see docs/hostile-bus.md", key, clock.k, clock.done)
 
     def _cmd_k(self, aid) -> int:
         return self.core.cmd_k[self.core.index[aid]]
@@ -92,6 +109,7 @@ class WorldNode:
         runner = self._lockstep if cfg.mode == "lockstep" else self._realtime
         ended = await runner(stop)
         if ended:
+            self.sent_clocks.add((self.core.k, True))
             self.clock_out.send(Clock(t=self.core.t, k=self.core.k, dt=self.core.dt, done=True))
             self.rt.log.info("run over at t=%.2f s (%s)", self.core.t,
                              "every supervisor done" if self.finished else "t_max reached")
@@ -101,6 +119,7 @@ class WorldNode:
         core = self.core
         self.rt.t, self.rt.k = core.t, core.k
         self.rt.watch.saw_clock(core.k, time.monotonic())
+        self.sent_clocks.add((core.k, False))
         self.clock_out.send(core.clock())
         for st in core.sense():
             if not core.lost[core.index[(st.team, st.agent)]]:

@@ -190,6 +190,7 @@ def summarise(sc: Scenario, arr: RunArrays, *, strategy: str, seed: int, wall_ti
     }
     if extra:
         out.update(extra)
+    out["impossible"] = impossible_results(out, sc, arr)
     return out
 
 

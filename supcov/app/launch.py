@@ -256,7 +256,9 @@ def run_distributed(scenario: str, *, mode: str = "lockstep", speed: float = 1.0
                                        "interrupted": result.interrupted})
     print(summary_table(summary))
     print(f"  run folder                     {run_dir}")
-    if result.failed:
+    for line in summary["impossible"]:
+        print(f"supcov run: IMPOSSIBLE: {line}", file=sys.stderr)
+    if result.failed or summary["impossible"]:
         return 1
     if result.interrupted:
         return 130

@@ -48,7 +48,7 @@ from supcov import wire
 from supcov.analysis.log import RunArrays
 from supcov.analysis.rebuild import Rebuild, coverage_stats
 from supcov.analysis.recording import Recording, load_recording
-from supcov.analysis.summary import impossible_results, summarise, summary_table
+from supcov.analysis.summary import summarise, summary_table
 from supcov.app.rundir import write_summary
 from supcov.mcap_io import FileOrderReader, McapError
 from supcov.messages import Patch
@@ -402,7 +402,7 @@ def run_from_args(ns: argparse.Namespace) -> int:
     print(summary_table(summary))
     print(format_consistency(res.consistency))
     print(f"  report folder                  {files[0].parent}")
-    problems = impossible_results(summary, res.recording.scenario, res.arrays) + res.consistency.problems()
+    problems = summary["impossible"] + res.consistency.problems()
     for line in problems:
         print(f"supcov report: IMPOSSIBLE: {line}", file=sys.stderr)
     return 1 if problems else 0
