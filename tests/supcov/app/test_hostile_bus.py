@@ -23,7 +23,7 @@ from supcov import wire
 from supcov.analysis.recording import load_recording
 from supcov.app.engine import Engine
 from supcov.keys import Keys
-from supcov.messages import AgentCmd, AgentPose, Clock, Guidance, Status
+from supcov.messages import AgentCmd, AgentPose, AgentState, Clock, Guidance, Status
 from supcov.reference import MinJerk
 from supcov.scenario import load_scenario
 from supcov.transition import Mode
@@ -32,6 +32,7 @@ from supcov.zenoh_io import Inbox, ZenohArgs, ZenohNode, make_config
 TINY = str(Path(__file__).resolve().parents[2] / "data" / "tiny.toml")
 CLI = [sys.executable, "-m", "supcov.app.cli"]
 HUGE = 2 ** 53
+FORGED_SEQ = 10 ** 12   # sequence numbers of the attacker's messages (the run's own stay far below)
 
 
 def wait_for(cond, timeout: float, what: str, step: float = 0.02):
@@ -71,7 +72,9 @@ class Attacker:
 
     def poll(self) -> int:
         for m in self.inbox.drain():
-            kind, obj, _ = wire.decode_sample(self.keys, m.key, m.payload, self.ctx)
+            kind, obj, seq = wire.decode_sample(self.keys, m.key, m.payload, self.ctx)
+            if seq >= FORGED_SEQ:
+                continue  # our own forgeries, delivered back to us
             if kind == "clock":
                 self.k = max(self.k, obj.k)
             else:
@@ -84,7 +87,7 @@ class Attacker:
     def put(self, msg, times: int = 1) -> None:
         key = wire.key_for(self.keys, msg)
         for n in range(times):
-            self.z.put(key, wire.encode(msg, 10 ** 6 + n))
+            self.z.put(key, wire.encode(msg, FORGED_SEQ + n))
         self.sent += times
 
     def finish(self, timeout: float = 300) -> tuple[int, str, str]:
@@ -139,6 +142,10 @@ def test_lockstep_with_implausible_forgeries_equals_the_engine(tmp_path):
         run.put(Clock(t=t_forged, k=k_forged, dt=run.dt, done=True), 20)
         run.put(_cmd(k_forged, t_forged), 20)
         run.put(_pose(k_forged, t_forged), 20)
+    # A pose with a plausible tick and time, 7 m from where the robot can be: the supervisor's speed
+    # gate refuses it (without the gate it would be taken and the run would leave the engine's).
+    k_pose = run.poll() + 15
+    run.put(_pose(k_pose, k_pose * run.dt, agent=0), 1)
     counted = run.sent
     run.put(_guidance(HUGE, big_t, agent=1), 3000)   # flood (Zenoh may drop some of these at the sender)
     code, out, err = run.finish()
@@ -147,6 +154,8 @@ def test_lockstep_with_implausible_forgeries_equals_the_engine(tmp_path):
     assert s["goal_reached"] and s["lost_agents"] == [] and s["failed"] == []
     # Every forged message was refused, and counted, by at least one receiver.
     assert s["implausible_messages"] >= counted
+    assert "foreign clock" in (run.dir / "logs" / "world.log").read_text()
+    assert "moved" in (run.dir / "logs" / "supervisor-t0.log").read_text()   # the speed gate's refusal
     rec = load_recording(run.dir / "run.mcap")
     dist = rec.log.arrays()
     ref = Engine(rec.scenario, seed=rec.seed).run().log.arrays()
@@ -169,9 +178,15 @@ def test_realtime_forged_commands_never_move_a_robot_faster_than_v_max(tmp_path)
             for kk in (k, k + 1):
                 run.put(_cmd(kk, kk * run.dt, agent=agent))
         time.sleep(0.002)
+    # A forged world state of the current tick, 3 m off: whichever copy an agent took, the recording
+    # holds two different states of one tick, which the summary flags as impossible.
+    k = run.poll()
+    st = AgentState(t=k * run.dt, k=k, team="t0", agent=0, x=12.0, y=12.0, theta=0.0, neighbours=np.zeros((0, 2)))
+    run.put(st)
     run.proc.send_signal(signal.SIGINT)
     code, out, err = run.finish()
-    assert code in (0, 1, 130), err[-3000:]
+    assert code == 1, err[-3000:]
+    assert "supcov run: IMPOSSIBLE:" in err
     rec = load_recording(run.dir / "run.mcap")
     arr = rec.log.arrays()
     from supcov.analysis.summary import world_speeds
