@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import dataclasses
 import logging
 import math
 import os
@@ -26,10 +27,11 @@ import numpy as np
 from supcov import wire
 from supcov.keys import DEFAULT_ROOT, Keys
 from supcov.messages import NodeStats
+from supcov.security.certs import identity_of_node
 from supcov.scenario import PLANNERS, STRATEGIES, Scenario, load_scenario, make_grid, make_importance
 from supcov.wire import WireContext, WireError
-from supcov.zenoh_io import (Inbox, LivelinessInbox, ZenohArgs, ZenohNode, add_zenoh_arguments, install_stop_signals,
-                             make_config, zenoh_args_from_namespace)
+from supcov.zenoh_io import (Inbox, LivelinessInbox, ZenohArgs, ZenohConfigError, ZenohNode, add_zenoh_arguments,
+                             install_stop_signals, make_config, zenoh_args_from_namespace)
 
 MODES = ("lockstep", "realtime")
 # Longer than Zenoh-IO's 1 s default: on a saturated 2-core machine a live process can miss
@@ -91,6 +93,9 @@ def node_config_from_namespace(ns: argparse.Namespace) -> NodeConfig:
     if not ns.lease_ms > 0:
         raise SystemExit("supcov: --lease-ms must be > 0")
     Keys(run=ns.run_id, root=ns.root)  # validates both, with a message naming the bad one
+    certs = getattr(ns, "certs", None)
+    if certs is not None and not os.path.isfile(os.path.join(certs, "ca.pem")):
+        raise SystemExit(f"supcov: --certs {certs!r}: no ca.pem there (make it with `supcov certs DIR SCENARIO`)")
     return NodeConfig(scenario=ns.scenario, run_id=ns.run_id, root=ns.root, seed=ns.seed, strategy=ns.strategy,
                       planner=ns.planner, mode=ns.time_mode, speed=ns.speed,
                       zenoh=zenoh_args_from_namespace(ns, lease_ms=ns.lease_ms),
@@ -226,7 +231,11 @@ async def serve(cfg: NodeConfig, role: str, name: str, build: Callable[[Runtime,
     stop = asyncio.Event()
     signals = install_stop_signals(loop, stop)
     try:
-        async with ZenohNode(make_config(cfg.zenoh)) as z:
+        zargs = cfg.zenoh
+        if zargs.certs and zargs.identity is None:
+            # The certificate this process presents follows from its role, team and index.
+            zargs = dataclasses.replace(zargs, identity=identity_of_node(role, name))
+        async with ZenohNode(make_config(zargs)) as z:
             stats_out = Out(z, rt.keys.stats(role, name))
             node = build(rt, z)
             reporter = asyncio.create_task(_report(rt, stats_out, stop))
@@ -258,6 +267,9 @@ def run_role(cfg: NodeConfig, role: str, name: str, build: Callable[[Runtime, Ze
         return asyncio.run(serve(cfg, role, name, build))
     except KeyboardInterrupt:
         return 130
+    except ZenohConfigError as exc:  # e.g. --certs without this role's certificate
+        print(f"supcov {role}: {exc}", file=sys.stderr)
+        return 2
 
 
 def entry_point(run: Callable[[argparse.Namespace], int], ns: argparse.Namespace) -> int:

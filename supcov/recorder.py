@@ -16,6 +16,7 @@ from pathlib import Path
 
 from supcov import __version__
 from supcov.mcap_io import McapRecorder, run_metadata
+from supcov.security.acl import plan, recorded_keys, team_sizes
 from supcov.node import (Alive, NodeConfig, Runtime, add_node_arguments, node_config_from_namespace, run_role)
 from supcov.zenoh_io import Inbox, ZenohNode
 
@@ -40,7 +41,10 @@ class RecorderNode:
         self.alive = Alive(z, keys)
         self.final_from: set[str] = set()
         self.world_done = False
-        z.subscribe(keys.everything, self._on_sample)
+        # Every key the run's processes publish, each exactly: a per-key ACL grants exact keys
+        # only (a wildcard subscription is not covered by them; see supcov.security.acl).
+        for key in recorded_keys(plan(team_sizes(rt.sc), keys)):
+            z.subscribe(key, self._on_sample)
         z.declare_token(keys.alive("recorder"))
 
     def _on_sample(self, key: str, payload: bytes) -> None:

@@ -160,6 +160,13 @@ class ZenohArgs:
     config_file: str | None = None
     lease_ms: int | None = DEFAULT_LEASE_MS
     connect_timeout_ms: int | None = DEFAULT_CONNECT_TIMEOUT_MS
+    # Mutual TLS: a directory written by ``supcov certs`` and this process's identity in it
+    # (the router's is "router"); with it the default endpoints are tls/ and a router
+    # refuses to listen on anything but tls/.
+    certs: str | None = None
+    identity: str | None = None
+    # The router's ``access_control`` section (see supcov.security.acl), or None.
+    access_control: dict | None = None
 
     def validate(self) -> None:
         """Raise :class:`ZenohConfigError` naming the first bad field."""
@@ -177,6 +184,23 @@ class ZenohArgs:
             raise ZenohConfigError(f"connect_timeout_ms {self.connect_timeout_ms!r}: must be >= -1 (-1 = forever)")
         if self.config_file is not None and not Path(self.config_file).is_file():
             raise ZenohConfigError(f"--config {self.config_file!r}: no such file")
+        if self.certs is not None:
+            for f in self.tls_files().values():
+                if not Path(f).is_file():
+                    raise ZenohConfigError(f"--certs {self.certs!r}: no {Path(f).name} (make the directory with "
+                                           "`supcov certs DIR SCENARIO`)")
+
+    def tls_files(self) -> dict[str, str]:
+        """Config key (under transport/link/tls) → file, for :attr:`certs` and :attr:`identity`."""
+        if self.certs is None:
+            return {}
+        d = Path(self.certs)
+        name = self.identity or ("router" if self.mode == "router" else None)
+        if name is None:
+            raise ZenohConfigError(f"--certs {self.certs!r}: this process has no identity to pick a certificate")
+        side = "listen" if self.mode == "router" else "connect"
+        return {"root_ca_certificate": str(d / "ca.pem"), f"{side}_certificate": str(d / f"{name}.pem"),
+                f"{side}_private_key": str(d / f"{name}.key")}
 
 
 def _endpoint_type(what: str, allow_port_zero: bool) -> Callable[[str], str]:
@@ -218,6 +242,13 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser, *, default_mode: Mode |
         f"(default: router tcp/{LOOPBACK}:{DEFAULT_PORT}, peer tcp/{LOOPBACK}:0, client none)",
     )
     g.add_argument(
+        "--certs",
+        metavar="DIR",
+        default=None,
+        help="mutual TLS with the certificates `supcov certs` wrote to DIR (this process presents its own, "
+        "named after its role); default endpoints become tls/",
+    )
+    g.add_argument(
         "--config",
         dest="zenoh_config",
         metavar="FILE",
@@ -232,6 +263,7 @@ def zenoh_args_from_namespace(ns: argparse.Namespace, **overrides: Any) -> Zenoh
         connect=list(getattr(ns, "connect", None) or []),
         listen=list(getattr(ns, "listen", None) or []),
         config_file=getattr(ns, "zenoh_config", None),
+        certs=getattr(ns, "certs", None),
     )
     for k, v in overrides.items():
         setattr(args, k, v)
@@ -282,18 +314,19 @@ def make_config(args: ZenohArgs | None = None) -> zenoh.Config:
 
     mode: str = args.mode or json.loads(conf.get_json("mode")) or "client"
     _insert(conf, "mode", mode, "--mode")
+    proto = "tls" if args.certs else "tcp"
 
     if args.connect:
         _insert(conf, "connect/endpoints", args.connect, "--connect")
     elif mode == "client" and _unset(conf, "connect/endpoints"):
-        _insert(conf, "connect/endpoints", [f"tcp/{LOOPBACK}:{DEFAULT_PORT}"], "--connect")
+        _insert(conf, "connect/endpoints", [f"{proto}/{LOOPBACK}:{DEFAULT_PORT}"], "--connect")
 
     if args.listen:
         _insert(conf, "listen/endpoints", args.listen, "--listen")
     elif _unset(conf, "listen/endpoints"):
         # Zenoh's default listens on tcp/[::] (all interfaces): never keep it.
         default_listen = {
-            "router": [f"tcp/{LOOPBACK}:{DEFAULT_PORT}"],
+            "router": [f"{proto}/{LOOPBACK}:{DEFAULT_PORT}"],
             # Peers must be reachable by each other (gossip hands out listen locators).
             "peer": [f"tcp/{LOOPBACK}:0"],
             "client": [],
@@ -316,7 +349,24 @@ def make_config(args: ZenohArgs | None = None) -> zenoh.Config:
         # Zenoh's retry starts at 1 s and backs off to 4 s; 100 ms → 1 s makes a client
         # started just before its router (or a router restart) cost ≤ ~1 s, not up to 4 s.
         _insert(conf, "connect/retry", _CLIENT_RETRY, "connect/retry")
+    if args.certs:
+        _apply_tls(conf, args, mode)
+    if args.access_control is not None:
+        _insert(conf, "access_control", args.access_control, "access_control")
     return conf
+
+
+def _apply_tls(conf: zenoh.Config, args: ZenohArgs, mode: str) -> None:
+    tls_args = ZenohArgs(mode=mode, certs=args.certs, identity=args.identity)  # type: ignore[arg-type]
+    for key, path in tls_args.tls_files().items():
+        _insert(conf, f"transport/link/tls/{key}", path, "--certs")
+    _insert(conf, "transport/link/tls/enable_mtls", True, "--certs")
+    if mode == "router":
+        # mTLS only: a plain listener next to it would let anyone in without a certificate.
+        eps = json.loads(conf.get_json("listen/endpoints")) or []
+        for ep in [e for lst in eps.values() for e in lst or []] if isinstance(eps, dict) else eps:
+            if not str(ep).startswith("tls/"):
+                raise ZenohConfigError(f"--certs: the router would also listen on {ep!r}; listen on tls/ only")
 
 
 def open_session(conf: zenoh.Config) -> zenoh.Session:
@@ -386,13 +436,16 @@ def open_router(
     last: Exception | None = None
     for _ in range(tries):
         p = port if port is not None else free_tcp_port(host)
-        endpoint = f"tcp/{host}:{p}"
+        endpoint = f"{'tls' if base.certs else 'tcp'}/{host}:{p}"
         ra = ZenohArgs(
             mode="router",
             connect=list(base.connect),
             listen=[endpoint],
             config_file=base.config_file,
             lease_ms=base.lease_ms,
+            certs=base.certs,
+            identity="router" if base.certs else None,
+            access_control=base.access_control,
         )
         try:
             return Router(zenoh.open(make_config(ra)), p, endpoint)
@@ -400,7 +453,8 @@ def open_router(
             last = e
             if "in use" not in str(e):  # only a lost port race is worth another try
                 break
-    raise ZenohIOError(f"cannot open a zenoh router on tcp/{host}:{port or '<free port>'}: {_clean(last)}")
+    proto = "tls" if base.certs else "tcp"
+    raise ZenohIOError(f"cannot open a zenoh router on {proto}/{host}:{port or '<free port>'}: {_clean(last)}")
 
 
 def wait_for_router(endpoint: str, timeout: float = 10.0) -> None:

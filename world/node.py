@@ -26,8 +26,11 @@ class WorldNode:
         self.rt, sc, keys = rt, rt.sc, rt.keys
         self.core = WorldCore(sc, initial_poses(sc, rt.seed))
         self.inbox = Inbox()
-        z.subscribe(f"{keys.prefix}/agent/*/*/cmd", self.inbox.on_sample)
-        z.subscribe(f"{keys.prefix}/supervisor/*/status", self.inbox.on_sample)
+        # Exact keys, never wildcards: a per-key ACL (supcov.security.acl) can only grant these.
+        for aid in self.core.ids:
+            z.subscribe(keys.cmd(*aid), self.inbox.on_sample)
+        for t in sc.teams:
+            z.subscribe(keys.status(t.name), self.inbox.on_sample)
         self.clock_out = Out(z, keys.clock())
         self.state_out = {aid: Out(z, keys.state(*aid)) for aid in self.core.ids}
         self.alive = Alive(z, keys)

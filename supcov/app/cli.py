@@ -71,7 +71,58 @@ def _cmd_run(ns: argparse.Namespace) -> int:
 
     return run_distributed(ns.scenario, mode=ns.mode, speed=ns.speed, seed=ns.seed, strategy=ns.strategy,
                            planner=ns.planner, out=ns.out, figures=not ns.no_figures, quiet=ns.quiet,
-                           timeout=ns.timeout)
+                           timeout=ns.timeout, secure=ns.secure)
+
+
+def _cmd_certs(ns: argparse.Namespace) -> int:
+    from supcov.scenario import load_scenario
+    from supcov.security.certs import CertError, run_identities, write_certs
+
+    sc = load_scenario(ns.scenario)
+    try:
+        names = write_certs(ns.dir, run_identities(sc), router_hosts=ns.router_host or ("127.0.0.1", "localhost"))
+    except CertError as exc:
+        print(f"supcov certs: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"supcov certs: cannot write {ns.dir!r}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    print(f"wrote ca.pem and {len(names)} certificates to {ns.dir}: {' '.join(names)}")
+    return 0
+
+
+def _cmd_acl(ns: argparse.Namespace) -> int:
+    from supcov.keys import Keys
+    from supcov.scenario import load_scenario
+    from supcov.security.acl import ANY_RUN, render_router_config
+    from supcov.zenoh_io import ZenohConfigError, check_endpoint
+
+    sc = load_scenario(ns.scenario)
+    try:
+        if ns.run_id != ANY_RUN:
+            Keys(run=ns.run_id, root=ns.root)
+        else:
+            Keys(run="x", root=ns.root)
+        check_endpoint(ns.listen, "--listen")
+        if not ns.listen.startswith("tls/"):
+            raise ValueError(f"--listen {ns.listen!r}: the router listens on tls/ only")
+    except (ValueError, ZenohConfigError) as exc:
+        print(f"supcov acl: {exc}", file=sys.stderr)
+        return 2
+    args = [ns.scenario] + (["--run-id", ns.run_id] if ns.run_id != ANY_RUN else []) + \
+        (["--root", ns.root] if ns.root != "supcov" else []) + ["--certs-dir", ns.certs_dir, "--listen", ns.listen]
+    text = render_router_config(sc, command="supcov acl " + " ".join(args), run_id=ns.run_id, root=ns.root,
+                                certs_dir=ns.certs_dir, listen=ns.listen)
+    if ns.out is None:
+        sys.stdout.write(text)
+        return 0
+    try:
+        with open(ns.out, "w", encoding="utf-8") as fh:
+            fh.write(text)
+    except OSError as exc:
+        print(f"supcov acl: cannot write {ns.out!r}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    return 0
 
 
 def _role(module: str) -> tuple[Callable, Callable]:
@@ -135,7 +186,37 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=None, help="stop (and fail) after this many wall seconds")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--secure", action="store_true",
+                   help="mutual TLS and least-privilege access control: a fresh CA and one certificate per process "
+                   "in <run folder>/certs/, the router on tls/ only with an ACL generated from the scenario")
     p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("certs", help="write a private CA and one certificate per process of a scenario's run",
+                       description="Write DIR/ca.pem and, for the router and every process of a run of SCENARIO, "
+                       "DIR/<name>.pem and DIR/<name>.key (mode 0600). Names: router, world, recorder, launcher, "
+                       "supervisor-<team>, agent-<team>-<i>; the common name is the identity the router's access "
+                       "control knows. The CA key is not kept. Copy ca.pem and a process's own pair to its host.")
+    p.add_argument("dir", help="directory to write (created if missing; existing files are replaced)")
+    p.add_argument("scenario", help="shipped scenario name or .toml path (which teams and agents need certificates)")
+    p.add_argument("--router-host", action="append", metavar="ADDR",
+                   help="IP address or DNS name clients dial to reach the router, repeatable (the router "
+                   "certificate names them; default: 127.0.0.1 and localhost)")
+    p.set_defaults(func=_cmd_certs)
+
+    p = sub.add_parser("acl", help="print the router config (mTLS + least-privilege ACL) for a scenario",
+                       description="Generate a Zenoh router config for SCENARIO: mutual TLS only on --listen, "
+                       "scouting off, and an access_control section in which each identity may publish only its "
+                       "own keys and subscribe only to the exact keys it needs; everything else is denied. "
+                       "deploy/zenoh/router-tls-acl.json5 is this command's output.")
+    p.add_argument("scenario", help="shipped scenario name or .toml path")
+    p.add_argument("--run-id", default="*", help="run id the rules are for (default: * = any run)")
+    p.add_argument("--root", default="supcov", help="key expression root (default: supcov)")
+    p.add_argument("--certs-dir", default="/etc/supcov/tls",
+                   help="where the router finds ca.pem, router.pem, router.key (default: /etc/supcov/tls)")
+    p.add_argument("--listen", default="tls/127.0.0.1:7447", help="the router's tls/ endpoint (default: "
+                   "tls/127.0.0.1:7447)")
+    p.add_argument("--out", default=None, help="write here instead of standard output")
+    p.set_defaults(func=_cmd_acl)
 
     for role, (module, text) in ROLES.items():
         p = sub.add_parser(role, help=f"run {text} (one process, for multi-host layouts)", description=text)

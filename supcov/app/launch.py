@@ -34,6 +34,8 @@ from supcov.app.rundir import make_run_dir, write_summary
 from supcov.app.sim import prepare
 from supcov.keys import Keys
 from supcov.node import agent_name, supervisor_name
+from supcov.security.acl import access_control, run_plan
+from supcov.security.certs import identity, run_identities, write_certs
 from supcov.wire import WireContext, WireError, decode_sample
 from supcov.zenoh_io import Inbox, ZenohArgs, ZenohNode, install_stop_signals, make_config, open_router
 
@@ -84,7 +86,7 @@ class LaunchResult:
 
 
 def build_children(scenario_path: Path, run_dir: Path, *, run_id: str, endpoint: str, mode: str, speed: float,
-                   seed: int, strategy: str, planner: str | None, sc) -> list[Child]:
+                   seed: int, strategy: str, planner: str | None, sc, certs: Path | None = None) -> list[Child]:
     # Starting a process costs ~0.4 s of CPU: the wait for everyone grows with their number.
     startup = 60.0 + 2.0 * (sc.n_agents + len(sc.teams))
     common = [str(scenario_path), "--run-id", run_id, "--seed", str(seed), "--strategy", strategy,
@@ -92,6 +94,8 @@ def build_children(scenario_path: Path, run_dir: Path, *, run_id: str, endpoint:
               "--parent-pid", str(os.getpid()), "--startup-timeout", repr(startup)]
     if planner:
         common += ["--planner", planner]
+    if certs is not None:
+        common += ["--certs", str(certs)]  # each child presents the certificate of its own role
     logs = run_dir / "logs"
     logs.mkdir(exist_ok=True)
     cli = [sys.executable, "-m", "supcov.app.cli"]
@@ -152,14 +156,18 @@ def write_run_info(run_dir: Path, keys: Keys, endpoint: str, pgid: int, children
 
 
 async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoint: str, progress: Progress,
-                    stop: asyncio.Event, timeout: float | None, run_dir: Path, info: dict) -> LaunchResult:
+                    stop: asyncio.Event, timeout: float | None, run_dir: Path, info: dict,
+                    certs: Path | None = None) -> LaunchResult:
     """Watch the run until it completes, fails, times out or is interrupted; leaves every child stopped."""
     result = LaunchResult()
     start = time.monotonic()
     statuses: dict = {}
     inbox = Inbox()
-    with ZenohNode(make_config(ZenohArgs(mode="client", connect=[endpoint]))) as z:
-        z.subscribe(f"{keys.prefix}/supervisor/*/status", inbox.on_sample)
+    zargs = ZenohArgs(mode="client", connect=[endpoint], certs=str(certs) if certs else None,
+                      identity=identity("launcher") if certs else None)
+    with ZenohNode(make_config(zargs)) as z:
+        for team in ctx.teams:
+            z.subscribe(keys.status(team), inbox.on_sample)
         z.subscribe(keys.clock(), inbox.on_sample)
         result.pgid = await _start(children)
         write_run_info(run_dir, keys, endpoint, result.pgid, children, **info)
@@ -206,21 +214,28 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
 
 
 async def _launch(sc, scenario_path: Path, run_dir: Path, *, mode: str, speed: float, seed: int, strategy: str,
-                  planner: str | None, quiet: bool, timeout: float | None) -> LaunchResult:
+                  planner: str | None, quiet: bool, timeout: float | None, secure: bool = False) -> LaunchResult:
     run_id = f"{sc.name}-{secrets.token_hex(3)}"
     keys = Keys(run=run_id)
+    router_args, certs = ZenohArgs(), None
+    if secure:
+        # A fresh CA per run: its key is not kept, so no identity can be added to this run later.
+        certs = run_dir / "certs"
+        write_certs(certs, run_identities(sc))
+        router_args = ZenohArgs(certs=str(certs), access_control=access_control(run_plan(sc, run_id, keys.root)))
     loop = asyncio.get_running_loop()
     stop = asyncio.Event()
     signals = install_stop_signals(loop, stop, escalate=False)
     progress = Progress(sc.run.t_max, enabled=not quiet)
     try:
-        with open_router() as router:
+        with open_router(args=router_args) as router:
             children = build_children(scenario_path, run_dir, run_id=run_id, endpoint=router.endpoint, mode=mode,
-                                      speed=speed, seed=seed, strategy=strategy, planner=planner, sc=sc)
+                                      speed=speed, seed=seed, strategy=strategy, planner=planner, sc=sc, certs=certs)
             try:
-                info = {"scenario": sc.name, "mode": mode, "speed": speed, "seed": seed, "strategy": strategy}
+                info = {"scenario": sc.name, "mode": mode, "speed": speed, "seed": seed, "strategy": strategy,
+                        "secure": secure, **({"certs": str(certs)} if certs else {})}
                 return await supervise(children, keys, WireContext.from_scenario(sc), router.endpoint, progress,
-                                       stop, timeout, run_dir, info)
+                                       stop, timeout, run_dir, info, certs=certs)
             finally:
                 await stop_children(children)
     finally:
@@ -230,7 +245,8 @@ async def _launch(sc, scenario_path: Path, run_dir: Path, *, mode: str, speed: f
 
 def run_distributed(scenario: str, *, mode: str = "lockstep", speed: float = 1.0, seed: int | None = None,
                     strategy: str = "supervised", planner: str | None = None, out: str | None = None,
-                    figures: bool = True, quiet: bool = False, timeout: float | None = None) -> int:
+                    figures: bool = True, quiet: bool = False, timeout: float | None = None,
+                    secure: bool = False) -> int:
     if not (speed > 0):
         raise SystemExit(f"supcov run: --speed must be > 0, got {speed}")
     sc = prepare(scenario, planner)
@@ -239,7 +255,7 @@ def run_distributed(scenario: str, *, mode: str = "lockstep", speed: float = 1.0
     scenario_path = run_dir / "scenario.toml"
     scenario_path.write_text(sc.source, encoding="utf-8")  # every process reads this very file
     result = asyncio.run(_launch(sc, scenario_path, run_dir, mode=mode, speed=speed, seed=seed, strategy=strategy,
-                                 planner=planner, quiet=quiet, timeout=timeout))
+                                 planner=planner, quiet=quiet, timeout=timeout, secure=secure))
     mcap = run_dir / "run.mcap"
     if not mcap.exists():
         print(f"supcov run: no recording was written ({run_dir / 'logs'} has the processes' logs)", file=sys.stderr)
