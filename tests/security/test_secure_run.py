@@ -1,0 +1,276 @@
+"""`supcov run --secure` end to end, and attacked: mTLS-only router, least-privilege ACL per identity.
+
+The attack test runs one secure lockstep run of a small two-team scenario while several
+attackers (tests/security/attacker.py, separate processes) hit its router at once: without a
+certificate, on plain TCP, with a certificate of another run's CA, with a teammate's
+certificate and with other teams' certificates; each forges every kind of message on
+every key it does not own, declares liveliness tokens in others' names, floods and replays
+another run's recording.  The attacked run must equal both an unattacked secure run
+(message by message, on every key) and the in-process engine, and no attacker may have
+read anything it is not entitled to.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import select
+import signal
+import stat
+import subprocess
+import sys
+import threading
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+
+from supcov import wire
+from supcov.analysis.recording import load_recording
+from supcov.app.engine import Engine
+from supcov.keys import Keys
+from supcov.mcap_io import read_records
+from supcov.scenario import load_scenario
+from supcov.security.acl import plan, team_sizes
+from supcov.security.certs import common_name, run_identities
+from supcov.zenoh_io import ZenohArgs, make_config
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+TWO_TEAMS = str(DATA / "tiny-two-teams.toml")
+ATTACKER = str(Path(__file__).with_name("attacker.py"))
+CLI = [sys.executable, "-m", "supcov.app.cli"]
+FORGED_SEQ = 10 ** 6
+
+
+def wait_for(cond, timeout: float, what: str, step: float = 0.05):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = cond()
+        if value:
+            return value
+        time.sleep(step)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def read_line(proc: subprocess.Popen, timeout: float) -> str:
+    """The next stdout line of ``proc`` within ``timeout`` s ('' if it exited first)."""
+    ready, _, _ = select.select([proc.stdout], [], [], timeout)
+    if not ready:
+        raise AssertionError(f"no output from {proc.args} within {timeout} s")
+    line = proc.stdout.readline().strip()
+    if not line:
+        proc.wait(timeout=10)
+        raise AssertionError(f"{proc.args} exited {proc.returncode}: {proc.stderr.read()[-2000:]}")
+    return line
+
+
+def lockstep_equals_engine(mcap: Path) -> None:
+    rec = load_recording(mcap)
+    dist = rec.log.arrays()
+    ref = Engine(rec.scenario, seed=rec.seed).run().log.arrays()
+    assert dist.p.shape == ref.p.shape, "different number of ticks"
+    assert np.isfinite(dist.p).all()
+    assert float(np.max(np.abs(dist.p - ref.p))) <= 1e-9
+    assert (dist.mode == ref.mode).all()
+
+
+def check_certs_dir(certs: Path, sc) -> None:
+    for name in ["router", *run_identities(sc)]:
+        assert common_name(certs / f"{name}.pem") == name
+        assert stat.S_IMODE((certs / f"{name}.key").stat().st_mode) == 0o600
+    assert not list(certs.glob("ca*.key")), "the CA key must not be kept"
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_secure_lockstep_run_of_a_shipped_scenario_reproduces_the_engine(tmp_path):
+    out = tmp_path / "run"
+    res = subprocess.run([*CLI, "run", "default", "--secure", "--out", str(out), "--quiet", "--no-figures"],
+                         capture_output=True, text=True, timeout=880)
+    assert res.returncode == 0, res.stderr[-3000:]
+    info = json.loads((out / "run.json").read_text())
+    assert info["secure"] is True and info["router"].startswith("tls/127.0.0.1:")
+    check_certs_dir(out / "certs", load_scenario("default"))
+    lockstep_equals_engine(out / "run.mcap")
+    s = json.loads((out / "summary.json").read_text())
+    assert s["goal_reached"] and s["invalid_messages"] == 0 and s["lost_agents"] == []
+
+
+def records_by_key(mcap: Path, prefix: str) -> dict[str, list]:
+    out: dict[str, list] = defaultdict(list)
+    for r in read_records(mcap):
+        assert r.key.startswith(prefix + "/"), r.key
+        out[r.key[len(prefix) + 1:]].append(r.payload)
+    return out
+
+
+class LivelinessWatch:
+    """Every liveliness key seen on a run (as one identity entitled to watch sees them)."""
+
+    def __init__(self, endpoint: str, certs: str, identity: str, pattern: str):
+        self.lock = threading.Lock()
+        self.seen: set[str] = set()
+        self.present: set[str] = set()
+        self.s = zenoh.open(make_config(ZenohArgs(mode="client", connect=[endpoint], certs=certs,
+                                                  identity=identity)))
+        self.sub = self.s.liveliness().declare_subscriber(pattern, self._on, history=True)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        with self.lock:
+            self.seen.add(key)
+            (self.present.add if sample.kind == zenoh.SampleKind.PUT else self.present.discard)(key)
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.s.close()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_attacks_on_a_secure_lockstep_run_change_nothing(tmp_path):
+    sc = load_scenario(TWO_TEAMS)
+    # An unattacked secure run: the reference for every message, and the recording to replay.
+    base = tmp_path / "base"
+    res = subprocess.run([*CLI, "run", TWO_TEAMS, "--secure", "--out", str(base), "--quiet", "--no-figures"],
+                         capture_output=True, text=True, timeout=400)
+    assert res.returncode == 0, res.stderr[-3000:]
+    base_info = json.loads((base / "run.json").read_text())
+
+    run_dir = tmp_path / "attacked"
+    run = subprocess.Popen([*CLI, "run", TWO_TEAMS, "--secure", "--out", str(run_dir), "--quiet", "--no-figures"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    attackers: dict[str, tuple[subprocess.Popen, Path]] = {}
+    watch = None
+    try:
+        info = wait_for(lambda: (run_dir / "run.json").exists() and json.loads((run_dir / "run.json").read_text()
+                                                                                or "null"), 120, "run.json")
+        ep, certs, run_id = info["router"], info["certs"], info["run_id"]
+        keys = Keys(run=run_id)
+        port = ep.rsplit(":", 1)[1]
+        check_certs_dir(Path(certs), sc)
+        watch = LivelinessWatch(ep, certs, "recorder", keys.alive("") + "**")
+        common = ["--scenario", TWO_TEAMS, "--run-id", run_id]
+        cases = {
+            "no-certificate": ["--router", ep, "--ca-only", certs],
+            "plain-tcp": ["--router", f"tcp/127.0.0.1:{port}"],
+            "other-ca": ["--router", ep, "--certs", base_info["certs"], "--identity", "agent-t0-0"],
+            "teammate": ["--router", ep, "--certs", certs, "--identity", "agent-t0-1",
+                         "--replay", str(base / "run.mcap")],
+            "other-team-agent": ["--router", ep, "--certs", certs, "--identity", "agent-t1-0",
+                                 "--replay", str(base / "run.mcap")],
+            "other-team-supervisor": ["--router", ep, "--certs", certs, "--identity", "supervisor-t1"],
+        }
+        for label, args in cases.items():
+            report = tmp_path / f"attack-{label}.json"
+            p = subprocess.Popen([sys.executable, ATTACKER, *common, *args, "--report", str(report)],
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            attackers[label] = (p, report)
+        first = {label: read_line(p, 120) for label, (p, _) in attackers.items()}
+        assert first == {"no-certificate": "refused", "plain-tcp": "refused", "other-ca": "refused",
+                         "teammate": "ready", "other-team-agent": "ready", "other-team-supervisor": "ready"}, first
+
+        out, err = run.communicate(timeout=600)
+        assert run.returncode == 0, err[-3000:]
+        # Every process of the run has left; the attackers are still connected, holding their
+        # tokens: had any got through, the watcher would still see it present.
+        legit = {keys.alive("world"), keys.alive("recorder")} | {keys.alive("supervisor", t.name) for t in sc.teams} \
+            | {keys.alive("agent", t, i) for t, i in sc.agent_ids()}
+        wait_for(lambda: not watch.present, 30, "every token gone after the run")
+        assert watch.seen <= legit, watch.seen - legit
+        assert all(p.poll() is None for label, (p, _) in attackers.items() if first[label] == "ready")
+    finally:
+        for p, _ in attackers.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for p, _ in attackers.values():
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        if watch is not None:
+            watch.close()
+        if run.poll() is None:
+            os.killpg(run.pid, signal.SIGINT)
+            run.wait(timeout=60)
+
+    reports = {label: json.loads(r.read_text()) for label, (_, r) in attackers.items()}
+    for label in ("no-certificate", "plain-tcp", "other-ca"):
+        assert reports[label]["connected"] is False, (label, reports[label])
+    rights = plan(team_sizes(sc), keys)
+    for label in ("teammate", "other-team-agent", "other-team-supervisor"):
+        r = reports[label]
+        assert r["connected"] and r["rounds"] >= 3 and r["puts"] > 1000, (label, r)
+        # It was on the live bus during the run (it read the clock it may read) ...
+        assert r["received_allowed"] > 0 and r["max_clock_k"] > 100, (label, r)
+        # ... and received nothing it may not read.
+        assert r["received_forbidden"] == {}, (label, r["received_forbidden"])
+        if rights[r["identity"]].watches is None:
+            assert r["liveliness_seen"] == [], (label, r["liveliness_seen"])
+    assert reports["teammate"]["replayed"] > 1000 and reports["other-team-agent"]["replayed"] > 1000
+
+    # Nothing forged reached the recording: message for message it is the unattacked run's.
+    attacked = records_by_key(run_dir / "run.mcap", keys.prefix)
+    reference = records_by_key(base / "run.mcap", Keys(run=base_info["run_id"]).prefix)
+    assert set(attacked) == set(reference)
+    ctx = wire.WireContext.from_scenario(sc)
+    for key, payloads in attacked.items():
+        if key.startswith("stats/"):
+            # Periodic health reports follow wall time; they must still all be the node's own.
+            seqs = [wire.decode("stats", p, ctx)[1] for p in payloads]
+            assert seqs == list(range(len(seqs))), key
+            # (The recorder's own final report goes out after its file is closed.)
+            finals = sum(wire.decode("stats", p, ctx)[0].final for p in payloads)
+            assert finals == (0 if key == "stats/recorder" else 1), key
+        else:
+            assert payloads == reference[key], f"{key}: {len(payloads)} vs {len(reference[key])} messages"
+    # Nor any process: nobody counted an invalid or dropped message, and the run equals `supcov sim`.
+    s = json.loads((run_dir / "summary.json").read_text())
+    assert s["goal_reached"] and s["invalid_messages"] == 0 and s["dropped_messages"] == 0
+    assert s["lost_agents"] == [] and s["failed"] == []
+    lockstep_equals_engine(run_dir / "run.mcap")
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_the_same_attacker_gets_through_to_an_insecure_run(tmp_path):
+    """Control: the attacker harness is a real attack; without --secure its forgeries land."""
+    run_dir = tmp_path / "plain"
+    run = subprocess.Popen([*CLI, "run", TWO_TEAMS, "--out", str(run_dir), "--quiet", "--no-figures"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    report = tmp_path / "attack.json"
+    att = None
+    try:
+        info = wait_for(lambda: (run_dir / "run.json").exists() and json.loads((run_dir / "run.json").read_text()
+                                                                                or "null"), 120, "run.json")
+        att = subprocess.Popen([sys.executable, ATTACKER, "--scenario", TWO_TEAMS, "--run-id", info["run_id"],
+                                "--router", info["router"], "--report", str(report)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert read_line(att, 120) == "ready"
+        run.communicate(timeout=500)
+    finally:
+        if att is not None and att.poll() is None:
+            att.send_signal(signal.SIGTERM)
+            att.wait(timeout=30)
+        if run.poll() is None:
+            os.killpg(run.pid, signal.SIGINT)
+            run.wait(timeout=60)
+    r = json.loads(report.read_text())
+    assert r["connected"] and r["received_forbidden"], "an outsider reads everything on a plain bus"
+    keys = Keys(run=info["run_id"])
+    forged = [rec.key for rec in read_records(run_dir / "run.mcap")
+              if rec.key.startswith(keys.prefix) and _seq(rec.payload) >= FORGED_SEQ]
+    assert forged, "no forged message reached the recorder of an insecure run"
+
+
+def _seq(payload: bytes) -> int:
+    import msgpack
+
+    try:
+        return int(msgpack.unpackb(payload).get("seq", -1))
+    except Exception:  # noqa: BLE001 - garbage has no sequence number
+        return -1
