@@ -118,3 +118,14 @@ def test_the_shipped_router_config_is_the_generators_output():
     conf = zenoh.Config.from_file(str(DEPLOY_ACL))
     assert json.loads(conf.get_json("listen/endpoints")) == ["tls/192.0.2.10:7448"]
     assert conf.get_json("access_control/default_permission") == '"deny"'
+
+
+def test_the_security_modules_do_not_touch_zenoh():
+    import ast
+
+    for path in (ROOT / "supcov" / "security").glob("*.py"):
+        tree = ast.parse(path.read_text())
+        names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+        names |= {n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+        assert not {m for m in names if m.split(".")[0] in ("zenoh", "asyncio", "msgpack", "mcap")}, path
+        assert not {m for m in names if m.startswith("supcov.zenoh_io")}, path
