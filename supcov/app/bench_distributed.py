@@ -21,6 +21,11 @@ feasibility rule holds, agents drawn in a disk of radius 2·√N m):
   tick had not arrived by the end of its period, plus one per period the world
   itself overran; a supervisor counts its own overruns.  The achieved tick rate
   comes from the clock messages' log times, as above.  One run per N.
+* **secure against plain** — the same lockstep runs with and without ``--secure``
+  (mutual TLS to the router and the generated access control), alternating, for
+  ``--secure-agents``: ticks/s as above, and the CPU time of the whole run (the
+  launcher and every process it started, startup and reading back included, from
+  ``getrusage(RUSAGE_CHILDREN)``).  Medians over ``--repeat`` pairs.
 
 Nothing runs concurrently with a measured run (the machine's cores are the
 resource being measured); the load average is printed with the table.
@@ -32,6 +37,7 @@ import json
 import math
 import os
 import re
+import resource
 import shutil
 import statistics
 import subprocess
@@ -45,6 +51,7 @@ from supcov.scenario import ScenarioError, load_scenario, parse_scenario, resolv
 
 DEFAULT_AGENTS = (4, 16, 64)
 REALTIME_AGENTS = (16, 64)
+SECURE_AGENTS = (4, 16)
 BASE_SIDE = 40.0      # m, default.toml's square
 BASE_AGENTS = 4
 DT = 0.05             # s, default.toml's step (20 Hz)
@@ -121,6 +128,8 @@ class RunResult:
     median_tick: float = math.nan    # s, median gap between consecutive clocks
     load: tuple = ()                 # load average (1, 5, 15 min) when the run started
     lost_at_end: int = 0             # agents reported lost at the final time (shutdown order, not a loss)
+    cpu: float = math.nan            # s of CPU (user + system) of the launcher and all it started
+    secure: bool = False
 
     @property
     def rate(self) -> float:
@@ -157,10 +166,17 @@ def _read_run(mcap: Path) -> tuple[list[tuple[int, int, bool]], dict]:
     return clocks, stats
 
 
-def run_distributed_once(scenario: Path, n: int, mode: str, out: Path, timeout: float) -> RunResult:
+def _children_cpu() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)  # every waited-for descendant, grandchildren included
+    return ru.ru_utime + ru.ru_stime
+
+
+def run_distributed_once(scenario: Path, n: int, mode: str, out: Path, timeout: float,
+                         secure: bool = False) -> RunResult:
     argv = [sys.executable, "-m", "supcov.app.cli", "run", str(scenario), "--mode", mode, "--speed", "1",
-            "--quiet", "--no-figures", "--out", str(out), "--timeout", f"{timeout:g}"]
+            "--quiet", "--no-figures", "--out", str(out), "--timeout", f"{timeout:g}"] + (["--secure"] if secure else [])
     load = os.getloadavg()
+    cpu0 = _children_cpu()
     t0 = time.time()
     with open(out.parent / f"{out.name}.log", "wb") as log:
         try:
@@ -169,7 +185,8 @@ def run_distributed_once(scenario: Path, n: int, mode: str, out: Path, timeout: 
         except subprocess.TimeoutExpired:
             status = -9
     t1 = time.time()
-    res = RunResult(n=n, mode=mode, status=status, wall=t1 - t0, run_dir=str(out), load=load)
+    res = RunResult(n=n, mode=mode, status=status, wall=t1 - t0, run_dir=str(out), load=load,
+                    cpu=_children_cpu() - cpu0, secure=secure)
     mcap = out / "run.mcap"
     if not mcap.exists():
         res.error = f"no recording (see {out.parent / (out.name + '.log')} and {out / 'logs'})"
@@ -259,7 +276,7 @@ def _load() -> str:
 
 
 def format_tables(lock: dict[int, dict], real: dict[int, dict], repeat: int, realtime_seconds: float,
-                  dense: bool) -> str:
+                  dense: bool, secure: dict[int, dict] | None = None) -> str:
     lines = []
     if lock:
         lines.append(f"lockstep throughput (median of {repeat} runs each; distributed: from the recording's clock log "
@@ -292,6 +309,19 @@ def format_tables(lock: dict[int, dict], real: dict[int, dict], repeat: int, rea
         lines.append("  world: one miss per live agent whose cmd(k) had not arrived when period k ended, plus one per "
                      "period the world overran; supervisor: its own overruns; late cmd % = world misses / (ticks·N);\n"
                      "  unrecorded = clock ticks absent from the recording (the recorder missed them)")
+    if secure:
+        lines.append("")
+        lines.append(f"secure (--secure: mutual TLS + ACL) against plain TCP, lockstep, median of {repeat} pairs each; "
+                     "CPU = whole run, every process")
+        lines.append(f"{'agents':>6} {'ticks':>6} {'plain ticks/s':>13} {'secure ticks/s':>14} {'ratio':>6}  "
+                     f"{'plain CPU s':>11} {'secure CPU s':>12} {'ratio':>6}  {'plain startup s':>15} "
+                     f"{'secure startup s':>16}")
+        for n, r in sorted(secure.items()):
+            lines.append(f"{n:>6} {r['ticks']:>6} {_f(r['plain_rate'], '.1f'):>13} {_f(r['secure_rate'], '.1f'):>14} "
+                         f"{_f(r['rate_ratio'], '.3f'):>6}  {_f(r['plain_cpu'], '.1f'):>11} "
+                         f"{_f(r['secure_cpu'], '.1f'):>12} {_f(r['cpu_ratio'], '.3f'):>6}  "
+                         f"{_f(r['plain_startup'], '.1f'):>15} {_f(r['secure_startup'], '.1f'):>16}")
+        lines.append("  ratio = secure / plain")
     lines.append(f"(domain {'kept at 40 m (dense)' if dense else 'side 40·√(N/4) m'}, cell 0.25 m; {_load()})")
     return "\n".join(lines)
 
@@ -310,21 +340,25 @@ def _lockstep_row(n: int, k: int, dist: list[RunResult], inproc: list[dict], den
 def run_distributed_bench(agents: list[int] | None = None, repeat: int = 2, realtime_seconds: float = 20.0,
                           realtime_agents: list[int] | None = None, ticks: int | None = None,
                           out: str | None = None, dense: bool = False, timeout: float = 1800.0,
-                          keep: str | None = None, lockstep: bool = True, realtime: bool = True) -> int:
+                          keep: str | None = None, lockstep: bool = True, realtime: bool = True,
+                          secure_agents: list[int] | None = None, secure: bool = True) -> int:
     """Run the bench and print its tables; returns 0, or 1 when a run failed (the table still shows it)."""
     agents = list(agents or DEFAULT_AGENTS) if lockstep else []
     realtime_agents = list(realtime_agents or REALTIME_AGENTS) if realtime else []
-    if repeat < 1 or not realtime_seconds > 0 or any(n < 1 for n in agents + realtime_agents) \
+    secure_agents = list(secure_agents or SECURE_AGENTS) if secure else []
+    if repeat < 1 or not realtime_seconds > 0 or any(n < 1 for n in agents + realtime_agents + secure_agents) \
             or (ticks is not None and ticks < 2):
         raise SystemExit("supcov bench distributed: need --repeat ≥ 1, --realtime-seconds > 0, --agents ≥ 1, "
                          "--ticks ≥ 2")
     work = Path(keep) if keep else Path(tempfile.mkdtemp(prefix="supcov-bench-distributed-"))
     work.mkdir(parents=True, exist_ok=True)
     lock_plan = {n: ticks or default_ticks(n) for n in agents}
+    secure_plan = {n: ticks or default_ticks(n) for n in secure_agents}
     real_ticks = int(round(realtime_seconds / DT))
     paths = {("lockstep", n): write_scenario(work, n, k, dense=dense, tag="lockstep") for n, k in lock_plan.items()}
     paths |= {("realtime", n): write_scenario(work, n, real_ticks, dense=dense, tag="realtime")
               for n in realtime_agents}
+    paths |= {("secure", n): write_scenario(work, n, k, dense=dense, tag="secure") for n, k in secure_plan.items()}
     print(f"bench distributed: lockstep {lock_plan or 'skipped'} (agents: ticks) × {repeat} repetitions, realtime "
           f"{realtime_agents or 'skipped'} agents × {realtime_seconds:g} s; scenarios and runs in {work}; {_load()}",
           file=sys.stderr)
@@ -371,7 +405,30 @@ def run_distributed_bench(agents: list[int] | None = None, repeat: int = 2, real
                    "misses": r.deadline_misses, "per_second": r.deadline_misses / r.span if r.span > 0 else math.nan,
                    "late_pct": world_misses / (r.ticks * n) if r.ticks else math.nan, "by_role": r.misses_by_role,
                    "startup": r.startup, "lost": len(r.lost), "unrecorded": r.missing}
-    print(format_tables(lock, real, repeat, realtime_seconds, dense))
+    sec: dict[int, dict] = {}
+    for n, k in secure_plan.items():
+        runs: dict[bool, list[RunResult]] = {False: [], True: []}
+        for rep in range(repeat):
+            for is_secure in (False, True):  # alternating, so a change of machine load hits both alike
+                tag = "secure" if is_secure else "plain"
+                r = run_distributed_once(paths[("secure", n)], n, "lockstep", work / f"{tag}-n{n}-r{rep}", timeout,
+                                         secure=is_secure)
+                runs[is_secure].append(r)
+                raw.append({"kind": f"lockstep-{tag}", **asdict(r), "rate": r.rate})
+                ok = r.status in (0, 1) and not r.failed and not r.error and r.ticks == k + 1
+                bad |= not ok
+                print(f"  {tag:<6} N={n:<3} rep {rep}: {_f(r.rate, '.1f')} ticks/s over {r.ticks} ticks, CPU "
+                      f"{r.cpu:.1f} s, startup {_f(r.startup, '.1f')} s, wall {r.wall:.1f} s, status {r.status}, "
+                      f"load {r.load[0]:.1f}{'' if ok else ' FAILED ' + (r.error or str(r.failed or ''))}",
+                      file=sys.stderr)
+        p_rate, s_rate = _med(r.rate for r in runs[False]), _med(r.rate for r in runs[True])
+        p_cpu, s_cpu = _med(r.cpu for r in runs[False]), _med(r.cpu for r in runs[True])
+        sec[n] = {"ticks": k + 1, "plain_rate": p_rate, "secure_rate": s_rate,
+                  "rate_ratio": s_rate / p_rate if p_rate else math.nan, "plain_cpu": p_cpu, "secure_cpu": s_cpu,
+                  "cpu_ratio": s_cpu / p_cpu if p_cpu else math.nan,
+                  "plain_startup": _med(r.startup for r in runs[False]),
+                  "secure_startup": _med(r.startup for r in runs[True])}
+    print(format_tables(lock, real, repeat, realtime_seconds, dense, sec))
     if keep or bad:
         print(f"({time.perf_counter() - start:.0f} s wall; run folders in {work})")
     else:
@@ -380,6 +437,7 @@ def run_distributed_bench(agents: list[int] | None = None, repeat: int = 2, real
     if out:
         Path(out).write_text(json.dumps({"lockstep": {str(n): v for n, v in lock.items()},
                                          "realtime": {str(n): v for n, v in real.items()},
+                                         "secure": {str(n): v for n, v in sec.items()},
                                          "runs": raw, "repeat": repeat, "realtime_seconds": realtime_seconds,
                                          "dense": dense, "load_at_end": _load()}, indent=2, default=str) + "\n",
                              encoding="utf-8")
@@ -410,6 +468,9 @@ def add_arguments(p, *, skip: tuple[str, ...] = ()) -> None:
     add("--dense", action="store_true", help="distributed: keep the 40 m square for every N (crowded)")
     add("--no-lockstep", dest="lockstep", action="store_false", help="distributed: skip the lockstep part")
     add("--no-realtime", dest="realtime", action="store_false", help="distributed: skip the realtime part")
+    add("--secure-agents", type=int, nargs="+", default=list(SECURE_AGENTS),
+        help="distributed: agent counts of the secure-against-plain lockstep comparison (default: 4 16)")
+    add("--no-secure", dest="secure", action="store_false", help="distributed: skip the secure-against-plain part")
     add("--keep", default=None,
         help="distributed: keep scenarios and run folders here (default: a temp folder, removed unless a run failed)")
     add("--run-timeout", type=float, default=1800.0,
@@ -420,7 +481,8 @@ def add_arguments(p, *, skip: tuple[str, ...] = ()) -> None:
 def run_from_args(ns) -> int:
     return run_distributed_bench(agents=ns.agents, repeat=ns.repeat, realtime_seconds=ns.realtime_seconds,
                                  realtime_agents=ns.realtime_agents, ticks=ns.ticks, out=ns.out, dense=ns.dense,
-                                 timeout=ns.run_timeout, keep=ns.keep, lockstep=ns.lockstep, realtime=ns.realtime)
+                                 timeout=ns.run_timeout, keep=ns.keep, lockstep=ns.lockstep, realtime=ns.realtime,
+                                 secure_agents=ns.secure_agents, secure=ns.secure)
 
 
 def main(argv: list[str] | None = None) -> int:

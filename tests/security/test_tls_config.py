@@ -74,3 +74,36 @@ def test_role_with_a_bad_certs_dir_is_one_line(tmp_path, certs):
                          capture_output=True, text=True, timeout=50)
     assert res.returncode == 2 and "no supervisor-t0.pem" in res.stderr, res.stderr[-2000:]
     assert "Traceback" not in res.stderr
+
+
+@pytest.mark.timeout(120)
+def test_supcov_router_with_the_generated_config_serves_tls_only(tmp_path):
+    """The multi-host path of the README: a router started with `supcov acl`'s output as its config."""
+    from supcov.zenoh_io import free_tcp_port
+
+    certs = tmp_path / "certs"
+    assert subprocess.run([*CLI, "certs", str(certs), "default"], capture_output=True, timeout=60).returncode == 0
+    port = free_tcp_port()
+    conf_file = tmp_path / "router.json5"
+    res = subprocess.run([*CLI, "acl", "default", "--certs-dir", str(certs), "--listen", f"tls/127.0.0.1:{port}",
+                          "--out", str(conf_file)], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    router = subprocess.Popen([sys.executable, "-m", "supcov.zenoh_io", "--config", str(conf_file)],
+                              stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True)
+    try:
+        line = router.stdout.readline()  # "zenoh router <zid> listening on ..." once it is up
+        assert f"tls/127.0.0.1:{port}" in line, (line, router.stderr.read() if router.poll() is not None else "")
+        s = zenoh.open(make_config(ZenohArgs(mode="client", connect=[f"tls/127.0.0.1:{port}"], certs=str(certs),
+                                             identity="agent-t0-0")))
+        s.close()
+        with pytest.raises(zenoh.ZError):
+            zenoh.open(make_config(ZenohArgs(mode="client", connect=[f"tcp/127.0.0.1:{port}"],
+                                             connect_timeout_ms=1000)))
+    finally:
+        router.send_signal(2)
+        try:
+            router.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            router.kill()
+            router.wait()
