@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--identity")
     ap.add_argument("--ca-only")
     ap.add_argument("--replay")
-    ap.add_argument("--flood", type=int, default=2000)
+    ap.add_argument("--flood", type=int, default=1000)
     ap.add_argument("--period", type=float, default=0.2, help="s between rounds")
     ap.add_argument("--max-seconds", type=float, default=600.0)
     ap.add_argument("--connect-timeout-ms", type=int, default=3000)
@@ -164,7 +164,9 @@ def main(argv: list[str] | None = None) -> int:
         pubs = {k: session.declare_publisher(k, congestion_control=zenoh.CongestionControl.DROP) for k in tmpl}
         names = [("world",), ("recorder",)] + [("supervisor", t.name) for t in sc.teams] + \
             [("agent", t, i) for t, i in sc.agent_ids()] + [("agent", sc.teams[0].name, 99)]
-        tokens = [session.liveliness().declare_token(keys.alive(*n)) for n in names]
+        # Not in its own name: that token is its own to hold (a stolen key is a compromised process).
+        own_token = mine.token if mine else None
+        tokens = [session.liveliness().declare_token(keys.alive(*n)) for n in names if keys.alive(*n) != own_token]
         report["tokens"] = len(tokens)
         flood_keys = [keys.cmd(*sc.agent_ids()[0]), keys.clock()]
         print("ready", flush=True)

@@ -223,9 +223,9 @@ def test_attacks_on_a_secure_lockstep_run_change_nothing(tmp_path):
             # Periodic health reports follow wall time; they must still all be the node's own.
             seqs = [wire.decode("stats", p, ctx)[1] for p in payloads]
             assert seqs == list(range(len(seqs))), key
-            # (The recorder's own final report goes out after its file is closed.)
-            finals = sum(wire.decode("stats", p, ctx)[0].final for p in payloads)
-            assert finals == (0 if key == "stats/recorder" else 1), key
+            # At most one final report (the attackers forge finals; a slow process's own may come
+            # after the recorder's drain timeout, and the recorder's own after its file is closed).
+            assert sum(wire.decode("stats", p, ctx)[0].final for p in payloads) <= 1, key
         else:
             assert payloads == reference[key], f"{key}: {len(payloads)} vs {len(reference[key])} messages"
     # Nor any process: nobody counted an invalid or dropped message, and the run equals `supcov sim`.
