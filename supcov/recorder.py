@@ -41,10 +41,17 @@ class RecorderNode:
         self.alive = Alive(z, keys)
         self.final_from: set[str] = set()
         self.world_done = False
-        # Every key the run's processes publish, each exactly: a per-key ACL grants exact keys
-        # only (a wildcard subscription is not covered by them; see supcov.security.acl).
-        for key in recorded_keys(plan(team_sizes(rt.sc), keys)):
-            z.subscribe(key, self._on_sample)
+        if rt.cfg.zenoh.certs:
+            # Secure: every key the run's processes publish, each exactly; the per-key ACL grants
+            # exact keys only (a wildcard subscription is not covered by them; supcov.security.acl).
+            for key in recorded_keys(plan(team_sizes(rt.sc), keys)):
+                z.subscribe(key, self._on_sample)
+        else:
+            # Plain bus: one wildcard, so that anything on the run's keys is recorded (also garbage
+            # on keys no process uses).  A single declaration also reaches a newly connected
+            # publisher at once; with ~30 exact ones a replay started right after this recorder's
+            # token appeared was seen to lose its first messages (test_replay, quarter duration).
+            z.subscribe(keys.everything, self._on_sample)
         z.declare_token(keys.alive("recorder"))
 
     def _on_sample(self, key: str, payload: bytes) -> None:
