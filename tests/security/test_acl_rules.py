@@ -1,9 +1,9 @@
 """What Zenoh's access control really does in our client star (measured; the ACL generator relies on it).
 
-A real router on mutual TLS with a small ACL, two client identities.  Absence is never
-concluded from a wait: after the puts under test the publisher puts once on a sentinel key
-both may use, and the subscriber's view is read when that sentinel has arrived (one
-publisher session, one path: in order).
+A real router on mutual TLS with a small ACL, two client identities.  Absence of data is
+never concluded from a wait: after the puts under test the publisher puts once on a sentinel
+key both may use, and the subscriber's view is read when that sentinel has arrived (one
+publisher session, one path: in order).  Only "not matched" is concluded from a bounded wait.
 """
 
 import threading
@@ -59,11 +59,14 @@ def deliveries(certs, pub_rules, sub_rules, sub_key, n=5):
             s.declare_subscriber(sub_key, on)
             s.declare_subscriber(SENTINEL, on)
             pub, spub = p.declare_publisher(K), p.declare_publisher(SENTINEL)
-            matched = threading.Event()
-            spub.declare_matching_listener(lambda st: st.matching and matched.set())
-            assert matched.wait(10) or spub.matching_status.matching, "sentinel never matched"
-            # Once the sentinel matches, the subscription on K is known too if it ever will be.
-            is_matched = pub.matching_status.matching
+            s_matched, k_matched = threading.Event(), threading.Event()
+            spub.declare_matching_listener(lambda st: st.matching and s_matched.set())
+            pub.declare_matching_listener(lambda st: st.matching and k_matched.set())
+            assert s_matched.wait(10) or spub.matching_status.matching, "sentinel never matched"
+            # Declarations reach the publisher one by one (seen under load): give K's a bounded
+            # while. Where it is denied this wait runs out; the delivery count below does not
+            # depend on it (it is read once the sentinel, put after K's messages, has arrived).
+            is_matched = k_matched.wait(3) or pub.matching_status.matching
             for _ in range(n):
                 pub.put(b"x")
             spub.put(b"s")
