@@ -16,6 +16,7 @@ from pathlib import Path
 
 from supcov import __version__
 from supcov.mcap_io import McapRecorder, run_metadata
+from supcov.security.acl import plan, recorded_keys, team_sizes
 from supcov.node import (Alive, NodeConfig, Runtime, add_node_arguments, node_config_from_namespace, run_role)
 from supcov.zenoh_io import Inbox, ZenohNode
 
@@ -40,7 +41,17 @@ class RecorderNode:
         self.alive = Alive(z, keys)
         self.final_from: set[str] = set()
         self.world_done = False
-        z.subscribe(keys.everything, self._on_sample)
+        if rt.cfg.zenoh.certs:
+            # Secure: every key the run's processes publish, each exactly; the per-key ACL grants
+            # exact keys only (a wildcard subscription is not covered by them; supcov.security.acl).
+            for key in recorded_keys(plan(team_sizes(rt.sc), keys)):
+                z.subscribe(key, self._on_sample)
+        else:
+            # Plain bus: one wildcard, so that anything on the run's keys is recorded (also garbage
+            # on keys no process uses).  A single declaration also reaches a newly connected
+            # publisher at once; with ~30 exact ones a replay started right after this recorder's
+            # token appeared was seen to lose its first messages (test_replay, quarter duration).
+            z.subscribe(keys.everything, self._on_sample)
         z.declare_token(keys.alive("recorder"))
 
     def _on_sample(self, key: str, payload: bytes) -> None:
