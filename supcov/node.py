@@ -28,10 +28,13 @@ from supcov.keys import DEFAULT_ROOT, Keys
 from supcov.messages import NodeStats
 from supcov.scenario import PLANNERS, STRATEGIES, Scenario, load_scenario, make_grid, make_importance
 from supcov.wire import WireContext, WireError
-from supcov.zenoh_io import (Inbox, LivelinessInbox, ZenohArgs, ZenohNode, add_zenoh_arguments, install_stop_signals,
+from supcov.zenoh_io import (Inbox, LivelinessInbox, RouterUnreachable, ZenohArgs, ZenohNode, add_zenoh_arguments, install_stop_signals,
                              make_config, zenoh_args_from_namespace)
 
 MODES = ("lockstep", "realtime")
+# Exit status of a role that found no router within --startup-timeout (3: the router was there but
+# the other processes of the run were not; 2: bad input; 1: any other failure).
+EXIT_NO_ROUTER = 5
 # Longer than Zenoh-IO's 1 s default: on a saturated 2-core machine a live process can miss
 # keep-alives for a second (seen with 66 processes), and a loss is permanent for the run.
 NODE_LEASE_MS = 3000
@@ -71,7 +74,8 @@ def add_node_arguments(p: argparse.ArgumentParser) -> None:
                    help="lockstep (deterministic barriers) or realtime (wall clock × --speed); default lockstep")
     p.add_argument("--speed", type=float, default=1.0, help="realtime: simulated seconds per wall second (default 1)")
     p.add_argument("--startup-timeout", type=float, default=60.0,
-                   help="s to wait for the other processes of the run (default 60)")
+                   help="s to wait for the router (retrying; exit status 5 when none answers), then again for "
+                   "the other processes of the run (exit status 3) (default 60)")
     p.add_argument("--lost-timeout", type=float, default=30.0,
                    help="lockstep: s of silence after which a live agent is declared lost (default 30)")
     p.add_argument("--expect-recorder", action="store_true", help="wait for the recorder before the first tick")
@@ -226,7 +230,14 @@ async def serve(cfg: NodeConfig, role: str, name: str, build: Callable[[Runtime,
     stop = asyncio.Event()
     signals = install_stop_signals(loop, stop)
     try:
-        async with ZenohNode(make_config(cfg.zenoh)) as z:
+        z = ZenohNode(make_config(cfg.zenoh))
+        try:
+            if not await z.start_waiting(cfg.startup_timeout, stop=stop, on_wait=rt.log.warning):
+                return 0  # stopped while waiting for the router
+        except RouterUnreachable as exc:
+            rt.log.error("%s (--startup-timeout); is `supcov router` running there?", exc)
+            return EXIT_NO_ROUTER
+        async with z:
             stats_out = Out(z, rt.keys.stats(role, name))
             node = build(rt, z)
             reporter = asyncio.create_task(_report(rt, stats_out, stop))

@@ -11,6 +11,7 @@ those final reports, then finishes the file; ``finish()`` runs on every path.
 from __future__ import annotations
 
 import asyncio
+import sys
 import time
 from pathlib import Path
 
@@ -98,7 +99,29 @@ def add_arguments(p) -> None:
     p.add_argument("--compression", choices=["zstd", "lz4", "none"], default="zstd", help="chunk compression")
 
 
+def check_writable(path: Path) -> str | None:
+    """Why ``path`` cannot be written (one line), or None; leaves no file behind.
+
+    Checked before joining the run, so an unwritable ``--out`` fails at once instead of
+    after the router and the other processes have been waited for.
+    """
+    existed = path.exists()
+    try:
+        with open(path, "ab"):  # "a": an existing file is kept as it is until the run replaces it
+            pass
+    except OSError as exc:
+        return f"cannot write {path}: {exc.strerror or exc}"
+    if not existed:
+        path.unlink(missing_ok=True)
+    return None
+
+
 def run_from_args(ns) -> int:
     if not ns.flush_interval > 0:
         raise SystemExit("supcov record: --flush-interval must be > 0")
-    return main(node_config_from_namespace(ns), Path(ns.out), ns.flush_interval, ns.compression)
+    cfg = node_config_from_namespace(ns)
+    problem = check_writable(Path(ns.out))
+    if problem:
+        print(f"supcov record: --out: {problem}", file=sys.stderr)
+        return 2
+    return main(cfg, Path(ns.out), ns.flush_interval, ns.compression)

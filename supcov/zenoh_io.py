@@ -62,6 +62,7 @@ __all__ = [
     "Message",
     "Publisher",
     "Router",
+    "RouterUnreachable",
     "StopSignals",
     "Subscription",
     "Token",
@@ -69,6 +70,7 @@ __all__ = [
     "ZenohConfigError",
     "ZenohIOError",
     "ZenohNode",
+    "add_router_arguments",
     "add_zenoh_arguments",
     "check_endpoint",
     "free_tcp_port",
@@ -77,6 +79,8 @@ __all__ = [
     "make_config",
     "open_router",
     "open_session",
+    "open_session_waiting",
+    "run_router",
     "serve",
     "wait_for_router",
     "zenoh_args_from_namespace",
@@ -100,6 +104,10 @@ class ZenohConfigError(ValueError):
 
 class ZenohIOError(RuntimeError):
     """A Zenoh operation failed (session closed, router unreachable, ...)."""
+
+
+class RouterUnreachable(ZenohIOError):
+    """A client found no router within the time it was given to wait."""
 
 
 def _clean(err: BaseException) -> str:
@@ -198,7 +206,8 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser, *, default_mode: Mode |
         "--mode",
         choices=MODES,
         default=default_mode,
-        help="session mode (default: the --config file's, else 'client' connecting to a router)",
+        help=f"session mode (default: {default_mode})" if default_mode else
+        "session mode (default: the --config file's, else 'client' connecting to a router)",
     )
     g.add_argument(
         "--connect",
@@ -325,8 +334,67 @@ def open_session(conf: zenoh.Config) -> zenoh.Session:
         return zenoh.open(conf)
     except zenoh.ZError as e:
         mode = json.loads(conf.get_json("mode")) or "peer"
+        if mode == "router":  # a router fails for its listeners (address in use, not this host's, ...)
+            raise ZenohIOError(f"cannot open a zenoh router: {_clean(e)}") from None
         eps = json.loads(conf.get_json("connect/endpoints"))
         raise ZenohIOError(f"cannot open zenoh {mode} session (connect {eps}): {_clean(e)}") from None
+
+
+def _connect_endpoints(conf: zenoh.Config) -> str:
+    eps = json.loads(conf.get_json("connect/endpoints"))
+    if isinstance(eps, dict):  # per-mode endpoints: {"client": [...], ...}
+        eps = [ep for lst in eps.values() for ep in lst or []]
+    return " or ".join(eps) or "(no --connect endpoint)"
+
+
+# One connection attempt lasts at most this long (Zenoh retries inside it every 0.1–1 s), so a
+# stop request is honoured within about a second while waiting for a router.
+_ATTEMPT_S = 1.0
+
+
+async def open_session_waiting(
+    conf: zenoh.Config,
+    wait: float,
+    *,
+    stop: asyncio.Event | None = None,
+    on_wait: Callable[[str], None] | None = None,
+) -> zenoh.Session | None:
+    """Open a session, retrying for up to ``wait`` s while no router answers a client.
+
+    Only a client waits: a router binds at once and a peer retries by itself in the
+    background.  ``on_wait`` gets one line when the first attempt fails (then nothing until
+    the end).  Attempts of at most :data:`_ATTEMPT_S` run in a thread, so the event loop
+    stays free and ``stop`` (checked between attempts) ends the wait: then ``None`` is
+    returned.  Raises :class:`RouterUnreachable` when ``wait`` runs out and
+    :class:`ZenohIOError` at once for any failure other than a timeout (a bad TLS file, ...).
+    """
+    mode = json.loads(conf.get_json("mode")) or "peer"
+    if mode != "client":
+        return await asyncio.to_thread(open_session, conf)
+    where = _connect_endpoints(conf)
+    original = conf.get_json("connect/timeout_ms")
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + wait
+    announced = False
+    try:
+        while True:
+            left = deadline - loop.time()
+            ms = max(1, int(min(_ATTEMPT_S, left) * 1000))
+            conf.insert_json5("connect/timeout_ms", str(ms))
+            try:
+                return await asyncio.to_thread(zenoh.open, conf)
+            except zenoh.ZError as e:
+                if "Timeout" not in str(e):
+                    raise ZenohIOError(f"cannot open a zenoh client session to {where}: {_clean(e)}") from None
+            if stop is not None and stop.is_set():
+                return None
+            if loop.time() >= deadline:
+                raise RouterUnreachable(f"no zenoh router answered at {where} within {wait:g} s")
+            if not announced and on_wait is not None:
+                announced = True
+                on_wait(f"waiting for the zenoh router at {where} (up to {wait:g} s)")
+    finally:
+        conf.insert_json5("connect/timeout_ms", original)
 
 
 # --------------------------------------------------------------------------- ports, router
@@ -682,6 +750,15 @@ class ZenohNode:
             self._session = open_session(self._conf)
         return self
 
+    async def start_waiting(
+        self, wait: float, *, stop: asyncio.Event | None = None, on_wait: Callable[[str], None] | None = None
+    ) -> bool:
+        """Open the session like :meth:`start`, but let a client wait up to ``wait`` s for its
+        router (see :func:`open_session_waiting`); ``False`` if ``stop`` was set meanwhile."""
+        if self._session is None:
+            self._session = await open_session_waiting(self._conf, wait, stop=stop, on_wait=on_wait)
+        return self._session is not None
+
     def close(self) -> None:
         """Undeclare the subscriptions (newest first), then close the session. Idempotent.
 
@@ -914,21 +991,53 @@ def main(conf: zenoh.Config) -> None:
     asyncio.run(serve(conf))
 
 
-def router_cli(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(
-        prog="python -m supcov.zenoh_io", description="Run a Zenoh router (loopback only by default)."
-    )
+ROUTER_DESCRIPTION = (
+    "Run a Zenoh router: the hub every process of a multi-host run connects to as a client. "
+    f"It listens on tcp/{LOOPBACK}:{DEFAULT_PORT} unless --listen or the --config file says otherwise "
+    "(tcp/<this host's address>:7447 to accept other hosts); multicast scouting stays off. "
+    "Stop it with Ctrl-C or SIGTERM. Exit status 2 for a bad option or config file, 1 when it cannot listen."
+)
+
+
+def add_router_arguments(parser: argparse.ArgumentParser, *, lease_ms: int = DEFAULT_LEASE_MS) -> None:
+    """The router's options: the Zenoh ones (mode defaults to ``router``) and ``--lease-ms``."""
     add_zenoh_arguments(parser, default_mode="router")
-    ns = parser.parse_args(argv)
+    parser.add_argument(
+        "--lease-ms", type=int, default=lease_ms,
+        help=f"lease this router announces: its clients drop the link after this long without hearing from it "
+        f"(default {lease_ms} ms; a lease in the --config file wins)",
+    )
+
+
+def run_router(ns: argparse.Namespace, prog: str) -> int:
+    """Run a router from arguments added by :func:`add_router_arguments`; returns the exit status.
+
+    Every expected failure is one line on stderr: a bad option or config file (status 2), an
+    address that cannot be bound (status 1).
+    """
+    if not ns.lease_ms > 0:
+        print(f"{prog}: --lease-ms must be > 0", file=sys.stderr)
+        return 2
     try:
-        conf = make_config(zenoh_args_from_namespace(ns))
+        conf = make_config(zenoh_args_from_namespace(ns, lease_ms=ns.lease_ms))
     except ZenohConfigError as e:
-        parser.error(str(e))
+        print(f"{prog}: {e}", file=sys.stderr)
+        return 2
     try:
         main(conf)
     except ZenohIOError as e:
-        print(f"error: {e}", file=sys.stderr, flush=True)
-        raise SystemExit(1) from None
+        print(f"{prog}: {e}", file=sys.stderr, flush=True)
+        return 1
+    except KeyboardInterrupt:  # a second Ctrl-C while closing
+        return 130
+    return 0
+
+
+def router_cli(argv: list[str] | None = None) -> None:
+    prog = "python -m supcov.zenoh_io"
+    parser = argparse.ArgumentParser(prog=prog, description=ROUTER_DESCRIPTION)
+    add_router_arguments(parser)
+    raise SystemExit(run_router(parser.parse_args(argv), prog))
 
 
 if __name__ == "__main__":

@@ -1,7 +1,9 @@
 """``supcov`` command line: one sub-command per use (sim, run, bench, roles, recordings).
 
 Every sub-command validates its input before anything starts and reports a bad
-scenario or argument as one line naming the problem (exit status 2).
+scenario or argument as one line naming the problem (exit status 2).  Expected
+failures later on (a path that cannot be written, a router that cannot listen or
+cannot be reached) are one line too, never a traceback.
 """
 
 from __future__ import annotations
@@ -97,10 +99,9 @@ def _cmd_role(ns: argparse.Namespace) -> int:
 
 
 def _cmd_router(ns: argparse.Namespace) -> int:
-    from supcov.zenoh_io import router_cli
+    from supcov.zenoh_io import run_router
 
-    router_cli(ns.router_args)
-    return 0
+    return run_router(ns, "supcov router")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -143,8 +144,12 @@ def build_parser() -> argparse.ArgumentParser:
         add_arguments(p)
         p.set_defaults(func=_cmd_role, role_run=run_from_args)
 
-    p = sub.add_parser("router", help="run a Zenoh router (for multi-host layouts)", add_help=False)
-    p.add_argument("router_args", nargs=argparse.REMAINDER, help="options of the router (see `supcov router --help`)")
+    from supcov.node import NODE_LEASE_MS
+    from supcov.zenoh_io import ROUTER_DESCRIPTION, add_router_arguments
+
+    p = sub.add_parser("router", help="run a Zenoh router (for multi-host layouts)", description=ROUTER_DESCRIPTION)
+    # The nodes' lease, so that a busy router is not taken for a dead one sooner than a busy node.
+    add_router_arguments(p, lease_ms=NODE_LEASE_MS)
     p.set_defaults(func=_cmd_router)
 
     from supcov.app import postrun, replay, report
@@ -189,6 +194,19 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # `supcov info FILE | head`: the reader left; that is not an error
         sys.stderr = open(os.devnull, "w")
         return 0
+    except OSError as exc:  # a path that cannot be read or written, a full disk, ...
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"supcov {ns.command}: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 1
+    except Exception as exc:
+        zio = sys.modules.get("supcov.zenoh_io")  # not loaded: cannot be one of its errors
+        if zio is not None and isinstance(exc, zio.ZenohConfigError):
+            print(f"supcov {ns.command}: {exc}", file=sys.stderr)
+            return 2
+        if zio is not None and isinstance(exc, zio.ZenohIOError):
+            print(f"supcov {ns.command}: {exc}", file=sys.stderr)
+            return 1
+        raise
 
 
 if __name__ == "__main__":
