@@ -35,6 +35,7 @@ class AgentNode:
         self._partial_since: float | None = None
         self.last_k = -1
         self.over = False
+        self.heard_world: float | None = None  # monotonic time of the world's last clock or state
         z.declare_token(keys.alive(*agent_name(team, agent).split("/")))
 
     def handle(self, m: Message) -> None:
@@ -42,6 +43,8 @@ class AgentNode:
         if got is None:
             return
         kind, obj = got
+        if kind in ("state", "clock"):
+            self.heard_world = time.monotonic()
         if kind == "state":
             if obj.k <= self.last_k or (self.pending is not None and obj.k <= self.pending.k):
                 self.rt.dropped += 1
@@ -84,13 +87,37 @@ class AgentNode:
         self._partial_since = None
         return True
 
+    def world_silent(self, since: float) -> str | None:
+        """Why to give up on a world that says nothing, or None.
+
+        An agent on another host whose link failed may miss the world's last clock, and the
+        world may be gone: without a bound it would wait forever.  Before the first word the
+        world may be waiting for the others (--startup-timeout); afterwards a tick can take up
+        to --lost-timeout while the world waits for a silent agent, so twice that is a bound no
+        live run reaches.
+        """
+        cfg = self.rt.cfg
+        if self.heard_world is None:
+            limit, what = cfg.startup_timeout, "--startup-timeout"
+            quiet = time.monotonic() - since
+        else:
+            limit, what = 2 * cfg.lost_timeout, "2 × --lost-timeout"
+            quiet = time.monotonic() - self.heard_world
+        if quiet <= limit:
+            return None
+        return f"no clock or state from the world for {quiet:.0f} s ({what}); giving up"
+
     async def run(self, stop: asyncio.Event) -> int:
         cfg = self.rt.cfg
         waiting_since: float | None = None
+        started = time.monotonic()
         while not stop.is_set() and not self.over:
             if await self.inbox.wait(timeout=0.25):
                 for m in self.inbox.drain():
                     self.handle(m)
+            if (why := self.world_silent(started)) is not None:
+                self.rt.log.error(why)
+                return 3
             if self.ready():
                 st, self.pending = self.pending, None
                 pose, cmd = self.core.step(st)
