@@ -92,13 +92,13 @@ class AgentNode:
 
         An agent on another host whose link failed may miss the world's last clock, and the
         world may be gone: without a bound it would wait forever.  Before the first word the
-        world may be waiting for the others (--startup-timeout); afterwards a tick can take up
-        to --lost-timeout while the world waits for a silent agent, so twice that is a bound no
-        live run reaches.
+        world may be waiting for the others up to --startup-timeout from its own start, which
+        can come later than this agent's; afterwards a tick can take up to --lost-timeout while
+        the world waits for a silent agent.  Twice either is a bound no live run reaches.
         """
         cfg = self.rt.cfg
         if self.heard_world is None:
-            limit, what = cfg.startup_timeout, "--startup-timeout"
+            limit, what = 2 * cfg.startup_timeout, "2 × --startup-timeout"
             quiet = time.monotonic() - since
         else:
             limit, what = 2 * cfg.lost_timeout, "2 × --lost-timeout"

@@ -142,7 +142,7 @@ def test_a_role_stopped_while_waiting_for_its_router_exits_at_once():
 def test_an_agent_that_never_hears_from_the_world_gives_up_in_one_line():
     with open_router() as router:
         res, took = run("agent", str(TINY), "--team", "t0", "--agent", "0", "--connect", router.endpoint,
-                        "--startup-timeout", "2", timeout=40)
+                        "--startup-timeout", "1", timeout=40)
     assert res.returncode == 3, res.stderr
     err = lines(res.stderr)
     assert len(err) == 1 and "no clock or state from the world" in err[0], res.stderr
