@@ -17,6 +17,7 @@ from pathlib import Path
 
 from supcov import __version__
 from supcov.mcap_io import McapRecorder, run_metadata
+from supcov.paths import check_writable
 from supcov.node import (Alive, NodeConfig, Runtime, add_node_arguments, node_config_from_namespace, run_role)
 from supcov.zenoh_io import Inbox, ZenohNode
 
@@ -97,23 +98,6 @@ def add_arguments(p) -> None:
     p.add_argument("--flush-interval", type=float, default=0.5,
                    help="s between flushes to disk: at most this much is lost if the recorder is killed (default 0.5)")
     p.add_argument("--compression", choices=["zstd", "lz4", "none"], default="zstd", help="chunk compression")
-
-
-def check_writable(path: Path) -> str | None:
-    """Why ``path`` cannot be written (one line), or None; leaves no file behind.
-
-    Checked before joining the run, so an unwritable ``--out`` fails at once instead of
-    after the router and the other processes have been waited for.
-    """
-    existed = path.exists()
-    try:
-        with open(path, "ab"):  # "a": an existing file is kept as it is until the run replaces it
-            pass
-    except OSError as exc:
-        return f"cannot write {path}: {exc.strerror or exc}"
-    if not existed:
-        path.unlink(missing_ok=True)
-    return None
 
 
 def run_from_args(ns) -> int:

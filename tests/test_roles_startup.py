@@ -207,3 +207,11 @@ def test_a_bad_zenoh_config_file_is_one_line(tmp_path):
         # One message naming the file (a syntax error goes on with Zenoh's caret under the spot).
         assert res.stderr.startswith(f"supcov agent: --config '{conf}'"), res.stderr
         assert "Traceback" not in res.stderr
+
+
+@pytest.mark.timeout(60)
+def test_an_unwritable_benchmark_output_is_one_line_before_the_benchmark():
+    res, took = run("bench", "coverage", "--scenarios", "default", "--seeds", "0", "--out", "/proc/x/bench.json",
+                    timeout=40)
+    assert res.returncode == 2 and len(lines(res.stderr)) == 1 and "cannot write /proc/x/bench.json" in res.stderr
+    assert res.stdout == "" and took < 30  # nothing was benchmarked (that takes minutes)

@@ -53,6 +53,12 @@ def _cmd_scenarios(ns: argparse.Namespace) -> int:
 
 def _cmd_bench(ns: argparse.Namespace) -> int:
     from supcov.app.bench import run_coverage_bench
+    from supcov.paths import check_writable
+
+    problem = ns.out and check_writable(ns.out)
+    if problem:  # before minutes of benchmarking, not after
+        print(f"supcov bench: --out: {problem}", file=sys.stderr)
+        return 2
 
     if ns.what == "coverage":
         return run_coverage_bench(scenarios=ns.scenarios, seeds=ns.seeds, strategies=ns.strategies,
