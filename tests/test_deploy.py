@@ -97,3 +97,12 @@ def test_launch_script_stops_its_other_roles_when_one_fails_and_exits_with_its_s
     assert res.returncode == 7, res.stderr
     assert "world exited with status 7" in res.stderr
     assert "router stopped" in res.stdout and "agent stopped" in res.stdout
+
+
+def test_supcov_router_announces_the_nodes_lease_by_default():
+    from supcov.zenoh_io import zenoh_args_from_namespace
+
+    ns = build_parser().parse_args(["router"])
+    conf = make_config(zenoh_args_from_namespace(ns, lease_ms=ns.lease_ms))
+    assert conf.get_json("transport/link/tx/lease") == str(NODE_LEASE_MS)
+    assert conf.get_json("mode") == '"router"' and "127.0.0.1:7447" in conf.get_json("listen/endpoints")

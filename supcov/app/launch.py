@@ -33,7 +33,7 @@ from supcov.app.progress import Progress
 from supcov.app.rundir import make_run_dir, write_summary
 from supcov.app.sim import prepare
 from supcov.keys import Keys
-from supcov.node import agent_name, supervisor_name
+from supcov.node import NODE_LEASE_MS, agent_name, supervisor_name
 from supcov.wire import WireContext, WireError, decode_sample
 from supcov.zenoh_io import Inbox, ZenohArgs, ZenohNode, install_stop_signals, make_config, open_router
 
@@ -214,7 +214,9 @@ async def _launch(sc, scenario_path: Path, run_dir: Path, *, mode: str, speed: f
     signals = install_stop_signals(loop, stop, escalate=False)
     progress = Progress(sc.run.t_max, enabled=not quiet)
     try:
-        with open_router() as router:
+        # The nodes' lease, as `supcov router` and deploy/zenoh/: a busy launcher is not taken for a dead router
+        # sooner than a busy node for a dead process (its clients would drop their links and reconnect).
+        with open_router(args=ZenohArgs(lease_ms=NODE_LEASE_MS)) as router:
             children = build_children(scenario_path, run_dir, run_id=run_id, endpoint=router.endpoint, mode=mode,
                                       speed=speed, seed=seed, strategy=strategy, planner=planner, sc=sc)
             try:
