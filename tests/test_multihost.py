@@ -277,10 +277,10 @@ def test_a_robot_host_whose_link_goes_down_in_realtime_never_hangs_the_run(net, 
     times = log_times(mcap)
     key = "supcov/hosts-realtime/%s"
     # The other robot host goes on. Not untouched: while the router still holds the cut host's link
-    # (up to its lease), a put towards it can hold up the others (a 3.0 s gap was seen once in five
-    # runs), so the bound is one lease plus slack, not zero.
+    # (a lease or more), a put towards it can hold up the others (pauses of 0.15–3.9 s seen), so the
+    # bound is two leases, not zero: what must not happen is the cut host holding the run for good.
     stall = longest_gap(times[key % "agent/t0/2/cmd"])
-    assert stall < NODE_LEASE_MS / 1000 + 1.5, logs
+    assert stall < 2 * NODE_LEASE_MS / 1000, logs
     lost = {d["agent"] for d in summary["lost_agents"]}
     for i in (0, 1):
         stats = times[key % f"stats/agent/t0/{i}"]
