@@ -28,8 +28,8 @@ from supcov.keys import DEFAULT_ROOT, Keys
 from supcov.messages import NodeStats
 from supcov.scenario import PLANNERS, STRATEGIES, Scenario, load_scenario, make_grid, make_importance
 from supcov.wire import WireContext, WireError
-from supcov.zenoh_io import (Inbox, LivelinessInbox, RouterUnreachable, ZenohArgs, ZenohNode, add_zenoh_arguments, install_stop_signals,
-                             make_config, zenoh_args_from_namespace)
+from supcov.zenoh_io import (Inbox, LivelinessInbox, RouterUnreachable, ZenohArgs, ZenohNode, add_zenoh_arguments,
+                             install_stop_signals, make_config, zenoh_args_from_namespace)
 
 MODES = ("lockstep", "realtime")
 # Exit status of a role that found no router within --startup-timeout (3: the router was there but

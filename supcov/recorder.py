@@ -17,8 +17,8 @@ from pathlib import Path
 
 from supcov import __version__
 from supcov.mcap_io import McapRecorder, run_metadata
-from supcov.paths import check_writable
 from supcov.node import (Alive, NodeConfig, Runtime, add_node_arguments, node_config_from_namespace, run_role)
+from supcov.paths import check_writable
 from supcov.zenoh_io import Inbox, ZenohNode
 
 # After the world's last clock (or a stop signal), how long to wait for final reports, s.

@@ -65,8 +65,9 @@ def test_launch_script_passes_the_configs_the_readme_says_to_edit():
     router = _launched("router", "--", "default", "lab1")
     assert router == ["supcov", "router", "--config", str(DEPLOY / "zenoh" / "router.json5")]
     world = _launched("world", "--", "default", "lab1")
-    assert world == ["supcov", "world", "default", "--run-id", "lab1", "--config", str(DEPLOY / "zenoh" / "client.json5"),
-                     "--expect-recorder"]  # no --connect: the address comes from the file
+    client = str(DEPLOY / "zenoh" / "client.json5")
+    # No --connect: the address comes from the file.
+    assert world == ["supcov", "world", "default", "--run-id", "lab1", "--config", client, "--expect-recorder"]
 
 
 def test_launch_script_router_endpoint_and_options_override_the_files(tmp_path):
