@@ -11,6 +11,7 @@ those final reports, then finishes the file; ``finish()`` runs on every path.
 from __future__ import annotations
 
 import asyncio
+import sys
 import time
 from pathlib import Path
 
@@ -18,6 +19,7 @@ from supcov import __version__
 from supcov.mcap_io import McapRecorder, run_metadata
 from supcov.security.acl import plan, recorded_keys, team_sizes
 from supcov.node import (Alive, NodeConfig, Runtime, add_node_arguments, node_config_from_namespace, run_role)
+from supcov.paths import check_writable
 from supcov.zenoh_io import Inbox, ZenohNode
 
 # After the world's last clock (or a stop signal), how long to wait for final reports, s.
@@ -114,4 +116,9 @@ def add_arguments(p) -> None:
 def run_from_args(ns) -> int:
     if not ns.flush_interval > 0:
         raise SystemExit("supcov record: --flush-interval must be > 0")
-    return main(node_config_from_namespace(ns), Path(ns.out), ns.flush_interval, ns.compression)
+    cfg = node_config_from_namespace(ns)
+    problem = check_writable(Path(ns.out))
+    if problem:
+        print(f"supcov record: --out: {problem}", file=sys.stderr)
+        return 2
+    return main(cfg, Path(ns.out), ns.flush_interval, ns.compression)

@@ -33,7 +33,7 @@ from supcov.app.progress import Progress
 from supcov.app.rundir import make_run_dir, write_summary
 from supcov.app.sim import prepare
 from supcov.keys import Keys
-from supcov.node import agent_name, supervisor_name
+from supcov.node import NODE_LEASE_MS, agent_name, supervisor_name
 from supcov.plausible import Clockwatch, tick_rate
 from supcov.security.acl import access_control, run_plan
 from supcov.security.certs import identity, run_identities, write_certs
@@ -223,12 +223,15 @@ async def _launch(sc, scenario_path: Path, run_dir: Path, *, mode: str, speed: f
                   planner: str | None, quiet: bool, timeout: float | None, secure: bool = False) -> LaunchResult:
     run_id = f"{sc.name}-{secrets.token_hex(3)}"
     keys = Keys(run=run_id)
-    router_args, certs = ZenohArgs(), None
+    # The nodes' lease, as `supcov router` and deploy/zenoh/: a busy launcher is not taken for a dead router
+    # sooner than a busy node for a dead process (its clients would drop their links and reconnect).
+    router_args, certs = ZenohArgs(lease_ms=NODE_LEASE_MS), None
     if secure:
         # A fresh CA per run: its key is not kept, so no identity can be added to this run later.
         certs = run_dir / "certs"
         write_certs(certs, run_identities(sc))
-        router_args = ZenohArgs(certs=str(certs), access_control=access_control(run_plan(sc, run_id, keys.root)))
+        router_args = ZenohArgs(lease_ms=NODE_LEASE_MS, certs=str(certs),
+                                access_control=access_control(run_plan(sc, run_id, keys.root)))
     loop = asyncio.get_running_loop()
     stop = asyncio.Event()
     signals = install_stop_signals(loop, stop, escalate=False)

@@ -146,8 +146,12 @@ def access_control(rights: dict[str, Rights]) -> dict[str, Any]:
 
 
 def router_config(sc, *, run_id: str = ANY_RUN, root: str = DEFAULT_ROOT, certs_dir: str = "/etc/supcov/tls",
-                  listen: str = "tls/127.0.0.1:7447", lease_ms: int = 1000) -> dict[str, Any]:
-    """A complete router config: mTLS only on ``listen``, scouting off, the scenario's ACL."""
+                  listen: str = "tls/127.0.0.1:7447", lease_ms: int = 3000) -> dict[str, Any]:
+    """A complete router config: mTLS only on ``listen``, scouting off, the scenario's ACL.
+
+    ``lease_ms`` defaults to the nodes' lease (``supcov.node.NODE_LEASE_MS``; tests/test_deploy.py
+    checks the shipped file against it).
+    """
     return {
         "mode": "router",
         "listen": {"endpoints": [listen]},
