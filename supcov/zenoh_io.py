@@ -592,12 +592,17 @@ Congestion = Literal["block", "drop"]
 
 
 class _Entity:
-    """Something declared on a node; ``undeclare()`` is idempotent."""
+    """Something declared on a node; ``undeclare()`` is idempotent.
 
-    def __init__(self, node: ZenohNode, zobj: Any, key: str) -> None:
+    ``_declare(session)`` declares it (again) on a session: :class:`ZenohNode` uses it to
+    move every entity to a fresh session after its router link was lost.
+    """
+
+    def __init__(self, node: ZenohNode, zobj: Any, key: str, declare: Callable[[zenoh.Session], Any]) -> None:
         self._node = node
         self._z = zobj
         self.key = key
+        self._declare = declare
 
     def undeclare(self) -> None:
         z, self._z = self._z, None
@@ -621,9 +626,11 @@ class Token(_Entity):
 class Publisher(_Entity):
     """Puts ``bytes`` on one key (reliable; congestion BLOCK unless chosen otherwise)."""
 
-    def __init__(self, node: ZenohNode, zobj: zenoh.Publisher, key: str) -> None:
-        super().__init__(node, zobj, key)
+    def __init__(self, node: ZenohNode, zobj: zenoh.Publisher, key: str,
+                 declare: Callable[[zenoh.Session], Any]) -> None:
+        super().__init__(node, zobj, key, declare)
         self.sent = 0
+        self.last: bytes | None = None  # the newest payload, put again by :meth:`ZenohNode.republish`
 
     def put(self, payload: bytes) -> None:
         z = self._z
@@ -633,6 +640,7 @@ class Publisher(_Entity):
             z.put(payload)
         except zenoh.ZError as e:
             raise ZenohIOError(f"put on {self.key!r} failed: {_clean(e)}") from None
+        self.last = payload
         self.sent += 1
 
     @property
@@ -662,6 +670,18 @@ class ZenohNode:
     in ``try/finally``).  Callbacks given to :meth:`subscribe` and
     :meth:`watch_liveliness` run on Zenoh threads: keep them to a :class:`Bridge` push.
     Exceptions they raise are caught and counted in :attr:`callback_errors`.
+
+    A client whose link to its router is lost does not let Zenoh reconnect that session:
+    measured here, a client that reconnects with the same Zenoh id while the router is
+    still tearing down its previous transport can be attached to that old transport,
+    whose key-expression ids no longer match the ones the client just declared; samples
+    then arrive labelled with another subscription's key (a ``clock`` on a ``state``
+    key).  So on the first sign of a lost router transport the session is marked stale
+    (its callbacks drop what it still delivers, counted in :attr:`stale_samples`) and, if
+    the node was started inside an asyncio loop, replaced by a new session (a new Zenoh
+    id, hence a new transport) on which every subscription, publisher and token is
+    declared again and every publisher's newest payload put again.  :attr:`reopened`
+    counts the replacements; ``on_reopen`` callbacks run on the loop after each one.
     """
 
     def __init__(self, config: zenoh.Config | ZenohArgs | None = None) -> None:
@@ -673,14 +693,112 @@ class ZenohNode:
         self._lock = threading.Lock()
         self.callback_errors = 0
         self._logged_error_keys: set[str] = set()
+        self._client = json.loads(config.get_json("mode")) == "client"
+        self._generation = 0          # bumped when the session is replaced
+        self._stale = False           # the current session lost its router: distrust it
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._reopen_scheduled = False
+        self._listener: Any = None
+        self.reopened = 0
+        self.stale_samples = 0
+        self.on_reopen: list[Callable[[], None]] = []
 
     # lifecycle ----------------------------------------------------------------
     def start(self) -> ZenohNode:
         """Open the session (blocks; a client waits up to its connect timeout for the
         router). Raises :class:`ZenohIOError`."""
         if self._session is None:
+            try:
+                self._loop = asyncio.get_running_loop()
+            except RuntimeError:
+                self._loop = None
             self._session = open_session(self._conf)
+            self._watch_transports(self._session)
         return self
+
+    def _watch_transports(self, session: zenoh.Session) -> None:
+        if not self._client:
+            return
+        gen = self._generation
+
+        def on_event(ev: Any) -> None:  # Zenoh thread: set flags, hand over to the loop
+            try:
+                if ev.kind == zenoh.SampleKind.DELETE and gen == self._generation and not self._stale:
+                    self._stale = True
+                    loop = self._loop
+                    if loop is not None and not self._reopen_scheduled:
+                        self._reopen_scheduled = True
+                        loop.call_soon_threadsafe(self._reopen)
+            except BaseException:  # noqa: BLE001 - never raise into Zenoh (e.g. the loop is closed)
+                pass
+
+        try:
+            self._listener = session.info.declare_transport_events_listener(on_event, history=False)
+        except (zenoh.ZError, AttributeError):  # an older binding without the listener: no guard
+            self._listener = None
+
+    def _reopen(self) -> None:
+        """Replace a stale session by a new one and declare everything on it again (loop thread)."""
+        self._reopen_scheduled = False
+        old = self._session
+        if old is None or not self._stale:
+            return
+        try:
+            new = open_session(self._conf)
+        except ZenohIOError as e:
+            log.warning("zenoh: router link lost; reopening the session failed (%s); retrying", e)
+            if self._loop is not None and not self._loop.is_closed():
+                self._reopen_scheduled = True
+                self._loop.call_later(0.5, self._reopen)
+            return
+        with self._lock:
+            self._generation += 1
+            self._stale = False
+            entities = list(self._entities)
+        for ent in entities:
+            if ent._z is None:
+                continue
+            try:
+                ent._z = ent._declare(new)
+            except zenoh.ZError as e:
+                log.error("zenoh: re-declaring %s on the new session failed: %s", ent.key, _clean(e))
+        self._session = new
+        self._watch_transports(new)
+        self.reopened += 1
+        log.warning("zenoh: the link to the router was lost; replaced the session by a new one (%s) and "
+                    "declared %d entities again", new.zid(), len(entities))
+        self.republish()
+        try:
+            old.close()
+        except zenoh.ZError:
+            pass
+        for cb in list(self.on_reopen):
+            try:
+                cb()
+            except Exception:  # noqa: BLE001 - a hook must not stop the others
+                log.exception("on_reopen hook failed")
+
+    def republish(self, keys: Iterable[str] | None = None) -> int:
+        """Put again the newest payload of every publisher (or of those on ``keys``); returns how many.
+
+        Receivers must treat a repeated message as a duplicate (every supcov message carries
+        its tick): this is how messages lost while a link was down are made good.
+        """
+        wanted = None if keys is None else set(keys)
+        n = 0
+        for ent in list(self._entities):
+            if isinstance(ent, Publisher) and ent.last is not None and (wanted is None or ent.key in wanted):
+                try:
+                    ent.put(ent.last)
+                    n += 1
+                except ZenohIOError as e:
+                    log.warning("republishing on %s failed: %s", ent.key, e)
+        return n
+
+    @property
+    def stale(self) -> bool:
+        """Whether the session lost its router and has not been replaced yet."""
+        return self._stale
 
     def close(self) -> None:
         """Undeclare the subscriptions (newest first), then close the session. Idempotent.
@@ -690,6 +808,7 @@ class ZenohNode:
         such as the world's final clock or a final stats report).
         """
         session, self._session = self._session, None
+        self._loop = None  # no reopening from here on
         try:
             while self._entities:
                 ent = self._entities[-1]
@@ -754,20 +873,34 @@ class ZenohNode:
         if first:  # log the first failure per key expression with its traceback, then count
             log.exception("callback for %r raised (further errors are only counted)", key)
 
+    def _trusted(self, gen: int) -> bool:
+        """Whether a callback of session generation ``gen`` may deliver (Zenoh thread)."""
+        if gen == self._generation and not self._stale:
+            return True
+        with self._lock:
+            self.stale_samples += 1
+        return False
+
     def subscribe(self, key_expr: str, callback: Callable[[str, bytes], None]) -> Subscription:
         """Call ``callback(key, payload)`` on a Zenoh thread for each sample on ``key_expr``."""
 
-        def on_sample(sample: zenoh.Sample) -> None:
-            try:
-                callback(str(sample.key_expr), sample.payload.to_bytes())
-            except BaseException:  # noqa: BLE001 - never raise into Zenoh
-                self._callback_failed(key_expr)
+        def declare(session: zenoh.Session) -> Any:
+            gen = self._generation
+
+            def on_sample(sample: zenoh.Sample) -> None:
+                try:
+                    if self._trusted(gen):
+                        callback(str(sample.key_expr), sample.payload.to_bytes())
+                except BaseException:  # noqa: BLE001 - never raise into Zenoh
+                    self._callback_failed(key_expr)
+
+            return session.declare_subscriber(key_expr, on_sample)
 
         try:
-            sub = self.session.declare_subscriber(key_expr, on_sample)
+            sub = declare(self.session)
         except zenoh.ZError as e:
             raise ZenohIOError(f"subscribe {key_expr!r}: {_clean(e)}") from None
-        return self._track(Subscription(self, sub, key_expr))
+        return self._track(Subscription(self, sub, key_expr, declare))
 
     def publisher(
         self,
@@ -788,17 +921,21 @@ class ZenohNode:
             raise ValueError(f"congestion {congestion!r}: one of {', '.join(_CONGESTION)}")
         if priority is not None and priority not in _PRIORITY:
             raise ValueError(f"priority {priority!r}: one of {', '.join(_PRIORITY)}")
-        try:
-            pub = self.session.declare_publisher(
+
+        def declare(session: zenoh.Session) -> Any:
+            return session.declare_publisher(
                 key,
                 congestion_control=_CONGESTION[congestion],
                 priority=_PRIORITY[priority] if priority else None,
                 express=express,
                 reliability=zenoh.Reliability.RELIABLE,
             )
+
+        try:
+            pub = declare(self.session)
         except zenoh.ZError as e:
             raise ZenohIOError(f"publisher {key!r}: {_clean(e)}") from None
-        return self._track(Publisher(self, pub, key))
+        return self._track(Publisher(self, pub, key, declare))
 
     def put(self, key: str, payload: bytes, *, congestion: Congestion = "block") -> None:
         """One-off put (declare a :meth:`publisher` for repeated puts on a key)."""
@@ -809,11 +946,15 @@ class ZenohNode:
 
     def declare_token(self, key: str) -> Token:
         """Announce ``key`` as alive until undeclared or this process goes away."""
+
+        def declare(session: zenoh.Session) -> Any:
+            return session.liveliness().declare_token(key)
+
         try:
-            tok = self.session.liveliness().declare_token(key)
+            tok = declare(self.session)
         except zenoh.ZError as e:
             raise ZenohIOError(f"liveliness token {key!r}: {_clean(e)}") from None
-        return self._track(Token(self, tok, key))
+        return self._track(Token(self, tok, key, declare))
 
     def watch_liveliness(
         self,
@@ -825,24 +966,34 @@ class ZenohNode:
     ) -> Subscription:
         """Call ``on_appeared(key)``/``on_gone(key)`` (Zenoh thread) as tokens come and go.
 
-        ``history=True`` also reports tokens already alive when this is declared.
+        ``history=True`` also reports tokens already alive when this is declared (and
+        again on a replacement session, so a token seen gone by a stale session
+        reappears).  A stale session's events are dropped: when a client loses its
+        router, Zenoh reports every remote token gone, which says nothing about them.
         """
 
-        def on_sample(sample: zenoh.Sample) -> None:
-            try:
-                key = str(sample.key_expr)
-                if sample.kind == zenoh.SampleKind.PUT:
-                    on_appeared(key)
-                else:
-                    on_gone(key)
-            except BaseException:  # noqa: BLE001 - never raise into Zenoh
-                self._callback_failed(key_expr)
+        def declare(session: zenoh.Session) -> Any:
+            gen = self._generation
+
+            def on_sample(sample: zenoh.Sample) -> None:
+                try:
+                    if not self._trusted(gen):
+                        return
+                    key = str(sample.key_expr)
+                    if sample.kind == zenoh.SampleKind.PUT:
+                        on_appeared(key)
+                    else:
+                        on_gone(key)
+                except BaseException:  # noqa: BLE001 - never raise into Zenoh
+                    self._callback_failed(key_expr)
+
+            return session.liveliness().declare_subscriber(key_expr, on_sample, history=history)
 
         try:
-            sub = self.session.liveliness().declare_subscriber(key_expr, on_sample, history=history)
+            sub = declare(self.session)
         except zenoh.ZError as e:
             raise ZenohIOError(f"liveliness subscriber {key_expr!r}: {_clean(e)}") from None
-        return self._track(Subscription(self, sub, key_expr))
+        return self._track(Subscription(self, sub, key_expr, declare))
 
 
 # --------------------------------------------------------------------------- signals
