@@ -65,6 +65,14 @@ class AgentNode:
         if self.rt.cfg.mode == "realtime":
             return True
         g, core = self.core.guidance, self.core
+        if 0 <= self.last_k < self.pending.k - 1:
+            # Ticks went by without this agent (it was declared lost while stopped or starved,
+            # and re-admitted): the guidance of tick k-1 was never made for it; resume with
+            # what it has rather than wait for it forever.
+            self.rt.log.warning("resuming at tick %d after missing ticks %d..%d", self.pending.k, self.last_k + 1,
+                                self.pending.k - 1)
+            self._partial_since = None
+            return True
         if g.k < self.pending.k - 1:
             self._partial_since = None
             return False

@@ -19,8 +19,9 @@ import os
 import sys
 import time
 from dataclasses import dataclass, field
-from typing import Any, Awaitable, Callable, Protocol
+from typing import Any, Awaitable, Callable, Iterable, Protocol
 
+import msgpack
 import numpy as np
 
 from supcov import wire
@@ -115,31 +116,116 @@ class Out:
         self.seq += 1
 
 
-class Alive:
-    """Which processes of the run hold a liveliness token, fed from Zenoh's thread through a bridge."""
+# A process publishes its stats every second (NodeConfig.stats_period), so a live one is never
+# silent for much longer.  A liveliness DELETE that follows a silence shorter than this came
+# from a closed connection (a crash, a kill, an exit: Zenoh sees the TCP close at once); after
+# a longer silence it is the holder's lease running out: the process may only be starved.
+CLOSED_SILENCE = 2.0       # s; between the stats period (1 s) and the node lease (3 s)
+# How long a DELETE waits before it counts: when this node's own router link drops, Zenoh
+# reports every remote token gone, and the session is replaced (see ZenohNode) within this.
+GONE_GRACE = 0.3           # s
 
-    def __init__(self, z: ZenohNode, keys: Keys):
+
+def payload_kind(payload: bytes) -> str | None:
+    """The ``type`` a msgpack payload claims, or None (for diagnostics only: nothing is trusted)."""
+    try:
+        m = msgpack.unpackb(payload, raw=False)
+    except Exception:  # noqa: BLE001 - any junk
+        return None
+    kind = m.get("type") if isinstance(m, dict) else None
+    return kind if isinstance(kind, str) and kind in wire.KINDS else None
+
+
+def stats_key_of(keys: Keys, name: str) -> str:
+    """The stats key of the process with liveliness name ``name`` (``agent/t0/1`` → ``…/stats/agent/t0/1``)."""
+    role, _, rest = name.partition("/")
+    return keys.stats(role, rest)
+
+
+class Alive:
+    """Which processes of the run are alive, fed from Zenoh's thread through bridges.
+
+    Liveliness alone cannot tell a dead process from a starved one: both lose their token.
+    So every watched process's stats reports serve as a heartbeat, and a token's DELETE is
+    judged by the silence before it (see ``CLOSED_SILENCE``): a short one means a closed
+    session, and the process is :meth:`update`'s "gone" at once; a long one means a late
+    process, which is only *absent* and becomes gone after ``lost_timeout`` s of silence
+    (``lost_timeout=0``: at once, as realtime runs need).  A token that reappears — an
+    absent process that caught up, or a gone one that came back (SIGSTOP/SIGCONT) — is
+    listed by :meth:`take_returned` so the role can re-admit it and send it what it missed.
+    """
+
+    def __init__(self, z: ZenohNode, keys: Keys, heartbeats: Iterable[str] = (), *, lost_timeout: float = 0.0,
+                 clock: Callable[[], float] = time.monotonic):
         self.prefix = keys.alive("")  # ".../alive/"
-        self.inbox = LivelinessInbox()
+        self.clock = clock
+        self.inbox = LivelinessInbox(clock=clock)
+        self.beats = Inbox(clock=clock)
+        self.lost_timeout = lost_timeout
         self.present: set[str] = set()
-        self.gone: list[tuple[str, float]] = []   # (name, wall time) in the order noticed
+        self.absent: dict[str, float] = {}        # late process → wall time of the last sign of life
+        self.gone: list[tuple[str, float]] = []   # (name, wall time) in the order declared gone
+        self.gone_names: set[str] = set()
+        self.last_heard: dict[str, float] = {}
+        self._pending: dict[str, tuple[float, int]] = {}  # DELETE seen (time, session generation)
+        self._returned: list[str] = []
+        self._z = z
+        self._stats_names: dict[str, str] = {}
+        for name in heartbeats:
+            key = stats_key_of(keys, name)
+            self._stats_names[key] = name
+            z.subscribe(key, self.beats.on_sample)
         z.watch_liveliness(self.prefix + "**", self.inbox.on_appeared, self.inbox.on_gone, history=True)
 
     def name(self, key: str) -> str:
         return key[len(self.prefix):] if key.startswith(self.prefix) else key
 
     def update(self) -> list[str]:
-        """Apply pending events; returns the names that went away."""
-        lost = []
+        """Apply pending events; returns the names newly declared gone."""
+        for m in self.beats.drain():
+            n = self._stats_names.get(m.key)
+            if n is not None:
+                self.last_heard[n] = m.t
         for ev in self.inbox.drain():
             n = self.name(ev.key)
             if ev.alive:
+                self._pending.pop(n, None)
+                was_away = n in self.absent or n in self.gone_names
+                self.absent.pop(n, None)
+                self.gone_names.discard(n)
+                self.last_heard[n] = ev.t
                 self.present.add(n)
+                if was_away:
+                    self._returned.append(n)
             elif n in self.present:
                 self.present.discard(n)
-                self.gone.append((n, ev.t))
+                self._pending[n] = (ev.t, self._z.generation)
+        now = self.clock()
+        lost = []
+        for n, (t_del, gen) in list(self._pending.items()):
+            if now - t_del < GONE_GRACE:
+                continue
+            del self._pending[n]
+            if self._z.stale or self._z.generation != gen:
+                continue  # our own link dropped meanwhile: the replacement session reports afresh
+            heard = self.last_heard.get(n, -math.inf)
+            if t_del - heard < CLOSED_SILENCE or self.lost_timeout <= 0:
                 lost.append(n)
+            else:
+                self.absent[n] = heard
+        for n, heard in list(self.absent.items()):
+            if now - heard >= self.lost_timeout:
+                del self.absent[n]
+                lost.append(n)
+        for n in lost:
+            self.gone.append((n, now))
+            self.gone_names.add(n)
         return lost
+
+    def take_returned(self) -> list[str]:
+        """Names whose token reappeared after they were absent or gone (since the last call)."""
+        out, self._returned = self._returned, []
+        return out
 
     async def wait_for(self, names: set[str], timeout: float, stop: asyncio.Event) -> bool:
         """Wait until every name is present; False on timeout or stop."""
@@ -179,20 +265,40 @@ class Runtime:
         self.dropped = 0
         self.misses = 0
         self._bad_senders: set[str] = set()
+        self.misdelivered = 0
+        self.duplicates = 0
+        self._last_seq: dict[str, int] = {}
         self.log = logging.getLogger(f"supcov.{role}" + (f".{name}" if name else ""))
         self.t, self.k = 0.0, 0  # latest simulation time this process knows
 
     def decode(self, key: str, payload: bytes) -> tuple[str, Any] | None:
-        """Decode a sample; a bad one is counted, logged once per key, and gives None."""
+        """Decode a sample; a bad one is counted, logged once per key, and gives None.
+
+        A well-formed message of another kind than its key's (a ``state`` on a guidance
+        key) is a transport fault, not noise: it is counted in :attr:`misdelivered` (and in
+        ``invalid``) and logged as an error every time.  An exact repeat of the previous
+        message on a key (same sequence number: a sender republishing after a reconnection)
+        is dropped and counted in :attr:`duplicates`.
+        """
         try:
-            kind, obj, _ = wire.decode_sample(self.keys, key, payload, self.ctx)
+            kind, obj, seq = wire.decode_sample(self.keys, key, payload, self.ctx)
         except WireError as exc:
             self.invalid += 1
-            if key not in self._bad_senders:
+            other = payload_kind(payload)
+            info = wire.kind_of_key(self.keys, key)
+            if other is not None and info is not None and other != info.kind:
+                self.misdelivered += 1
+                self.log.error("cross-key delivery #%d: a %r message arrived on the %r key %s (transport fault)",
+                               self.misdelivered, other, info.kind, key)
+            elif key not in self._bad_senders:
                 self._bad_senders.add(key)
                 self.log.warning("dropping invalid message on %s: %s (further ones on this key are only counted)",
                                  key, exc)
             return None
+        if self._last_seq.get(key) == seq:
+            self.duplicates += 1
+            return None
+        self._last_seq[key] = seq
         return kind, obj
 
     def stats(self, final: bool) -> NodeStats:

@@ -796,6 +796,11 @@ class ZenohNode:
         return n
 
     @property
+    def generation(self) -> int:
+        """How many times the session was replaced (0: the first one)."""
+        return self._generation
+
+    @property
     def stale(self) -> bool:
         """Whether the session lost its router and has not been replaced yet."""
         return self._stale

@@ -131,6 +131,16 @@ class SupervisorCore:
             tr.target, tr.reference = None, None
             self._poses.pop(agent, None)
 
+    def readmit(self, agent: int, t: float) -> None:
+        """A lost agent came back (its process was starved or stopped, not dead): cover again from where it is."""
+        tr = self.tracks[agent]
+        if tr.lost:
+            tr.lost, tr.lost_at = False, None
+            tr.mode, tr.t_switch, tr.stuck_since = Mode.COVERAGE, t, None
+            tr.target, tr.reference = None, None
+            tr.last = None            # its pose resumes the coverage integration; no segment across the gap
+            tr.next_patch = -math.inf  # and it gets a fresh patch of the map at once
+
     # --- outputs ----------------------------------------------------------
     @property
     def position(self) -> np.ndarray:

@@ -33,7 +33,10 @@ class SupervisorNode:
             z.subscribe(key, self.inbox.on_sample)
         self.out: dict[str, Out] = {}
         self.z = z
-        self.alive = Alive(z, keys)
+        lockstep = rt.cfg.mode == "lockstep"
+        self.alive = Alive(z, keys, [agent_name(team, i) for i in range(self.core.n)]
+                           + [supervisor_name(p) for p in self.peers],
+                           lost_timeout=rt.cfg.lost_timeout if lockstep else 0.0)
         self.pose_k = {i: -1 for i in range(self.core.n)}    # newest pose tick per agent
         self.peer_k = {p: (-2, -2) for p in self.peers}        # newest (coverage, claims) tick per peer
         self.clock_t, self.clock_k, self.over = 0.0, 0, False
@@ -74,6 +77,16 @@ class SupervisorNode:
                     self.core.mark_lost(i, t)
                     self.rt.log.warning("agent %s/%d is gone at t=%.2f s: target released, replanning",
                                         self.team, i, t)
+        returned = self.alive.take_returned()
+        for name in returned:
+            for i in range(self.core.n):
+                if name == agent_name(self.team, i) and self.core.tracks[i].lost:
+                    self.core.readmit(i, t)
+                    self.rt.log.warning("agent %s/%d is back at t=%.2f s: re-admitted in coverage mode",
+                                        self.team, i, t)
+        if returned:
+            # What it (or a peer) missed while away: every latest output again (receivers drop exact repeats).
+            self.z.republish()
 
     def _live_agents(self) -> list[int]:
         return [i for i, tr in enumerate(self.core.tracks) if not tr.lost]

@@ -30,12 +30,16 @@ class WorldNode:
         z.subscribe(f"{keys.prefix}/supervisor/*/status", self.inbox.on_sample)
         self.clock_out = Out(z, keys.clock())
         self.state_out = {aid: Out(z, keys.state(*aid)) for aid in self.core.ids}
-        self.alive = Alive(z, keys)
+        self.z = z
+        lockstep = rt.cfg.mode == "lockstep"
+        self.alive = Alive(z, keys, set(rt.alive_names()) - {"world"},
+                           lost_timeout=rt.cfg.lost_timeout if lockstep else 0.0)
         self.cmd_k = {aid: -1 for aid in self.core.ids}       # tick of the last command taken per agent
         self.status: dict[str, Status] = {}
         self.teams = [t.name for t in sc.teams]
         self.limit = int(round(sc.run.t_max / sc.run.dt))
         self._silent_since: dict[tuple[str, int], float] = {}
+        self.misses_by = {aid: 0 for aid in self.core.ids}    # realtime: periods without this agent's command
         z.declare_token(keys.alive("world"))
 
     # --- inputs ---------------------------------------------------------------
@@ -59,13 +63,31 @@ class WorldNode:
             self.cmd_k[aid] = cmd.k
 
     def _check_liveliness(self) -> None:
+        names = {agent_name(*aid): aid for aid in self.core.ids}
         for name in self.alive.update():
-            for team, agent in self.core.ids:
-                if name == agent_name(team, agent) and not self.core.lost[self.core.index[(team, agent)]]:
-                    self.core.mark_lost(team, agent)
-                    self.rt.log.warning("agent %s/%d is gone at t=%.2f s; its robot stops", team, agent, self.core.t)
+            aid = names.get(name)
+            if aid is not None and not self.core.lost[self.core.index[aid]]:
+                self.core.mark_lost(*aid)
+                self.rt.log.warning("agent %s/%d is gone at t=%.2f s; its robot stops", *aid, self.core.t)
             if name.startswith("supervisor/"):
                 self.rt.log.error("%s is gone at t=%.2f s", name, self.core.t)
+        for name in self.alive.take_returned():
+            aid = names.get(name)
+            if aid is None:
+                # A supervisor (or the recorder) caught up: repeat the clock it may have missed.
+                self.z.republish([self.rt.keys.clock()])
+                continue
+            n = self.core.index[aid]
+            if self.core.lost[n]:
+                # Re-admitted: its robot takes commands again from this tick on.
+                self.core.lost[n] = False
+                self.rt.log.warning("agent %s/%d is back at t=%.2f s: re-admitted", *aid, self.core.t)
+            else:
+                self.rt.log.info("agent %s/%d caught up at t=%.2f s", *aid, self.core.t)
+            # Whatever it missed while away: this tick's clock and its state.
+            self.clock_out.send(self.core.clock())
+            st = next(s for s in self.core.sense() if (s.team, s.agent) == aid)
+            self.state_out[aid].send(st)
 
     # --- run ----------------------------------------------------------------------
     @property
@@ -84,6 +106,9 @@ class WorldNode:
             self.clock_out.send(Clock(t=self.core.t, k=self.core.k, dt=self.core.dt, done=True))
             self.rt.log.info("run over at t=%.2f s (%s)", self.core.t,
                              "every supervisor done" if self.finished else "t_max reached")
+            if cfg.mode == "realtime":
+                self.rt.log.info("deadline misses per agent: %s",
+                                 " ".join(f"{t}/{a}={n}" for (t, a), n in self.misses_by.items()))
         return 0
 
     def _publish_tick(self) -> None:
@@ -155,8 +180,10 @@ class WorldNode:
                         self.handle(m)
             self._check_liveliness()
             core = self.core
-            late = sum(1 for aid in core.ids if self.cmd_k[aid] < core.k and not core.lost[core.index[aid]])
-            self.rt.misses += late  # agents whose command for this tick did not arrive in its period
+            late = [aid for aid in core.ids if self.cmd_k[aid] < core.k and not core.lost[core.index[aid]]]
+            for aid in late:
+                self.misses_by[aid] += 1
+            self.rt.misses += len(late)  # agents whose command for this tick did not arrive in its period
             if (behind := loop.time() - deadline) > period:
                 self.rt.misses += int(behind // period)  # periods the world itself overran: resynchronise
                 deadline = loop.time()

@@ -71,7 +71,7 @@ def _cmd_run(ns: argparse.Namespace) -> int:
 
     return run_distributed(ns.scenario, mode=ns.mode, speed=ns.speed, seed=ns.seed, strategy=ns.strategy,
                            planner=ns.planner, out=ns.out, figures=not ns.no_figures, quiet=ns.quiet,
-                           timeout=ns.timeout)
+                           timeout=ns.timeout, stall_timeout=ns.stall_timeout, lost_timeout=ns.lost_timeout)
 
 
 def _role(module: str) -> tuple[Callable, Callable]:
@@ -133,6 +133,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, default=1.0, help="realtime: simulated seconds per wall second (default 1)")
     p.add_argument("--out", default=None, help="run folder (default: runs/<scenario>-<strategy>-s<seed>-<time>)")
     p.add_argument("--timeout", type=float, default=None, help="stop (and fail) after this many wall seconds")
+    p.add_argument("--lost-timeout", type=float, default=30.0,
+                   help="lockstep: s of silence after which a starved process (its lease expired, its connection "
+                   "still open) is declared lost; a closed connection is declared lost at once (default 30)")
+    p.add_argument("--stall-timeout", type=float, default=None,
+                   help="fail the run when no tick completes for this many wall seconds, naming who waits for "
+                   "whom (default: --lost-timeout + 30)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=_cmd_run)

@@ -33,7 +33,7 @@ from supcov.app.progress import Progress
 from supcov.app.rundir import make_run_dir, write_summary
 from supcov.app.sim import prepare
 from supcov.keys import Keys
-from supcov.node import agent_name, supervisor_name
+from supcov.node import NODE_LEASE_MS, Alive, agent_name, stats_key_of, supervisor_name
 from supcov.wire import WireContext, WireError, decode_sample
 from supcov.zenoh_io import Inbox, ZenohArgs, ZenohNode, install_stop_signals, make_config, open_router
 
@@ -84,12 +84,13 @@ class LaunchResult:
 
 
 def build_children(scenario_path: Path, run_dir: Path, *, run_id: str, endpoint: str, mode: str, speed: float,
-                   seed: int, strategy: str, planner: str | None, sc) -> list[Child]:
+                   seed: int, strategy: str, planner: str | None, sc, lost_timeout: float = 30.0) -> list[Child]:
     # Starting a process costs ~0.4 s of CPU: the wait for everyone grows with their number.
     startup = 60.0 + 2.0 * (sc.n_agents + len(sc.teams))
     common = [str(scenario_path), "--run-id", run_id, "--seed", str(seed), "--strategy", strategy,
               "--time-mode", mode, "--speed", repr(speed), "--connect", endpoint, "--expect-recorder",
-              "--parent-pid", str(os.getpid()), "--startup-timeout", repr(startup)]
+              "--parent-pid", str(os.getpid()), "--startup-timeout", repr(startup),
+              "--lost-timeout", repr(lost_timeout)]
     if planner:
         common += ["--planner", planner]
     logs = run_dir / "logs"
@@ -151,19 +152,56 @@ def write_run_info(run_dir: Path, keys: Keys, endpoint: str, pgid: int, children
     (run_dir / "run.json").write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
 
 
+@dataclass
+class Watch:
+    """What the launcher knows of each process: its newest stats (tick, counters) and when it last spoke."""
+
+    names: list[str]
+    stats: dict[str, object] = field(default_factory=dict)
+    heard: dict[str, float] = field(default_factory=dict)
+
+    def waiting_report(self, k: int, now: float) -> str:
+        """One line per process: its last tick and silence; those behind tick ``k`` are who the run waits for."""
+        rows = []
+        for n in self.names:
+            st = self.stats.get(n)
+            if st is None:
+                rows.append(f"    {n}: never reported")
+                continue
+            silent = now - self.heard[n]
+            behind = "  <- behind" if st.k < k else ""
+            rows.append(f"    {n}: at tick {st.k} (t={st.t:.2f} s), last heard {silent:.1f} s ago{behind}")
+        return "\n".join(rows)
+
+
 async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoint: str, progress: Progress,
-                    stop: asyncio.Event, timeout: float | None, run_dir: Path, info: dict) -> LaunchResult:
-    """Watch the run until it completes, fails, times out or is interrupted; leaves every child stopped."""
+                    stop: asyncio.Event, timeout: float | None, run_dir: Path, info: dict,
+                    stall_timeout: float | None = None, lost_timeout: float = 30.0) -> LaunchResult:
+    """Watch the run until it completes, fails, stalls, times out or is interrupted; leaves every child stopped.
+
+    Stall detector: once the run has started, a tick must complete every ``stall_timeout``
+    wall seconds; otherwise the run fails at once with each process's last tick and
+    silence (the processes behind are those the others wait for).  A required process
+    (world, supervisor, recorder) whose session closed, or that stayed silent past
+    ``lost_timeout``, fails the run at once, even while its process still exists.
+    """
     result = LaunchResult()
     start = time.monotonic()
     statuses: dict = {}
     inbox = Inbox()
-    with ZenohNode(make_config(ZenohArgs(mode="client", connect=[endpoint]))) as z:
+    required = [c.name for c in children if c.required]
+    watch = Watch([c.name for c in children])
+    with ZenohNode(make_config(ZenohArgs(mode="client", connect=[endpoint], lease_ms=NODE_LEASE_MS))) as z:
         z.subscribe(f"{keys.prefix}/supervisor/*/status", inbox.on_sample)
         z.subscribe(keys.clock(), inbox.on_sample)
+        stats_names = {stats_key_of(keys, c.name): c.name for c in children}
+        for key in stats_names:
+            z.subscribe(key, inbox.on_sample)
+        alive = Alive(z, keys, required, lost_timeout=lost_timeout)
         result.pgid = await _start(children)
         write_run_info(run_dir, keys, endpoint, result.pgid, children, **info)
-        t_sim = 0.0
+        t_sim, k_sim = 0.0, -1
+        last_tick = None  # wall time of the newest tick (None: not started)
         while True:
             if await inbox.wait(timeout=0.2):
                 for m in inbox.drain():
@@ -174,9 +212,20 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
                     if kind == "status":
                         statuses[obj.team] = obj
                     elif kind == "clock":
+                        if obj.k > k_sim:
+                            k_sim, last_tick = obj.k, m.t
                         t_sim = obj.t
                         result.completed = result.completed or obj.done
+                    elif kind == "stats" and m.key in stats_names:
+                        name = stats_names[m.key]
+                        watch.stats[name], watch.heard[name] = obj, m.t
                 progress(t_sim, statuses)
+            for name in alive.update():
+                if name in required and not result.completed and not result.failed:
+                    result.failed.append(name)
+                    print(f"\nsupcov run: {name} is gone at t={t_sim:.2f} s (its session closed or it was silent "
+                          f"for {lost_timeout:g} s) although its process may still exist; stopping the run",
+                          file=sys.stderr)
             for c in children:
                 if not c.running and not c.reported:
                     c.reported = True
@@ -190,13 +239,20 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
                         result.lost.append(c.name)
                         print(f"\nsupcov run: {c.name} {c.describe_exit()} at t={t_sim:.2f} s; "
                               "the run goes on without it", file=sys.stderr)
+            now = time.monotonic()
+            if (stall_timeout is not None and last_tick is not None and not result.completed and not result.failed
+                    and now - last_tick > stall_timeout):
+                print(f"\nsupcov run: no tick completed for {now - last_tick:.0f} s (--stall-timeout "
+                      f"{stall_timeout:g}); the run is stuck at tick {k_sim + 1} (t={t_sim:.2f} s). "
+                      f"Last word of each process:\n{watch.waiting_report(k_sim, now)}", file=sys.stderr)
+                result.failed.append("stalled")
             if result.completed:
                 await _wait_exit([c for c in children if c.running], COMPLETION_WAIT)
                 break
             if result.failed or stop.is_set():
                 result.interrupted = stop.is_set()
                 break
-            if timeout is not None and time.monotonic() - start > timeout:
+            if timeout is not None and now - start > timeout:
                 print(f"\nsupcov run: no completion within --timeout {timeout:g} s; stopping", file=sys.stderr)
                 result.failed.append("timeout")
                 break
@@ -206,7 +262,8 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
 
 
 async def _launch(sc, scenario_path: Path, run_dir: Path, *, mode: str, speed: float, seed: int, strategy: str,
-                  planner: str | None, quiet: bool, timeout: float | None) -> LaunchResult:
+                  planner: str | None, quiet: bool, timeout: float | None, stall_timeout: float | None = None,
+                  lost_timeout: float = 30.0) -> LaunchResult:
     run_id = f"{sc.name}-{secrets.token_hex(3)}"
     keys = Keys(run=run_id)
     loop = asyncio.get_running_loop()
@@ -214,13 +271,17 @@ async def _launch(sc, scenario_path: Path, run_dir: Path, *, mode: str, speed: f
     signals = install_stop_signals(loop, stop, escalate=False)
     progress = Progress(sc.run.t_max, enabled=not quiet)
     try:
-        with open_router() as router:
+        # The router announces the nodes' lease too: with a shorter one, a starved client gives up on
+        # its router first and reconnects while the router still holds its old transport.
+        with open_router(args=ZenohArgs(lease_ms=NODE_LEASE_MS)) as router:
             children = build_children(scenario_path, run_dir, run_id=run_id, endpoint=router.endpoint, mode=mode,
-                                      speed=speed, seed=seed, strategy=strategy, planner=planner, sc=sc)
+                                      speed=speed, seed=seed, strategy=strategy, planner=planner, sc=sc,
+                                      lost_timeout=lost_timeout)
             try:
                 info = {"scenario": sc.name, "mode": mode, "speed": speed, "seed": seed, "strategy": strategy}
                 return await supervise(children, keys, WireContext.from_scenario(sc), router.endpoint, progress,
-                                       stop, timeout, run_dir, info)
+                                       stop, timeout, run_dir, info, stall_timeout=stall_timeout,
+                                       lost_timeout=lost_timeout)
             finally:
                 await stop_children(children)
     finally:
@@ -230,16 +291,24 @@ async def _launch(sc, scenario_path: Path, run_dir: Path, *, mode: str, speed: f
 
 def run_distributed(scenario: str, *, mode: str = "lockstep", speed: float = 1.0, seed: int | None = None,
                     strategy: str = "supervised", planner: str | None = None, out: str | None = None,
-                    figures: bool = True, quiet: bool = False, timeout: float | None = None) -> int:
+                    figures: bool = True, quiet: bool = False, timeout: float | None = None,
+                    stall_timeout: float | None = None, lost_timeout: float = 30.0) -> int:
     if not (speed > 0):
         raise SystemExit(f"supcov run: --speed must be > 0, got {speed}")
+    if not (lost_timeout > 0):
+        raise SystemExit(f"supcov run: --lost-timeout must be > 0, got {lost_timeout}")
+    if stall_timeout is None:
+        stall_timeout = lost_timeout + 30.0  # a lost agent is declared before the run counts as stuck
+    if not (stall_timeout > 0):
+        raise SystemExit(f"supcov run: --stall-timeout must be > 0, got {stall_timeout}")
     sc = prepare(scenario, planner)
     seed = sc.run.seed if seed is None else seed
     run_dir = make_run_dir(out, sc.name, strategy, seed)
     scenario_path = run_dir / "scenario.toml"
     scenario_path.write_text(sc.source, encoding="utf-8")  # every process reads this very file
     result = asyncio.run(_launch(sc, scenario_path, run_dir, mode=mode, speed=speed, seed=seed, strategy=strategy,
-                                 planner=planner, quiet=quiet, timeout=timeout))
+                                 planner=planner, quiet=quiet, timeout=timeout, stall_timeout=stall_timeout,
+                                 lost_timeout=lost_timeout))
     mcap = run_dir / "run.mcap"
     if not mcap.exists():
         print(f"supcov run: no recording was written ({run_dir / 'logs'} has the processes' logs)", file=sys.stderr)
@@ -249,6 +318,7 @@ def run_distributed(scenario: str, *, mode: str = "lockstep", speed: float = 1.0
                                        "interrupted": result.interrupted})
     print(summary_table(summary))
     print(f"  run folder                     {run_dir}")
+    warn_on_misses(summary, sc, mode, speed)
     if result.failed:
         return 1
     if result.interrupted:
@@ -257,6 +327,20 @@ def run_distributed(scenario: str, *, mode: str = "lockstep", speed: float = 1.0
         print(f"supcov run: goal {sc.run.goal} not reached", file=sys.stderr)
         return 1
     return 0
+
+
+MISS_WARNING = 0.03  # share of agent-ticks that missed their deadline above which a realtime run is flagged
+
+
+def warn_on_misses(summary: dict, sc, mode: str, speed: float) -> float:
+    """Realtime: warn (stderr) when deadline misses exceed a few percent of agent-ticks; returns the share."""
+    n_ticks = max(1, int(round(float(summary.get("sim_time") or 0.0) / sc.run.dt)))
+    share = summary.get("deadline_misses", 0) / (n_ticks * max(1, sc.n_agents))
+    if mode == "realtime" and share > MISS_WARNING:
+        print(f"supcov run: warning: {summary['deadline_misses']} deadline misses, {100 * share:.0f} % of agent-ticks "
+              f"(more than {100 * MISS_WARNING:.0f} %): the processes could not keep up with --speed {speed:g}; "
+              f"try --speed {max(speed / 2, 0.1):g} or lower", file=sys.stderr)
+    return share
 
 
 def write_run_outputs(mcap: Path, run_dir: Path, *, wall_time: float | None = None, figures: bool = True,

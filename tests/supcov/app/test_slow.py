@@ -1,0 +1,233 @@
+"""Slow is not dead: starved and stopped processes, stalls, CPU hogs, realtime deadlines.
+
+Faults are made with SIGSTOP/SIGCONT (a process that is alive but gets no CPU) and with
+busy-loop CPU hogs, started and always killed by the fixture.  Every wait is bounded and
+every run has a ``--timeout``; the sleeps below are the length of a fault, never a way to
+wait for something.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from supcov import wire
+from supcov.analysis.recording import load_recording
+from supcov.app.engine import Engine
+from supcov.mcap_io import read_records
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_launch import TINY, LiveRun, run_cli  # noqa: E402
+
+
+def _equals_engine(run_dir: Path) -> None:
+    rec = load_recording(run_dir / "run.mcap")
+    dist = rec.log.arrays()
+    ref = Engine(rec.scenario, seed=rec.seed).run().log.arrays()
+    assert dist.p.shape == ref.p.shape, "different number of ticks"
+    assert float(np.max(np.abs(dist.p - ref.p))) <= 1e-9
+    assert (dist.mode == ref.mode).all()
+
+
+def _quick_scenario(tmp_path: Path, goal: float = 0.6) -> str:
+    """tiny.toml with a lower goal: a realtime run of a few tens of seconds."""
+    text = Path(TINY).read_text()
+    text = re.sub(r"(?m)^goal = [0-9.]+", f"goal = {goal}", text)
+    path = tmp_path / "quick.toml"
+    path.write_text(text)
+    return str(path)
+
+
+def _log(run: LiveRun, name: str) -> str:
+    return (run.dir / "logs" / f"{name}.log").read_text(errors="replace")
+
+
+@pytest.fixture
+def cpu_hogs():
+    """More busy processes than cores (3 on the 2-core machines this runs on), killed afterwards."""
+    n = (os.cpu_count() or 2) + 1
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"], start_new_session=True) for _ in range(n)]
+    try:
+        yield hogs
+    finally:
+        for h in hogs:
+            h.kill()
+        for h in hogs:
+            h.wait(timeout=10)
+
+
+# ---------------------------------------------------------------------------
+# Lockstep: a starved process is late, not lost.
+
+@pytest.mark.timeout(300)
+def test_agent_stopped_past_its_lease_is_waited_for_and_lockstep_still_equals_the_engine(tmp_path):
+    run = LiveRun(tmp_path, TINY, "--timeout", "240")
+    run.wait_sim_time(5.0)
+    victim = run.info["children"]["agent/t0/1"]
+    os.kill(victim, signal.SIGSTOP)
+    try:
+        time.sleep(6.0)  # the fault: twice the 3 s lease, well inside the 30 s lost timeout
+    finally:
+        os.kill(victim, signal.SIGCONT)
+    code, out, err = run.finish(timeout=260)
+    assert code == 0, err[-3000:]
+    s = run.summary()
+    assert s["lost_agents"] == [] and s["launcher_lost"] == []
+    assert s["invalid_messages"] == 0
+    _equals_engine(run.dir)
+
+
+@pytest.mark.timeout(300)
+def test_agent_declared_lost_then_continued_is_readmitted(tmp_path):
+    run = LiveRun(tmp_path, TINY, "--timeout", "240", "--lost-timeout", "3")
+    run.wait_sim_time(5.0)
+    victim = run.info["children"]["agent/t0/1"]
+    os.kill(victim, signal.SIGSTOP)
+    try:
+        time.sleep(8.0)  # the fault: past the lease (3 s) and the lost timeout (3 s of silence)
+    finally:
+        os.kill(victim, signal.SIGCONT)
+    code, out, err = run.finish(timeout=260)
+    assert code == 0, err[-3000:]
+    world, sup = _log(run, "world"), _log(run, "supervisor-t0")
+    assert "agent t0/1" in world and "re-admitted" in world, world[-2000:]
+    assert "re-admitted" in sup, sup[-2000:]
+    s = run.summary()
+    assert s["goal_reached"] and s["collision_free"] and s["proximity_kept"]
+    # It was declared lost once, and after it came back it publishes and moves again.
+    lost_t = [a["t"] for a in s["lost_agents"] if a["agent"] == "t0/1"]
+    assert lost_t, s["lost_agents"]
+    arr = load_recording(run.dir / "run.mcap").log.arrays()
+    later = np.isfinite(arr.p[:, 1, 0]) & (arr.t > lost_t[0] + 2.0)
+    assert later.sum() > 20, "no poses from the re-admitted agent"
+    p = arr.p[later, 1]
+    assert float(np.linalg.norm(p[-1] - p[0])) > 0.1, "the re-admitted robot does not move"
+
+
+# ---------------------------------------------------------------------------
+# The launcher never hangs.
+
+@pytest.mark.timeout(180)
+def test_stall_detector_fails_the_run_and_names_who_is_behind(tmp_path):
+    run = LiveRun(tmp_path, TINY, "--timeout", "150", "--stall-timeout", "6", "--lost-timeout", "120")
+    run.wait_sim_time(2.0)
+    victim = run.info["children"]["supervisor/t0"]
+    os.kill(victim, signal.SIGSTOP)
+    stopped = time.monotonic()
+    try:
+        code, out, err = run.finish(timeout=120)
+    finally:
+        try:
+            os.kill(victim, signal.SIGCONT)
+        except ProcessLookupError:
+            pass
+    assert code == 1, err[-3000:]
+    assert "no tick completed" in err, err[-3000:]
+    line = next(ln for ln in err.splitlines() if "supervisor/t0:" in ln)
+    assert "behind" in line, err[-3000:]
+    assert time.monotonic() - stopped < 6 + 60, "the stall was not reported within its timeout (plus shutdown)"
+
+
+@pytest.mark.timeout(180)
+def test_required_process_declared_gone_fails_the_run_at_once(tmp_path):
+    run = LiveRun(tmp_path, TINY, "--timeout", "150", "--lost-timeout", "3", "--stall-timeout", "100")
+    run.wait_sim_time(2.0)
+    victim = run.info["children"]["supervisor/t0"]
+    os.kill(victim, signal.SIGSTOP)
+    stopped = time.monotonic()
+    try:
+        code, out, err = run.finish(timeout=120)
+    finally:
+        try:
+            os.kill(victim, signal.SIGCONT)
+        except ProcessLookupError:
+            pass
+    assert code == 1, err[-3000:]
+    assert "supervisor/t0 is gone" in err, err[-3000:]
+    assert "no tick completed" not in err
+    assert time.monotonic() - stopped < 60
+
+
+# ---------------------------------------------------------------------------
+# Starvation: more busy CPU hogs than cores.
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_lockstep_under_cpu_hogs_equals_the_engine(tmp_path, cpu_hogs):
+    out = tmp_path / "run"
+    res = run_cli("run", TINY, "--out", str(out), "--quiet", "--no-figures", "--timeout", "540", timeout=580)
+    assert res.returncode == 0, res.stderr[-3000:]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["lost_agents"] == [] and s["invalid_messages"] == 0
+    _equals_engine(out)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(400)
+def test_realtime_under_cpu_hogs_completes_safely_and_reports_misses(tmp_path, cpu_hogs):
+    out = tmp_path / "run"
+    res = run_cli("run", _quick_scenario(tmp_path), "--mode", "realtime", "--speed", "2", "--out", str(out),
+                  "--quiet", "--no-figures", "--timeout", "300", timeout=360)
+    assert res.returncode == 0, res.stderr[-3000:]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["goal_reached"] and s["collision_free"] and s["proximity_kept"]
+    assert isinstance(s["deadline_misses"], int)
+    assert "deadline misses" in res.stdout
+    share = s["deadline_misses"] / (max(1, round(s["sim_time"] / 0.05)) * 3)
+    # The launcher warns exactly when the misses exceed 3 % of agent-ticks.
+    assert ("deadline misses" in res.stderr and "--speed" in res.stderr) == (share > 0.03), (share, res.stderr[-2000:])
+
+
+# ---------------------------------------------------------------------------
+# Realtime behaviour that can fail.
+
+@pytest.mark.timeout(300)
+def test_realtime_late_agent_zero_order_hold_drops_and_misses(tmp_path):
+    run = LiveRun(tmp_path, _quick_scenario(tmp_path), "--mode", "realtime", "--speed", "1", "--timeout", "240")
+    run.wait_sim_time(4.0)
+    victim = run.info["children"]["agent/t0/1"]
+    os.kill(victim, signal.SIGSTOP)
+    t0 = run.sim_time()
+    try:
+        time.sleep(1.0)  # the fault: 20 periods of 50 ms without this agent (its lease is 3 s)
+    finally:
+        os.kill(victim, signal.SIGCONT)
+    t1 = run.sim_time()
+    code, out, err = run.finish(timeout=260)
+    assert code == 0, err[-3000:]
+    world = _log(run, "world")
+    per = dict(re.findall(r"(t0/\d)=(\d+)", world.split("deadline misses per agent:")[-1].splitlines()[0]))
+    misses = {k: int(v) for k, v in per.items()}
+    assert misses["t0/1"] >= 10, misses
+    assert misses["t0/0"] < misses["t0/1"] / 2 and misses["t0/2"] < misses["t0/1"] / 2, misses
+    s = run.summary()
+    assert s["lost_agents"] == [] and s["collision_free"]
+    rec = load_recording(run.dir / "run.mcap")
+    # Dropping of superseded states: on waking it answered the newest state, not each queued one.
+    assert rec.stats["agent/t0/1"].dropped >= 5, rec.stats["agent/t0/1"]
+    ks = [r for r in (row[0] for row in rec.log.poses[("t0", 1)]) if t0 / 0.05 - 5 <= r <= t1 / 0.05 + 40]
+    assert any(b - a > 3 for a, b in zip(ks, ks[1:])), "every queued state was answered"
+    # Zero-order hold: while the agent was stopped its robot kept its last command.
+    ctx = wire.WireContext.from_scenario(rec.scenario)
+    states = [wire.decode("state", r.payload, ctx)[0]
+              for r in read_records(run.dir / "run.mcap", keys=[run.keys.state("t0", 1)])]
+    cmds = {c[0]: c[1:] for c in rec.log.cmds[("t0", 1)]}
+    frozen = [st for st in states if t0 + 0.2 <= st.t <= t1 - 0.2]
+    assert len(frozen) >= 5
+    last_k = max(k for k in cmds if k <= frozen[0].k)
+    v, omega = cmds[last_k]
+    assert not [k for k in cmds if frozen[0].k < k < frozen[-1].k], "the stopped agent sent commands"
+    for a, b in zip(frozen, frozen[1:]):
+        dt = b.t - a.t
+        assert abs(np.hypot(b.x - a.x, b.y - a.y) - abs(v) * dt) < 1e-6 + 0.01 * abs(v) * dt
+        dth = (b.theta - a.theta + np.pi) % (2 * np.pi) - np.pi
+        assert abs(dth - omega * dt) < 1e-6
