@@ -198,7 +198,7 @@ def test_realtime_late_agent_zero_order_hold_drops_and_misses(tmp_path):
     os.kill(victim, signal.SIGSTOP)
     t0 = run.sim_time()
     try:
-        time.sleep(1.0)  # the fault: 20 periods of 50 ms without this agent (its lease is 3 s)
+        time.sleep(2.0)  # the fault: 40 periods of 50 ms without this agent (its lease is 3 s)
     finally:
         os.kill(victim, signal.SIGCONT)
     t1 = run.sim_time()
@@ -207,26 +207,26 @@ def test_realtime_late_agent_zero_order_hold_drops_and_misses(tmp_path):
     world = _log(run, "world")
     per = dict(re.findall(r"(t0/\d)=(\d+)", world.split("deadline misses per agent:")[-1].splitlines()[0]))
     misses = {k: int(v) for k, v in per.items()}
-    assert misses["t0/1"] >= 10, misses
-    assert misses["t0/0"] < misses["t0/1"] / 2 and misses["t0/2"] < misses["t0/1"] / 2, misses
+    # Its stop costs it about 40 periods more than the others, whose misses are the machine's noise.
+    assert misses["t0/1"] >= max(misses["t0/0"], misses["t0/2"]) + 20, misses
     s = run.summary()
     assert s["lost_agents"] == [] and s["collision_free"]
     rec = load_recording(run.dir / "run.mcap")
     # Dropping of superseded states: on waking it answered the newest state, not each queued one.
-    assert rec.stats["agent/t0/1"].dropped >= 5, rec.stats["agent/t0/1"]
-    ks = [r for r in (row[0] for row in rec.log.poses[("t0", 1)]) if t0 / 0.05 - 5 <= r <= t1 / 0.05 + 40]
-    assert any(b - a > 3 for a, b in zip(ks, ks[1:])), "every queued state was answered"
+    assert rec.stats["agent/t0/1"].dropped >= 10, rec.stats["agent/t0/1"]
+    cmd_ks = sorted(c[0] for c in rec.log.cmds[("t0", 1)])
+    k_a, k_b = max(zip(cmd_ks, cmd_ks[1:]), key=lambda ab: ab[1] - ab[0])
+    assert k_b - k_a >= 30, f"no command gap for the 2 s stop (largest {k_a}..{k_b})"
+    assert t0 / 0.05 - 40 <= k_a <= t1 / 0.05 + 40, (k_a, t0, t1)
     # Zero-order hold: while the agent was stopped its robot kept its last command.
     ctx = wire.WireContext.from_scenario(rec.scenario)
-    states = [wire.decode("state", r.payload, ctx)[0]
-              for r in read_records(run.dir / "run.mcap", keys=[run.keys.state("t0", 1)])]
-    cmds = {c[0]: c[1:] for c in rec.log.cmds[("t0", 1)]}
-    frozen = [st for st in states if t0 + 0.2 <= st.t <= t1 - 0.2]
-    assert len(frozen) >= 5
-    last_k = max(k for k in cmds if k <= frozen[0].k)
-    v, omega = cmds[last_k]
-    assert not [k for k in cmds if frozen[0].k < k < frozen[-1].k], "the stopped agent sent commands"
-    for a, b in zip(frozen, frozen[1:]):
+    states = {st.k: st for st in (wire.decode("state", r.payload, ctx)[0]
+                                  for r in read_records(run.dir / "run.mcap", keys=[run.keys.state("t0", 1)]))}
+    v, omega = {c[0]: c[1:] for c in rec.log.cmds[("t0", 1)]}[k_a]
+    assert abs(v) > 1e-3, "the held command is a standstill: nothing to check"
+    held = [states[k] for k in range(k_a + 2, k_b) if k in states]
+    assert len(held) >= 20
+    for a, b in zip(held, held[1:]):
         dt = b.t - a.t
         assert abs(np.hypot(b.x - a.x, b.y - a.y) - abs(v) * dt) < 1e-6 + 0.01 * abs(v) * dt
         dth = (b.theta - a.theta + np.pi) % (2 * np.pi) - np.pi
