@@ -115,11 +115,15 @@ def _pgid(pid: int) -> int | None:
 # ---------------------------------------------------------------------------
 # Lockstep reproduces the engine exactly.
 
+# Timeouts: the launcher's own --timeout ends a run cleanly first; the subprocess timeout and the
+# per-test timeout are each a minute longer, so a failure shows the launcher's message, never a
+# bare pytest-timeout (the 300 s global default is too short for the full scenarios on a loaded machine).
 @pytest.mark.slow
+@pytest.mark.timeout(1000)
 @pytest.mark.parametrize("scenario", ["default", "two-teams"])
 def test_lockstep_run_reproduces_the_engine(tmp_path, scenario):
     out = tmp_path / "run"
-    res = run_cli("run", scenario, "--out", str(out), "--quiet", "--no-figures", timeout=900)
+    res = run_cli("run", scenario, "--out", str(out), "--quiet", "--no-figures", "--timeout", "840", timeout=900)
     assert res.returncode == 0, res.stderr[-3000:]
     rec = load_recording(out / "run.mcap")
     dist = rec.log.arrays()
@@ -137,21 +141,26 @@ def test_lockstep_run_reproduces_the_engine(tmp_path, scenario):
 # Realtime.
 
 @pytest.mark.slow
+@pytest.mark.timeout(1000)
 def test_realtime_default_reaches_the_goal(tmp_path):
     out = tmp_path / "run"
     res = run_cli("run", "default", "--mode", "realtime", "--speed", "8", "--out", str(out), "--quiet",
-                  "--no-figures", timeout=900)
+                  "--no-figures", "--timeout", "840", timeout=900)
     assert res.returncode == 0, res.stderr[-3000:]
     s = json.loads((out / "summary.json").read_text())
     assert s["mode"] == "realtime"
     assert s["goal_reached"] and s["collision_free"] and s["proximity_kept"]
     assert isinstance(s["deadline_misses"], int) and s["deadline_misses"] >= 0
     assert "deadline misses" in res.stdout
+    sc = load_scenario("default")
+    share = s["deadline_misses"] / (max(1, round(s["sim_time"] / sc.run.dt)) * sc.n_agents)
+    assert ("lower" in res.stderr and "--speed" in res.stderr) == (share > 0.03), (share, res.stderr[-2000:])
 
 
 # ---------------------------------------------------------------------------
 # Faults.
 
+@pytest.mark.timeout(600)  # startup (60) + 5 s of simulation (120) + the rest of tiny (300)
 def test_sigkilled_agent_is_detected_and_the_run_completes(tmp_path):
     run = LiveRun(tmp_path, TINY)
     run.wait_sim_time(5.0)
@@ -198,6 +207,7 @@ def hostile_payloads(kind: str, sample) -> list[bytes]:
     return out
 
 
+@pytest.mark.timeout(600)
 def test_garbage_on_every_key_only_changes_counters(tmp_path):
     run = LiveRun(tmp_path, TINY)
     run.wait_sim_time(2.0)

@@ -182,7 +182,7 @@ def test_realtime_under_cpu_hogs_completes_safely_and_reports_misses(tmp_path, c
     assert s["goal_reached"] and s["collision_free"] and s["proximity_kept"]
     assert isinstance(s["deadline_misses"], int)
     assert "deadline misses" in res.stdout
-    share = s["deadline_misses"] / (max(1, round(s["sim_time"] / 0.05)) * 3)
+    share = s["deadline_misses"] / (max(1, round(s["sim_time"] / 0.05)) * 3)  # tiny: 3 agents, dt 0.05 s
     # The launcher warns exactly when the misses exceed 3 % of agent-ticks.
     assert ("deadline misses" in res.stderr and "--speed" in res.stderr) == (share > 0.03), (share, res.stderr[-2000:])
 
