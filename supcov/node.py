@@ -341,6 +341,10 @@ async def serve(cfg: NodeConfig, role: str, name: str, build: Callable[[Runtime,
             finally:
                 reporter.cancel()
                 stats_out.send(rt.stats(final=True))
+                if z.reopened or z.stale_samples or rt.misdelivered or rt.duplicates:
+                    rt.log.warning("link health: session replaced %d times, %d samples of stale sessions dropped, "
+                                   "%d cross-key deliveries, %d repeated messages dropped", z.reopened,
+                                   z.stale_samples, rt.misdelivered, rt.duplicates)
     finally:
         signals.remove()
 

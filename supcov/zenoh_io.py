@@ -698,6 +698,7 @@ class ZenohNode:
         self._stale = False           # the current session lost its router: distrust it
         self._loop: asyncio.AbstractEventLoop | None = None
         self._reopen_scheduled = False
+        self._reopen_failing = False
         self._listener: Any = None
         self.reopened = 0
         self.stale_samples = 0
@@ -746,11 +747,14 @@ class ZenohNode:
         try:
             new = open_session(self._conf)
         except ZenohIOError as e:
-            log.warning("zenoh: router link lost; reopening the session failed (%s); retrying", e)
+            if not self._reopen_failing:  # once per outage, not every half second
+                log.warning("zenoh: router link lost; reopening the session failed (%s); retrying", e)
+            self._reopen_failing = True
             if self._loop is not None and not self._loop.is_closed():
                 self._reopen_scheduled = True
                 self._loop.call_later(0.5, self._reopen)
             return
+        self._reopen_failing = False
         with self._lock:
             self._generation += 1
             self._stale = False
