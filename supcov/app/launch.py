@@ -174,6 +174,19 @@ class Watch:
         return "\n".join(rows)
 
 
+def _world_waits(children: list[Child]) -> str:
+    """The world's newest "waiting for: ..." log line, if any (it names the missing messages)."""
+    world = next((c for c in children if c.name == "world"), None)
+    if world is None:
+        return ""
+    try:
+        lines = world.log_path.read_text(encoding="utf-8", errors="replace").splitlines()
+    except OSError:
+        return ""
+    waits = [ln for ln in lines if "waiting for:" in ln]
+    return f"\n  the world says: {waits[-1].split(': ', 1)[-1]}" if waits else ""
+
+
 async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoint: str, progress: Progress,
                     stop: asyncio.Event, timeout: float | None, run_dir: Path, info: dict,
                     stall_timeout: float | None = None, lost_timeout: float = 30.0) -> LaunchResult:
@@ -244,7 +257,8 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
                     and now - last_tick > stall_timeout):
                 print(f"\nsupcov run: no tick completed for {now - last_tick:.0f} s (--stall-timeout "
                       f"{stall_timeout:g}); the run is stuck at tick {k_sim + 1} (t={t_sim:.2f} s). "
-                      f"Last word of each process:\n{watch.waiting_report(k_sim, now)}", file=sys.stderr)
+                      f"Last word of each process:\n{watch.waiting_report(k_sim, now)}{_world_waits(children)}",
+                      file=sys.stderr)
                 result.failed.append("stalled")
             if result.completed:
                 await _wait_exit([c for c in children if c.running], COMPLETION_WAIT)
