@@ -74,7 +74,8 @@ def add_node_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--startup-timeout", type=float, default=60.0,
                    help="s to wait for the other processes of the run (default 60)")
     p.add_argument("--lost-timeout", type=float, default=30.0,
-                   help="lockstep: s of silence after which a live agent is declared lost (default 30)")
+                   help="lockstep: s of silence after which a process whose token expired (starved or stopped, its "
+                   "connection not closed) is declared lost; a closed connection is a loss at once (default 30)")
     p.add_argument("--expect-recorder", action="store_true", help="wait for the recorder before the first tick")
     p.add_argument("--parent-pid", type=int, default=None, help="stop when this process is gone (set by the launcher)")
     p.add_argument("--lease-ms", type=int, default=NODE_LEASE_MS,

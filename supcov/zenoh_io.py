@@ -681,7 +681,9 @@ class ZenohNode:
     the node was started inside an asyncio loop, replaced by a new session (a new Zenoh
     id, hence a new transport) on which every subscription, publisher and token is
     declared again and every publisher's newest payload put again.  :attr:`reopened`
-    counts the replacements; ``on_reopen`` callbacks run on the loop after each one.
+    counts the replacements; ``on_reopen`` callbacks run on the loop after each one.  A node
+    used without a running loop (plain ``with``) cannot be replaced: it only counts
+    :attr:`link_drops` and keeps Zenoh's own reconnection.
     """
 
     def __init__(self, config: zenoh.Config | ZenohArgs | None = None) -> None:
@@ -697,10 +699,11 @@ class ZenohNode:
         self._generation = 0          # bumped when the session is replaced
         self._stale = False           # the current session lost its router: distrust it
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._reopen_scheduled = False
         self._reopen_failing = False
+        self._reopen_task: asyncio.Task | None = None
         self._listener: Any = None
         self.reopened = 0
+        self.link_drops = 0
         self.stale_samples = 0
         self.on_reopen: list[Callable[[], None]] = []
 
@@ -725,10 +728,10 @@ class ZenohNode:
         def on_event(ev: Any) -> None:  # Zenoh thread: set flags, hand over to the loop
             try:
                 if ev.kind == zenoh.SampleKind.DELETE and gen == self._generation and not self._stale:
-                    self._stale = True
+                    self.link_drops += 1
                     loop = self._loop
-                    if loop is not None and not self._reopen_scheduled:
-                        self._reopen_scheduled = True
+                    if loop is not None:  # without a loop nothing could replace it: leave it to Zenoh
+                        self._stale = True
                         loop.call_soon_threadsafe(self._reopen)
             except BaseException:  # noqa: BLE001 - never raise into Zenoh (e.g. the loop is closed)
                 pass
@@ -739,21 +742,37 @@ class ZenohNode:
             self._listener = None
 
     def _reopen(self) -> None:
-        """Replace a stale session by a new one and declare everything on it again (loop thread)."""
-        self._reopen_scheduled = False
-        old = self._session
-        if old is None or not self._stale:
-            return
+        """Loop thread: start replacing the stale session (the open runs in a worker thread)."""
+        loop = self._loop
+        if loop is not None and not loop.is_closed():
+            self._reopen_task = loop.create_task(self._reopen_async())
+
+    async def _reopen_async(self) -> None:
+        """Replace a stale session by a new one and declare everything on it again."""
         try:
-            new = open_session(self._conf)
-        except ZenohIOError as e:
-            if not self._reopen_failing:  # once per outage, not every half second
-                log.warning("zenoh: router link lost; reopening the session failed (%s); retrying", e)
-            self._reopen_failing = True
-            if self._loop is not None and not self._loop.is_closed():
-                self._reopen_scheduled = True
-                self._loop.call_later(0.5, self._reopen)
-            return
+            if self._session is None or not self._stale:
+                return
+            try:
+                # A worker thread: while the router is unreachable, open waits up to the connect
+                # timeout, and the node's loop must keep serving signals and timers meanwhile.
+                new = await asyncio.to_thread(open_session, self._conf)
+            except ZenohIOError as e:
+                if not self._reopen_failing:  # once per outage, not every attempt
+                    log.warning("zenoh: router link lost; reopening the session failed (%s); retrying", e)
+                self._reopen_failing = True
+                await asyncio.sleep(0.5)  # retry period while the router is unreachable
+                if self._loop is not None:
+                    self._reopen_task = asyncio.get_running_loop().create_task(self._reopen_async())
+                return
+            old = self._session
+            if old is None:  # closed while we were opening
+                new.close()
+                return
+            self._swap(old, new)
+        except Exception:  # noqa: BLE001 - a task nobody awaits: say it loudly
+            log.exception("zenoh: replacing the session failed")
+
+    def _swap(self, old: zenoh.Session, new: zenoh.Session) -> None:
         self._reopen_failing = False
         with self._lock:
             self._generation += 1
@@ -818,6 +837,9 @@ class ZenohNode:
         """
         session, self._session = self._session, None
         self._loop = None  # no reopening from here on
+        task, self._reopen_task = self._reopen_task, None
+        if task is not None and not task.done():
+            task.cancel()
         try:
             while self._entities:
                 ent = self._entities[-1]

@@ -37,6 +37,7 @@ from supcov.node import NODE_LEASE_MS, Alive, agent_name, stats_key_of, supervis
 from supcov.wire import WireContext, WireError, decode_sample
 from supcov.zenoh_io import Inbox, ZenohArgs, ZenohNode, install_stop_signals, make_config, open_router
 
+SILENT_AFTER = 2.5     # s without a stats report (sent every second) that the stall report flags
 GRACE = 5.0            # s between SIGINT, SIGTERM and SIGKILL
 COMPLETION_WAIT = 20.0  # s for children to exit by themselves after the run is over
 
@@ -166,10 +167,10 @@ class Watch:
         for n in self.names:
             st = self.stats.get(n)
             if st is None:
-                rows.append(f"    {n}: never reported")
+                rows.append(f"    {n}: never reported  <- silent")
                 continue
             silent = now - self.heard[n]
-            behind = "  <- behind" if st.k < k else ""
+            behind = "  <- behind" if st.k < k else "  <- silent" if silent > SILENT_AFTER else ""
             rows.append(f"    {n}: at tick {st.k} (t={st.t:.2f} s), last heard {silent:.1f} s ago{behind}")
         return "\n".join(rows)
 

@@ -132,8 +132,9 @@ def test_stall_detector_fails_the_run_and_names_who_is_behind(tmp_path):
             pass
     assert code == 1, err[-3000:]
     assert "no tick completed" in err, err[-3000:]
-    line = next(ln for ln in err.splitlines() if "supervisor/t0:" in ln)
-    assert "behind" in line, err[-3000:]
+    # The stopped supervisor is the one flagged (behind or silent), and only it.
+    flagged = [ln.split(":")[0].strip() for ln in err.splitlines() if "<- behind" in ln or "<- silent" in ln]
+    assert flagged == ["supervisor/t0"], err[-3000:]
     assert time.monotonic() - stopped < 6 + 60, "the stall was not reported within its timeout (plus shutdown)"
 
 
@@ -218,16 +219,24 @@ def test_realtime_late_agent_zero_order_hold_drops_and_misses(tmp_path):
     k_a, k_b = max(zip(cmd_ks, cmd_ks[1:]), key=lambda ab: ab[1] - ab[0])
     assert k_b - k_a >= 30, f"no command gap for the 2 s stop (largest {k_a}..{k_b})"
     assert t0 / 0.05 - 40 <= k_a <= t1 / 0.05 + 40, (k_a, t0, t1)
-    # Zero-order hold: while the agent was stopped its robot kept its last command.
+    # Zero-order hold: while the agent was stopped its robot kept one command: the same arc every tick,
+    # and that arc is one the agent sent just before it stopped (its last command may itself have
+    # reached the world late, the sender being frozen mid-flight).
     ctx = wire.WireContext.from_scenario(rec.scenario)
     states = {st.k: st for st in (wire.decode("state", r.payload, ctx)[0]
                                   for r in read_records(run.dir / "run.mcap", keys=[run.keys.state("t0", 1)]))}
-    v, omega = {c[0]: c[1:] for c in rec.log.cmds[("t0", 1)]}[k_a]
-    assert abs(v) > 1e-3, "the held command is a standstill: nothing to check"
-    held = [states[k] for k in range(k_a + 2, k_b) if k in states]
+    held = [states[k] for k in range(k_a + 3, k_b - 3) if k in states]  # clear of the stop's two ends
     assert len(held) >= 20
+    arcs = []
     for a, b in zip(held, held[1:]):
         dt = b.t - a.t
-        assert abs(np.hypot(b.x - a.x, b.y - a.y) - abs(v) * dt) < 1e-6 + 0.01 * abs(v) * dt
         dth = (b.theta - a.theta + np.pi) % (2 * np.pi) - np.pi
-        assert abs(dth - omega * dt) < 1e-6
+        arcs.append((np.hypot(b.x - a.x, b.y - a.y) / dt, dth / dt))
+    arcs = np.array(arcs)
+    assert np.ptp(arcs[:, 0]) < 1e-6 and np.ptp(arcs[:, 1]) < 1e-6, "the held motion changed during the stop"
+    v, omega = arcs[0]
+    assert v > 1e-3, "the robot stood still: nothing was held"
+    recent = [c for k, c in ((c[0], c[1:]) for c in rec.log.cmds[("t0", 1)]) if k_a - 5 <= k <= k_a]
+    # chord/arc: |sin(w dt/2)/(w dt/2) - 1| < 0.2 % for |w| <= 4 rad/s, dt = 0.05 s
+    assert any(abs(abs(cv) - v) <= 0.005 * v + 1e-9 and abs(cw - omega) < 1e-6 for cv, cw in recent), (v, omega,
+                                                                                                         recent)
