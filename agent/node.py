@@ -33,6 +33,7 @@ class AgentNode:
         self.cmd_out = Out(z, keys.cmd(team, agent))
         self.pending: AgentState | None = None
         self._partial_since: float | None = None
+        self._resumed_at: int | None = None  # tick it resumed at after missing ticks (lockstep)
         self.last_k = -1
         self.over = False
         z.declare_token(keys.alive(*agent_name(team, agent).split("/")))
@@ -67,12 +68,17 @@ class AgentNode:
         g, core = self.core.guidance, self.core
         if 0 <= self.last_k < self.pending.k - 1:
             # Ticks went by without this agent (it was declared lost while stopped or starved,
-            # and re-admitted): the guidance of tick k-1 was never made for it; resume with
-            # what it has rather than wait for it forever.
+            # and re-admitted): the supervisor made no guidance for it over those ticks, nor
+            # for the ticks before it re-admitted the agent. Step with what it has until a
+            # guidance of the resumed ticks arrives, rather than wait for one that never comes.
             self.rt.log.warning("resuming at tick %d after missing ticks %d..%d", self.pending.k, self.last_k + 1,
                                 self.pending.k - 1)
-            self._partial_since = None
-            return True
+            self._resumed_at = self.pending.k
+        if self._resumed_at is not None:
+            if g.k < self._resumed_at - 1:
+                self._partial_since = None
+                return True
+            self._resumed_at = None  # the supervisor guides it again: back to the lockstep rule
         if g.k < self.pending.k - 1:
             self._partial_since = None
             return False

@@ -336,7 +336,7 @@ async def serve(cfg: NodeConfig, role: str, name: str, build: Callable[[Runtime,
         async with ZenohNode(make_config(cfg.zenoh)) as z:
             stats_out = Out(z, rt.keys.stats(role, name))
             node = build(rt, z)
-            reporter = asyncio.create_task(_report(rt, stats_out, stop))
+            reporter = asyncio.create_task(_report(rt, stats_out, stop, z))
             try:
                 return await node.run(stop)
             finally:
@@ -350,12 +350,21 @@ async def serve(cfg: NodeConfig, role: str, name: str, build: Callable[[Runtime,
         signals.remove()
 
 
-async def _report(rt: Runtime, out: Out, stop: asyncio.Event) -> None:
-    """Periodic stats; also stops the node if the launcher that started it has died (no orphans)."""
+async def _report(rt: Runtime, out: Out, stop: asyncio.Event, z: ZenohNode | None = None) -> None:
+    """Periodic stats; also stops the node if the launcher that started it has died (no orphans).
+
+    When a whole period passes without progress (the same tick), every output is put again:
+    a message lost while a peer or this node was away (a session being replaced, a subscription
+    the router had not yet matched) is made good, and receivers drop the exact repeats.
+    """
+    last_k = None
     while not stop.is_set():
         try:
             await asyncio.wait_for(stop.wait(), timeout=rt.cfg.stats_period)
         except asyncio.TimeoutError:
+            if z is not None and rt.k == last_k:
+                z.republish()
+            last_k = rt.k
             out.send(rt.stats(final=False))
             if rt.cfg.parent_pid is not None and os.getppid() != rt.cfg.parent_pid:
                 rt.log.error("the launcher (pid %d) is gone: stopping", rt.cfg.parent_pid)
