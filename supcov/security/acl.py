@@ -74,7 +74,12 @@ def plan(teams: list[tuple[str, int]], keys: Keys) -> dict[str, Rights]:
     world = Rights(identity("world"), token=keys.alive("world"), watches=alive_all)
     world.publishes = [keys.clock(), *(keys.state(t, i) for t, i in ids), keys.stats("world")]
     # Its own clock too: the world notices clocks it did not send (see docs/hostile-bus.md).
-    world.reads = [*(keys.cmd(t, i) for t, i in ids), *(keys.status(t) for t in names), keys.clock()]
+    # Everyone's stats too: a process's stats are its heartbeat, which tells a starved process from a
+    # dead one when its liveliness token goes (supcov.node.Alive).
+    agent_stats = [keys.stats("agent", f"{t}/{i}") for t, i in ids]
+    sup_stats = [keys.stats("supervisor", t) for t in names]
+    world.reads = [*(keys.cmd(t, i) for t, i in ids), *(keys.status(t) for t in names), keys.clock(),
+                   *sup_stats, *agent_stats]
     out[world.name] = world
 
     for t, n in teams:
@@ -85,7 +90,8 @@ def plan(teams: list[tuple[str, int]], keys: Keys) -> dict[str, Rights]:
                          keys.stats("supervisor", t)]
         sup.reads = [*(keys.pose(t, i) for i in range(n)), *(k for p in peers for k in (keys.coverage(p),
                                                                                         keys.claims(p))),
-                     keys.clock()]
+                     keys.clock(), *(keys.stats("agent", f"{t}/{i}") for i in range(n)),
+                     *(keys.stats("supervisor", p) for p in peers)]
         out[sup.name] = sup
         for i in range(n):
             ag = Rights(identity("agent", t, i), token=keys.alive("agent", t, i))
@@ -100,8 +106,11 @@ def plan(teams: list[tuple[str, int]], keys: Keys) -> dict[str, Rights]:
     rec.reads = recorded_keys(out)
     out[rec.name] = rec
 
-    # The launcher's watching session: progress and completion, nothing else.
-    out[identity("launcher")] = Rights(identity("launcher"), reads=[*(keys.status(t) for t in names), keys.clock()])
+    # The launcher's watching session: progress, completion, and every process's heartbeat and token
+    # (its stall report and the loss of a required process).
+    out[identity("launcher")] = Rights(identity("launcher"), watches=alive_all,
+                                       reads=[*(keys.status(t) for t in names), keys.clock(), keys.stats("world"),
+                                              keys.stats("recorder"), *sup_stats, *agent_stats])
     return out
 
 

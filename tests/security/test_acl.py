@@ -71,14 +71,20 @@ def test_reads_are_only_what_each_role_needs():
     rights = plan(team_sizes(sc), KEYS)
     assert set(rights["agent-a-1"].reads) == {KEYS.guidance("a", 1), KEYS.patch("a", 1), KEYS.supervisor_pose("a"),
                                              KEYS.state("a", 1), KEYS.clock()}
+    # Stats are heartbeats: a watcher reads those of the processes whose tokens it judges.
+    agent_stats = {KEYS.stats("agent", f"{t}/{i}") for t, i in sc.agent_ids()}
     assert set(rights["supervisor-a"].reads) == {*(KEYS.pose("a", i) for i in range(4)), KEYS.coverage("b"),
-                                                KEYS.claims("b"), KEYS.clock()}
+                                                KEYS.claims("b"), KEYS.clock(), KEYS.stats("supervisor", "b"),
+                                                *(KEYS.stats("agent", f"a/{i}") for i in range(4))}
     # The world reads its own clock key too, to notice clocks it did not send.
     assert set(rights["world"].reads) == {*(KEYS.cmd(t, i) for t, i in sc.agent_ids()), KEYS.status("a"),
-                                         KEYS.status("b"), KEYS.clock()}
-    assert set(rights["launcher"].reads) == {KEYS.status("a"), KEYS.status("b"), KEYS.clock()}
+                                         KEYS.status("b"), KEYS.clock(), KEYS.stats("supervisor", "a"),
+                                         KEYS.stats("supervisor", "b"), *agent_stats}
+    assert set(rights["launcher"].reads) == {KEYS.status("a"), KEYS.status("b"), KEYS.clock(), KEYS.stats("world"),
+                                            KEYS.stats("recorder"), KEYS.stats("supervisor", "a"),
+                                            KEYS.stats("supervisor", "b"), *agent_stats}
     watchers = {n for n, r in rights.items() if r.watches}
-    assert watchers == {"world", "recorder", "supervisor-a", "supervisor-b"}
+    assert watchers == {"world", "recorder", "launcher", "supervisor-a", "supervisor-b"}
 
 
 def test_the_plan_is_what_the_cores_subscribe_to():
@@ -90,7 +96,8 @@ def test_the_plan_is_what_the_cores_subscribe_to():
     ag = AgentCore(sc, "b", 2, "supervised", grid, phi)
     assert set(ag.inputs(KEYS)) | {KEYS.state("b", 2), KEYS.clock()} == set(rights["agent-b-2"].reads)
     sup = SupervisorCore(sc, "b", "supervised", grid, phi, peers=[t.name for t in sc.teams])
-    assert set(sup.inputs(KEYS)) | {KEYS.clock()} == set(rights["supervisor-b"].reads)
+    heartbeats = {KEYS.stats("agent", f"b/{i}") for i in range(sc.team("b").size)} | {KEYS.stats("supervisor", "a")}
+    assert set(sup.inputs(KEYS)) | {KEYS.clock()} | heartbeats == set(rights["supervisor-b"].reads)
 
 
 def test_default_deny_and_one_policy_per_identity():
