@@ -204,12 +204,12 @@ def layout(mcap: str) -> dict[str, list[str]]:
             "base": ["router", "world", f"record:{mcap}", "supervisor:t0"]}
 
 
-@pytest.mark.slow
-@pytest.mark.timeout(240)
-def test_three_hosts_in_lockstep_equal_the_reference_engine(net, tmp_path):
+def run_three_hosts_and_compare(net, tmp_path, run_id: str, **launch) -> float:
+    """Start the three hosts on a short tiny run; check the recording equals the reference engine
+    bit for bit; return the wall time."""
     scenario = short_tiny(tmp_path, 40.0)  # 800 ticks (the goal takes 3,000: 40 s more)
     t0 = time.monotonic()
-    hosts = launch_hosts(net, tmp_path, layout("run.mcap"), scenario, "hosts-lockstep")
+    hosts = launch_hosts(net, tmp_path, layout("run.mcap"), scenario, run_id, **launch)
     codes = wait_hosts(hosts, 180)
     wall = time.monotonic() - t0
     logs = "\n".join(f"--- {h.name}\n{h.text()[-2000:]}" for h in hosts.values())
@@ -221,11 +221,34 @@ def test_three_hosts_in_lockstep_equal_the_reference_engine(net, tmp_path):
     dist = rec.log.arrays()
     ref = Engine(rec.scenario, seed=rec.seed).run().log.arrays()
     assert dist.p.shape == ref.p.shape, "different number of ticks"
-    assert float(np.max(np.abs(dist.p - ref.p))) <= 1e-9
-    assert (dist.mode == ref.mode).all()
+    assert np.array_equal(dist.p, ref.p) and np.array_equal(dist.mode, ref.mode)
     health = rec.health()
     assert health["invalid_messages"] == 0 and rec.lost_agents() == []
-    print(f"three hosts, lockstep, {len(dist.t)} ticks: {wall:.1f} s wall")
+    return wall
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(240)
+def test_three_hosts_in_lockstep_equal_the_reference_engine(net, tmp_path):
+    wall = run_three_hosts_and_compare(net, tmp_path, "hosts-lockstep")
+    print(f"three hosts, lockstep: {wall:.1f} s wall")
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(240)
+def test_three_secure_hosts_in_lockstep_equal_the_reference_engine(net, tmp_path):
+    """The same layout with mutual TLS and the generated least-privilege ACL, as deploy/README.md says:
+    `supcov certs` with the router's address, `supcov acl` for the run, `--certs DIR` on every role."""
+    run_id, router = "hosts-secure", f"tls/{BASE_ADDR}:7448"
+    certs, conf = tmp_path / "certs", tmp_path / "router-tls.json5"
+    cli = [sys.executable, "-m", "supcov.app.cli"]
+    subprocess.run([*cli, "certs", str(certs), str(TINY), "--router-host", BASE_ADDR], check=True, timeout=60,
+                   capture_output=True)
+    subprocess.run([*cli, "acl", str(TINY), "--run-id", run_id, "--certs-dir", str(certs), "--listen", router,
+                    "--out", str(conf)], check=True, timeout=60, capture_output=True)
+    wall = run_three_hosts_and_compare(net, tmp_path, run_id, router=router, router_config=conf,
+                                       node_opts=("--certs", str(certs)))
+    print(f"three hosts, lockstep, mutual TLS + ACL: {wall:.1f} s wall")
 
 
 def log_times(mcap: Path) -> dict[str, list[float]]:

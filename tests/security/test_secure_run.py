@@ -228,9 +228,12 @@ def test_attacks_on_a_secure_lockstep_run_change_nothing(tmp_path):
             assert sum(wire.decode("stats", p, ctx)[0].final for p in payloads) <= 1, key
         else:
             assert payloads == reference[key], f"{key}: {len(payloads)} vs {len(reference[key])} messages"
-    # Nor any process: nobody counted an invalid or dropped message, and the run equals `supcov sim`.
+    # Nor any process: nobody counted an invalid or implausible message, and the run equals `supcov sim`.
+    # (Every forgery the router let through would also be in the recording, which reads every key.
+    # `dropped_messages` is not asserted: under load the nodes' own re-sends after a starved moment
+    # arrive as stale repeats and are dropped by design — seen once with 1 dropped in a loaded suite.)
     s = json.loads((run_dir / "summary.json").read_text())
-    assert s["goal_reached"] and s["invalid_messages"] == 0 and s["dropped_messages"] == 0
+    assert s["goal_reached"] and s["invalid_messages"] == 0 and s["implausible_messages"] == 0
     assert s["lost_agents"] == [] and s["failed"] == []
     lockstep_equals_engine(run_dir / "run.mcap")
 

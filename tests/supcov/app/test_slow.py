@@ -220,23 +220,27 @@ def test_realtime_late_agent_zero_order_hold_drops_and_misses(tmp_path):
     k_a, k_b = max(zip(cmd_ks, cmd_ks[1:]), key=lambda ab: ab[1] - ab[0])
     assert k_b - k_a >= 15, f"no command gap for the 2 s stop (largest {k_a}..{k_b})"
     assert t0 / 0.05 - 40 <= k_a <= t1 / 0.05 + 40, (k_a, t0, t1)
-    # Zero-order hold: while the agent was stopped its robot kept one command: the same arc every tick,
-    # and that arc is one the agent sent just before it stopped (its last command may itself have
-    # reached the world late, the sender being frozen mid-flight).
+    # Zero-order hold, then the watchdog: the command of tick k_a (the last before the stop) drives the
+    # robot over ticks k_a … k_a + hold − 1 (robot.cmd_timeout), after which the world brakes it to a
+    # standstill until the agent speaks again. Arcs are judged at the end of the hold (its last command
+    # may itself have reached the world a tick or two late, the sender being frozen mid-flight).
     ctx = wire.WireContext.from_scenario(rec.scenario)
     states = {st.k: st for st in (wire.decode("state", r.payload, ctx)[0]
                                   for r in read_records(run.dir / "run.mcap", keys=[run.keys.state("t0", 1)]))}
-    held = [states[k] for k in range(k_a + 3, k_b - 3) if k in states]  # clear of the stop's two ends
-    assert len(held) >= 8
-    arcs = []
-    for a, b in zip(held, held[1:]):
-        dt = b.t - a.t
+    hold = int(round(rec.scenario.robot.cmd_timeout / 0.05))
+
+    def arc(k: int) -> tuple[float, float]:
+        """(speed m/s, turn rate rad/s) of the robot during tick k, from the world's states."""
+        a, b = states[k], states[k + 1]
         dth = (b.theta - a.theta + np.pi) % (2 * np.pi) - np.pi
-        arcs.append((np.hypot(b.x - a.x, b.y - a.y) / dt, dth / dt))
-    arcs = np.array(arcs)
-    assert np.ptp(arcs[:, 0]) < 1e-6 and np.ptp(arcs[:, 1]) < 1e-6, "the held motion changed during the stop"
-    v, omega = arcs[0]
+        return np.hypot(b.x - a.x, b.y - a.y) / (b.t - a.t), dth / (b.t - a.t)
+
+    held = np.array([arc(k) for k in (k_a + hold - 2, k_a + hold - 1)])
+    assert np.ptp(held[:, 0]) < 1e-6 and np.ptp(held[:, 1]) < 1e-6, "the held motion changed within cmd_timeout"
+    v, omega = held[0]
     assert v > 1e-3, "the robot stood still: nothing was held"
+    braked = np.array([arc(k) for k in range(k_a + hold, k_b - 3) if k in states and k + 1 in states])
+    assert len(braked) >= 8 and not braked.any(), f"the robot moved after cmd_timeout: {braked.max(axis=0)}"
     recent = [c for k, c in ((c[0], c[1:]) for c in rec.log.cmds[("t0", 1)]) if k_a - 5 <= k <= k_a]
     # chord/arc: |sin(w dt/2)/(w dt/2) - 1| < 0.2 % for |w| <= 4 rad/s, dt = 0.05 s
     assert any(abs(abs(cv) - v) <= 0.005 * v + 1e-9 and abs(cw - omega) < 1e-6 for cv, cw in recent), (v, omega,
