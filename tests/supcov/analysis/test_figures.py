@@ -12,6 +12,8 @@ import pytest
 from PIL import Image
 
 from supcov.analysis import figures as F
+from supcov.analysis.figures import animation as FA
+from supcov.analysis.figures import style as FS
 from supcov.analysis.log import RunArrays
 from supcov.app.engine import Engine
 from supcov.scenario import load_scenario, parse_scenario
@@ -187,7 +189,7 @@ def test_animation_from_iterator_of_plain_tuples_with_q(short_run, tmp_path):
 
 def test_mp4_without_ffmpeg_falls_back_to_gif(short_run, tmp_path, monkeypatch):
     sc, arr, _ = short_run
-    monkeypatch.setattr(F.shutil, "which", lambda name: None)
+    monkeypatch.setattr(FA.shutil, "which", lambda name: None)
     with pytest.warns(RuntimeWarning, match="ffmpeg"):
         out = F.write_animation(sc, F.frames_from_arrays(sc, arr, n_frames=3), tmp_path / "a.mp4", dpi=40)
     assert out.suffix == ".gif" and _gif_frames(out) == 3
@@ -205,7 +207,7 @@ def test_mp4_is_piped_to_ffmpeg(short_run, tmp_path, monkeypatch):
         open(args[-1], "w").write(f"{{w}} {{h}} {{n}}")
     """))
     fake.chmod(0o755)
-    monkeypatch.setattr(F.shutil, "which", lambda name: str(fake))
+    monkeypatch.setattr(FA.shutil, "which", lambda name: str(fake))
     out = F.write_animation(sc, F.frames_from_arrays(sc, arr, n_frames=4), tmp_path / "a.mp4", dpi=40)
     assert out == tmp_path / "a.mp4"
     w, h, n = map(int, out.read_text().split())
@@ -279,14 +281,14 @@ def test_long_run_is_downsampled(short_run, tmp_path, monkeypatch):
     sc = short_run[0]
     arr = synthetic_arrays(sc, 60_000, gap=(0, 30_000, 30_003))
     kept = []
-    real = F._keep_idx
+    real = FS.keep_idx
 
     def spy(n, *args, **kwargs):
         idx = real(n, *args, **kwargs)
         kept.append((n, len(idx)))
         return idx
 
-    monkeypatch.setattr(F, "_keep_idx", spy)
+    monkeypatch.setattr(FS, "keep_idx", spy)
     paths = F.write_figures(sc, arr, np.zeros((160, 160)), tmp_path, dpi=FAST_DPI)
     assert all(_png(p) for p in paths)
     long_lines = [(n, k) for n, k in kept if n >= 60_000 - 1]
@@ -300,14 +302,14 @@ def test_keep_idx_keeps_extremes_gaps_and_ends():
     y[12_345] = -5.0                       # a one-sample dip
     y[50_000:50_002] = np.nan              # a short gap
     valid = np.isfinite(y)
-    idx = F._keep_idx(n, 5000, valid=valid, y=y)
+    idx = FS.keep_idx(n, 5000, valid=valid, y=y)
     assert len(idx) <= 5000 + 10
     assert idx[0] == 0 and idx[-1] == n - 1
     assert 12_345 in idx
     assert {49_999, 50_000, 50_001, 50_002} <= set(idx.tolist())   # both edges of the gap kept
     assert np.isnan(y[idx]).any()          # so the drawn line still breaks there
-    assert np.array_equal(F._keep_idx(10, 5000), np.arange(10))
-    plain = F._keep_idx(n, 5000)
+    assert np.array_equal(FS.keep_idx(10, 5000), np.arange(10))
+    plain = FS.keep_idx(n, 5000)
     assert len(plain) <= 5002 and plain[-1] == n - 1
 
 
