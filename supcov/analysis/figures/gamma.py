@@ -55,12 +55,20 @@ def plot_gamma(sc: Scenario, arr: RunArrays, path: str | Path, *, dpi: int = S.D
     hatched = False
     for n, ax in enumerate(axes):
         if n < N:
-            for m, segs in _mode_runs(t, arr.mode[:, n], dt).items():
+            runs = _mode_runs(t, arr.mode[:, n], dt)
+            # Transitions last, so their outline (a minimum visible width) lies over the steady fills.
+            for m in sorted(runs, key=lambda m: m in S.TRANSITION_MODES):
+                segs = runs[m]
                 if m == 0:
                     hatched = True
                     ax.broken_barh(segs, (-0.1, 1.2), facecolors="white", edgecolors="0.6", hatch="xxx", lw=0)
+                elif m in S.TRANSITION_MODES:
+                    c = S.MODE_COLOURS[Mode(m)]
+                    ax.broken_barh(segs, (-0.1, 1.2), facecolors=c, edgecolors=c, lw=S.MIN_BAND_PT,
+                                   label=S.MODE_LABELS[Mode(m)])
                 elif m in S.MODE_COLOURS.keys():
-                    ax.broken_barh(segs, (-0.1, 1.2), facecolors=S.MODE_COLOURS[Mode(m)], lw=0)
+                    ax.broken_barh(segs, (-0.1, 1.2), facecolors=S.MODE_COLOURS[Mode(m)], lw=0,
+                                   label=S.MODE_LABELS[Mode(m)])
             g = arr.gamma[:, n]
             idx = S.keep_idx(K, valid=np.isfinite(g), y=g)
             ax.plot(t[idx], g[idx], color="k", lw=1.1)
@@ -71,7 +79,8 @@ def plot_gamma(sc: Scenario, arr: RunArrays, path: str | Path, *, dpi: int = S.D
         ax.margins(x=0)
     axes[-1].set_xlabel("time t (s)")
     axes[-1].set_xlim(0, max(S.t_end(arr) + (dt if K else 0), dt))
-    fig.suptitle(f"{sc.name}: transition signals γ_i(t) and modes", fontsize=11)
+    fig.suptitle(f"{sc.name}: transition signals γ_i(t) and modes"
+                 f" (transitions drawn at least {S.MIN_BAND_PT:g} pt wide)", fontsize=11)
     _mode_legend(fig, hatched)
     return S.save(fig, path, dpi)
 

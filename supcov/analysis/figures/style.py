@@ -17,15 +17,19 @@ from supcov.transition import Mode
 
 MAX_LINE_POINTS = 5000   # samples per drawn line
 DPI = 150                # PNG resolution, dots per inch
-OUTSIDE_COLOUR = "#d4d4d4"   # cells with φ = 0 and the margin around the domain
+# Outside the domain (φ = 0) and the margin around it: white, which no Q level uses (the uncovered ramp
+# is grey and ends before white, the covered tints are blue).
+OUTSIDE_COLOUR = "white"
 
-# Pale fills so the γ line on top stays readable; 0 = no sample is hatched instead.
+# The steady modes are pale fills so the γ line on top stays readable; the two transitions are short
+# and saturated, in hues of their own (orange, magenta), so they neither vanish nor pass for a steady
+# mode.  0 = no sample is hatched instead.
 MODE_COLOURS = {
     Mode.COVERAGE: "#c7e9c0",
-    Mode.TO_TRACKING: "#fee391",
+    Mode.TO_TRACKING: "#f16913",
     Mode.TRACKING: "#c6dbef",
-    Mode.TO_COVERAGE: "#dadaeb",
-    Mode.DONE: "#d9d9d9",
+    Mode.TO_COVERAGE: "#c51b8a",
+    Mode.DONE: "#bdbdbd",
 }
 MODE_LABELS = {
     Mode.COVERAGE: "1 coverage",
@@ -34,6 +38,15 @@ MODE_LABELS = {
     Mode.TO_COVERAGE: "4 to coverage",
     Mode.DONE: "5 done",
 }
+# Drawing order on the maps: agents' start and end markers lie above the supervisor's star, so an agent
+# that starts next to its supervisor (most do) still shows its start.
+Z_PATHS = 5
+Z_SUPERVISOR_PATH = 6
+Z_SUPERVISOR = 7
+Z_AGENT_MARKERS = 8
+TRANSITION_MODES = (Mode.TO_TRACKING, Mode.TO_COVERAGE)
+# Transition bands get an outline this wide (points) so a 1 s ramp in a long run stays visible.
+MIN_BAND_PT = 1.6
 TEAM_STYLES = ("-", "--", ":", "-.")
 
 
@@ -89,8 +102,13 @@ def keep_idx(n: int, max_points: int = MAX_LINE_POINTS, valid: np.ndarray | None
     return idx[idx < n]
 
 
-# Not blue: the covered part of the map is pale blue.  Purple/orange first: colour-blind safe.
-_TEAM_MAPS = ("Purples", "Oranges", "Greens", "Greys", "Reds", "YlOrBr")
+# Neither blue (the covered part of the map is pale blue) nor grey (its uncovered part is grey).
+# Purple/orange first: colour-blind safe.
+TEAM_MAPS = ("Purples", "Oranges", "Greens", "Reds", "YlOrBr", "RdPu")
+# tab10 without its blue, grey and cyan, for the same reason.
+_FEW = (1, 2, 3, 4, 5, 6, 8)
+# Per-team line colours where a figure draws one line per team (the dark end of the team's family).
+TEAM_LINE_SHADE = 0.85
 
 
 def agent_colours(sc: Scenario, n: int) -> list:
@@ -100,18 +118,27 @@ def agent_colours(sc: Scenario, n: int) -> list:
 
     ids = sc.agent_ids()
     teams = [t.name for t in sc.teams]
-    if 1 < len(teams) <= len(_TEAM_MAPS) and len(ids) == n:
+    if 1 < len(teams) <= len(TEAM_MAPS) and len(ids) == n:
         out = []
         for ti, name in enumerate(teams):
             size = sum(1 for team, _ in ids if team == name)
             shades = np.linspace(0.95, 0.6, size) if size > 1 else [0.8]   # dark enough to read on the map
-            out += [colormaps[_TEAM_MAPS[ti]](x) for x in shades]
+            out += [colormaps[TEAM_MAPS[ti]](x) for x in shades]
         return out
-    if n <= 10:
-        return [colormaps["tab10"](i) for i in range(n)]
+    if n <= len(_FEW):
+        return [colormaps["tab10"](i) for i in _FEW[:n]]
     if n <= 20:
         return [colormaps["tab20"](i) for i in range(n)]
     return [colormaps["turbo"](x) for x in np.linspace(0.05, 0.95, n)]
+
+
+def team_colours(n_teams: int) -> list:
+    """One line colour per team: the dark end of its colour family (one dark blue for a lone team)."""
+    from matplotlib import colormaps
+
+    if n_teams <= 1:
+        return ["#1f4e99"][:max(n_teams, 1)]
+    return [colormaps[TEAM_MAPS[i % len(TEAM_MAPS)]](TEAM_LINE_SHADE) for i in range(n_teams)]
 
 
 def agent_labels(sc: Scenario, n: int) -> list[str]:
@@ -142,15 +169,17 @@ def q_style(cp):
 
     The norm gives [0, C*] and [C*, C**] half of the colours each, so the thin band
     of covered levels (over-coverage) is visible too; the colours step from a dark
-    ramp (not yet covered) to pale tints (covered) at C*, so the threshold reads at
-    a glance and coloured paths stay visible on the mostly covered final map.
+    grey ramp (not yet covered) to pale blue tints (covered) at C*, so the threshold
+    reads at a glance and coloured paths stay visible.  Neither part uses a hue of
+    the agents' or teams' colours (see :data:`TEAM_MAPS`), so a path never blends
+    into the map.
     """
     from matplotlib import colormaps
     from matplotlib.colors import ListedColormap, TwoSlopeNorm
 
-    low = colormaps["magma"](np.linspace(0.12, 0.78, 128))
-    high = colormaps["Blues"](np.linspace(0.05, 0.45, 128))
-    # Outside the domain (φ = 0) is transparent: the axes' grey shows through.
+    low = colormaps["Greys"](np.linspace(0.9, 0.3, 128))
+    high = colormaps["Blues"](np.linspace(0.12, 0.5, 128))
+    # Outside the domain (φ = 0) is transparent: the axes' colour shows through.
     cmap = ListedColormap(np.vstack([low, high]), name="supcov_q").with_extremes(bad=(0.0, 0.0, 0.0, 0.0))
     return cmap, TwoSlopeNorm(vmin=0.0, vcenter=cp.c_star, vmax=cp.c_max)
 

@@ -27,16 +27,16 @@ def _draw_paths(ax, arr: RunArrays, colours: list, labels: list[str]) -> bool:
         if not valid.any():
             continue
         idx = S.keep_idx(K, valid=valid)
-        ax.plot(pn[idx, 0], pn[idx, 1], color=colours[n], lw=1.1, alpha=0.95, zorder=5, label=labels[n])
+        ax.plot(pn[idx, 0], pn[idx, 1], color=colours[n], lw=1.1, alpha=0.95, zorder=S.Z_PATHS, label=labels[n])
         first, last = np.flatnonzero(valid)[[0, -1]]
-        style = dict(mfc=colours[n], mec="k", mew=0.8, zorder=7)
-        ax.plot(*pn[first], "o", ms=6, **style)
+        style = {"mfc": colours[n], "mec": "k", "mew": 0.8, "zorder": S.Z_AGENT_MARKERS}
+        ax.plot(*pn[first], "o", ms=6, gid="start", **style)
         if last < K - 1:
             any_lost = True
-            ax.plot(*pn[last], "X", ms=8, **style)
+            ax.plot(*pn[last], "X", ms=8, gid="lost", **style)
         else:
             th = float(arr.theta[last, n]) if np.isfinite(arr.theta[last, n]) else math.pi / 2
-            ax.plot(*pn[last], marker=MarkerStyle(">", transform=Affine2D().rotate(th)), ms=9, **style)
+            ax.plot(*pn[last], marker=MarkerStyle(">", transform=Affine2D().rotate(th)), ms=9, gid="end", **style)
     return any_lost
 
 
@@ -50,11 +50,11 @@ def _draw_supervisors(ax, sc: Scenario, tracks: list[np.ndarray]) -> tuple[list[
         if len(track) > 1 and np.ptp(track, axis=0).max() > 1e-6:
             moved = True
             idx = S.keep_idx(len(track))
-            ax.plot(track[idx, 0], track[idx, 1], ":", color="k", lw=1.6, zorder=6)
-            ax.plot(*track[0], "*", ms=9, mfc="white", mec="k", mew=0.8, zorder=8)
+            ax.plot(track[idx, 0], track[idx, 1], ":", color="k", lw=1.6, zorder=S.Z_SUPERVISOR_PATH)
+            ax.plot(*track[0], "*", ms=9, mfc="white", mec="k", mew=0.8, zorder=S.Z_SUPERVISOR, gid="supervisor")
         if M.sup_fixed(sc, ti):
             fixed.append(track[-1])
-        ax.plot(*track[-1], "*", ms=16, mfc="gold", mec="k", mew=0.9, zorder=8)
+        ax.plot(*track[-1], "*", ms=15, mfc="gold", mec="k", mew=0.9, zorder=S.Z_SUPERVISOR, gid="supervisor")
     return fixed, moved
 
 
