@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import shutil
 import subprocess
 import warnings
@@ -17,14 +18,16 @@ from supcov.analysis.log import RunArrays
 from supcov.analysis.rebuild import Rebuild
 from supcov.field import q_of_a
 from supcov.scenario import Scenario, make_grid, make_importance
+from supcov.transition import Mode
 
 class Frame(NamedTuple):
-    """One animation frame (plain 4-tuples in this order work too)."""
+    """One animation frame (plain 4- or 5-tuples in this order work too)."""
 
     t: float              # s
     field: np.ndarray     # (ny, nx) accumulated sensing A (or Q: see write_animation's ``field``)
     p: np.ndarray         # (N, 2) agent control points, m; NaN rows = agent missing
     ps: np.ndarray        # (T, 2) supervisor positions, m
+    mode: np.ndarray | None = None   # (N,) int modes (supcov.transition.Mode; 0 = no sample), if known
 
 
 def accumulate(sc: Scenario, arr: RunArrays, ticks: Iterable[int] | None = None) -> Iterator[tuple[int, np.ndarray]]:
@@ -52,7 +55,7 @@ def frames_from_arrays(sc: Scenario, arr: RunArrays, n_frames: int = 120) -> Ite
     targets = np.linspace(arr.t[0], arr.t[-1], max(1, n_frames))
     ticks = np.unique(np.minimum(np.searchsorted(arr.t, targets), K - 1))
     for k, a in accumulate(sc, arr, ticks):
-        yield Frame(float(arr.t[k]), a.copy(), arr.p[k].copy(), arr.ps[k].copy())
+        yield Frame(float(arr.t[k]), a.copy(), arr.p[k].copy(), arr.ps[k].copy(), arr.mode[k].copy())
 
 
 def _thin(frames: Iterable, max_frames: int) -> Iterable:
@@ -63,48 +66,75 @@ def _thin(frames: Iterable, max_frames: int) -> Iterable:
     return frames
 
 
+def mode_counts_text(mode: np.ndarray | None, present: np.ndarray) -> str:
+    """The per-frame line of mode counts, in words (agents without a sample are left out)."""
+    if mode is None:
+        return "modes not recorded"
+    mode = np.asarray(mode).reshape(-1)
+    return ",  ".join(f"{S.MODE_LABELS[m].split(' ', 1)[1]} {int(np.sum((mode == m) & present))}" for m in Mode)
+
+
 class _AnimationCanvas:
-    """One figure whose artists are updated in place for each frame (cheap per frame)."""
+    """One figure whose artists are updated in place for each frame (cheap per frame).
+
+    Each agent is drawn in its own colour with the marker of its mode (:data:`style.MODE_MARKERS`);
+    the title gives the time, the covered fraction and the mode counts; a legend under the map
+    names the teams, the mode markers, the supervisor, the sensing range and the proximity circles.
+    """
 
     def __init__(self, sc: Scenario, n_agents: int, n_teams: int, field: str, width: float,
                  dpi: int, trail: int):
         from matplotlib.collections import EllipseCollection
+        from matplotlib.colors import to_rgba
+        from matplotlib.lines import Line2D
 
         self.sc, self.field, self.dpi, self.trail = sc, field, dpi, trail
         grid = make_grid(sc)
         self.phi = make_importance(sc, grid)
         view = M.map_view(sc, *[np.asarray(t.supervisor.path) for t in sc.teams])
-        layout = M.map_figure(width, view)
+        handles = []   # the legend's entries are known before the layout: its rows set the room below
+        colours = S.agent_colours(sc, n_agents)
+        handles += self._team_handles(colours, n_agents)
+        handles += self._mode_handles()
+        layout = M.map_figure(width, view, top=0.6, below=0.15 + 0.17 * math.ceil((len(handles) + 4) / 3))
         self.fig, self.ax = layout.fig, layout.ax
         self.fig.set_dpi(dpi)   # pixels per inch of the frames
         ax = self.ax
         self.im = M.draw_q(layout, sc, np.zeros(grid.shape), self.phi)
         M.outline(ax, sc)
-        colours = S.agent_colours(sc, n_agents)
+        self.colours = np.asarray([to_rgba(c) for c in colours]).reshape(-1, 4)
         fixed = [np.asarray(sc.teams[i].supervisor.path[0], dtype=float)
                  for i in range(min(n_teams, len(sc.teams))) if M.sup_fixed(sc, i)]
-        if fixed:
-            M.proximity_circles(ax, sc, fixed, view)
+        circles = M.proximity_circles(ax, sc, fixed, view) if fixed else []
         diam = 2 * sc.sensor.R
         self.disks = EllipseCollection(np.full(n_agents, diam), np.full(n_agents, diam), np.zeros(n_agents),
                                        units="xy", offsets=np.zeros((n_agents, 2)), offset_transform=ax.transData,
                                        facecolors="none", edgecolors=colours, linewidths=0.8, alpha=0.6,
-                                       zorder=5)
+                                       zorder=S.Z_PATHS - 0.5)
         ax.add_collection(self.disks)
-        self.trails = [ax.plot([], [], color=c, lw=1.0, alpha=0.9, zorder=6)[0] for c in colours]
-        self.agents = ax.scatter(np.zeros(n_agents), np.zeros(n_agents), s=28, c=colours, edgecolors="k",
-                                 linewidths=0.6, zorder=7)
+        self.trails = [ax.plot([], [], color=c, lw=1.0, alpha=0.9, zorder=S.Z_PATHS)[0] for c in colours]
         self.sups = ax.scatter(np.zeros(n_teams), np.zeros(n_teams), s=150, marker="*", c="gold",
-                               edgecolors="k", linewidths=0.8, zorder=8)
+                               edgecolors="k", linewidths=0.8, zorder=S.Z_SUPERVISOR)
+        # One scatter per mode (a scatter has one marker shape), filled per frame with that mode's agents;
+        # "unknown" holds every agent when the frames carry no modes.
+        self.by_mode = {m: ax.scatter([], [], s=34, marker=S.MODE_MARKERS[m], edgecolors="k", linewidths=0.6,
+                                      zorder=S.Z_AGENT_MARKERS) for m in Mode}
+        self.unknown = ax.scatter([], [], s=28, marker="o", edgecolors="k", linewidths=0.6, zorder=S.Z_AGENT_MARKERS)
         self.history: list[np.ndarray] = []
         ax.set_xlim(view[0], view[1])
         ax.set_ylim(view[2], view[3])
         ax.set_aspect("equal")
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
-        self.title = ax.set_title("", fontsize=10, family="monospace")
-        # Blitting: ticks, labels and the colour bar are drawn once into a background; per frame only
-        # the axes' content is redrawn on top of it, in z-order.
+        self.title = ax.set_title("", fontsize=9, family="monospace")
+        handles += [Line2D([], [], ls="", marker="*", ms=12, mfc="gold", mec="k",
+                           label="supervisor" if n_teams <= 1 else "supervisors"),
+                    Line2D([], [], ls="", marker="o", ms=11, mfc="none", mec="0.35", alpha=0.8,
+                           label=f"sensing range R = {sc.sensor.R:g} m")] + circles
+        self.legend = self.fig.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 0.01),
+                                      ncols=3, fontsize=7.5, frameon=False, columnspacing=1.2, handletextpad=0.4)
+        # Blitting: ticks, labels, the colour bar and the legend are drawn once into a background; per
+        # frame only the axes' content is redrawn on top of it, in z-order.
         self.dynamic = sorted([*ax.images, *ax.patches, *ax.collections, *ax.lines, self.title],
                               key=lambda a: a.get_zorder())
         for a in self.dynamic:
@@ -112,17 +142,45 @@ class _AnimationCanvas:
         self.fig.canvas.draw()
         self.background = self.fig.canvas.copy_from_bbox(self.fig.bbox)
 
+    def _team_handles(self, colours: list, n_agents: int) -> list:
+        from matplotlib.lines import Line2D
+
+        ids = self.sc.agent_ids()
+        teams = [t.name for t in self.sc.teams]
+        if len(teams) > 1 and len(ids) == n_agents:
+            first = [next(i for i, (team, _) in enumerate(ids) if team == name) for name in teams]
+            return [Line2D([], [], color=colours[i], lw=1.0, marker="o", ms=5, mec="k", mew=0.5,
+                           label=f"team {name} (agent, trail)") for name, i in zip(teams, first)]
+        return [Line2D([], [], color=colours[0] if colours else "0.3", lw=1.0, marker="o", ms=5, mec="k", mew=0.5,
+                       label="agent (own colour), trail")]
+
+    @staticmethod
+    def _mode_handles() -> list:
+        from matplotlib.lines import Line2D
+
+        return [Line2D([], [], ls="", marker=S.MODE_MARKERS[m], ms=5.5, mfc="0.75", mec="k", mew=0.6,
+                       label=S.MODE_LABELS[m]) for m in Mode]
+
     def render(self, frame) -> np.ndarray:
         """Draw one frame; returns the RGBA pixels (h, w, 4) as uint8."""
         t, fld, p, ps = frame[0], frame[1], frame[2], frame[3]
+        mode = frame[4] if len(frame) > 4 and frame[4] is not None else None
         cp = self.sc.coverage
         q = q_of_a(np.asarray(fld, dtype=float), cp) if self.field == "A" else np.asarray(fld, dtype=float)
         self.im.set_data(np.ma.masked_where(self.phi <= 0, q))
         p = np.asarray(p, dtype=float).reshape(-1, 2)
-        # Missing agents are moved far away instead of removed so the colours stay aligned.
-        shown = np.where(np.isfinite(p), p, -1e9)
-        self.agents.set_offsets(shown)
-        self.disks.set_offsets(shown)
+        present = np.isfinite(p).all(axis=1)
+        # Missing agents are moved far away instead of removed so the disks' colours stay aligned.
+        self.disks.set_offsets(np.where(np.isfinite(p), p, -1e9))
+        if mode is None:
+            groups = [(self.unknown, present)] + [(sc_, np.zeros_like(present)) for sc_ in self.by_mode.values()]
+        else:
+            mode = np.asarray(mode).reshape(-1)
+            groups = [(self.unknown, np.zeros_like(present))] + [(sc_, present & (mode == m))
+                                                                  for m, sc_ in self.by_mode.items()]
+        for scatter, sel in groups:
+            scatter.set_offsets(p[sel] if sel.any() else np.zeros((0, 2)))
+            scatter.set_facecolors(self.colours[sel] if sel.any() else np.zeros((0, 4)))
         self.history = (self.history + [p])[-self.trail - 1:]
         hist = np.stack(self.history)
         for n, line in enumerate(self.trails):
@@ -130,7 +188,8 @@ class _AnimationCanvas:
         ps = np.asarray(ps, dtype=float).reshape(-1, 2)
         self.sups.set_offsets(np.where(np.isfinite(ps), ps, -1e9))
         frac = S.covered_fraction(q, self.phi, cp.c_star)
-        self.title.set_text(f"{self.sc.name}   t = {float(t):7.1f} s   covered {100 * frac:6.2f} %")
+        self.title.set_text(f"{self.sc.name}   t = {float(t):7.1f} s   covered {100 * frac:6.2f} %\n"
+                            f"{mode_counts_text(mode, present)}")
         canvas = self.fig.canvas
         canvas.restore_region(self.background)
         for a in self.dynamic:

@@ -19,16 +19,18 @@ class MapLayout(NamedTuple):
     horizontal: bool     # colour bar under the map (wide domains) rather than beside it
 
 
-def map_figure(width: float, view: tuple[float, float, float, float], top: float = 0.35) -> MapLayout:
+def map_figure(width: float, view: tuple[float, float, float, float], top: float = 0.35,
+               below: float = 0.0) -> MapLayout:
     """A map figure laid out by hand in inches (no layout engine, so animation frames are cheap and
     identical): the axes box has the view's aspect exactly, the colour bar sits beside it, or under
-    it when the view is wide (a bar as short as a flat map would be unreadable).  ``top``: title room."""
+    it when the view is wide (a bar as short as a flat map would be unreadable).  ``top``: title room,
+    ``below``: room under everything (for a legend), in inches."""
     vw, vh = view[1] - view[0], view[3] - view[2]
     aspect = vh / vw
     horizontal = aspect < 0.6
     left = 0.75                                  # y ticks and label
     right = 0.6 if horizontal else 1.55          # half a bar label, or bar and its tick labels and label
-    bottom = 1.2 if horizontal else 0.5          # x ticks and label (+ bar, its ticks and label)
+    bottom = (1.2 if horizontal else 0.5) + below   # x ticks and label (+ bar, its ticks and label)
     ax_w = max(1.5, width - left - right)
     ax_h = ax_w * aspect
     if ax_h > 1.4 * ax_w:   # tall domains: keep the figure from getting too tall
@@ -38,7 +40,7 @@ def map_figure(width: float, view: tuple[float, float, float, float], top: float
     fig = S.figure(fw, fh, layout=None)
     ax = fig.add_axes((left / fw, bottom / fh, ax_w / fw, ax_h / fh))
     if horizontal:
-        cax = fig.add_axes((left / fw, 0.5 / fh, ax_w / fw, 0.14 / fh))
+        cax = fig.add_axes((left / fw, (0.5 + below) / fh, ax_w / fw, 0.14 / fh))
     else:
         cax = fig.add_axes(((left + ax_w + 0.12) / fw, bottom / fh, 0.16 / fw, ax_h / fh))
     return MapLayout(fig, ax, cax, horizontal)

@@ -44,6 +44,14 @@ Z_PATHS = 5
 Z_SUPERVISOR_PATH = 6
 Z_SUPERVISOR = 7
 Z_AGENT_MARKERS = 8
+# In the animation an agent's marker shape is its mode (its colour stays the agent's).
+MODE_MARKERS = {
+    Mode.COVERAGE: "o",
+    Mode.TO_TRACKING: "v",
+    Mode.TRACKING: "s",
+    Mode.TO_COVERAGE: "^",
+    Mode.DONE: "P",
+}
 TRANSITION_MODES = (Mode.TO_TRACKING, Mode.TO_COVERAGE)
 # Transition bands get an outline this wide (points) so a 1 s ramp in a long run stays visible.
 MIN_BAND_PT = 1.6
