@@ -178,7 +178,7 @@ class ReportResult:
     arrays: RunArrays
     rebuild: Rebuild
     consistency: Consistency
-    frames: list = field(default_factory=list)   # (t, A float32, p, ps) for the animation
+    frames: list = field(default_factory=list)   # (t, A float32, p, ps, mode) for the animation
     final_team_a: dict[str, np.ndarray] = field(default_factory=dict)   # at each team's last status tick
 
 
@@ -211,7 +211,7 @@ def check(rec: Recording, *, n_frames: int = N_FRAMES, status_checks: int = STAT
                     res.final_team_a[name] = rb.team_a[ti].copy()
             if rb.i in want_frames:
                 res.frames.append((float(arr.t[rb.i]), rb.total.astype(np.float32), arr.p[rb.i].copy(),
-                                   arr.ps[rb.i].copy()))
+                                   arr.ps[rb.i].copy(), arr.mode[rb.i].copy()))
 
     def compare(p: Patch) -> None:
         tc = cons.teams[teams[p.team]]
