@@ -29,21 +29,13 @@ from supcov.scenario import load_scenario
 from supcov.transition import Mode
 from supcov.zenoh_io import Inbox, ZenohArgs, ZenohNode, make_config
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_launch import wait_for  # noqa: E402  (one bounded poll for the distributed tests)
+
 TINY = str(Path(__file__).resolve().parents[2] / "data" / "tiny.toml")
 CLI = [sys.executable, "-m", "supcov.app.cli"]
 HUGE = 2 ** 53
 FORGED_SEQ = 10 ** 12   # sequence numbers of the attacker's messages (the run's own stay far below)
-
-
-def wait_for(cond, timeout: float, what: str, step: float = 0.02):
-    """Bounded wait for an observable condition (polls; never used to order events)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(step)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 class Attacker:
