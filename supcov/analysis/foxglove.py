@@ -20,10 +20,14 @@ numbers for the Plot panel.  Topics (schema):
   lost, every tick.
 - ``/agent/<team>/<i>`` (supcov.AgentStatus): x, y, θ, mode, γ, sensing, ℓ̂, |u|.
 
-Everything is in the frame ``world`` (the scenario's coordinates, m; z up).  Each
-message's ``log_time`` (and ``publish_time``) is the recording's: the latest receive
-time among the source messages of its tick; the ``timestamp`` field is the simulation
-time.  Scenes, poses, transforms and agent scalars are written at ``scene_rate_hz``, the
+Everything is in the frame ``world`` (the scenario's coordinates, m; z up).  Time base
+(the same in the live view, :mod:`supcov.viewer`): every message of a tick is stamped
+with one wall-clock time, ns since 1970 UTC — here the recording's log time of the tick
+(the latest receive time among its source messages), live the time the view had the
+tick complete.  That time is the message's ``log_time`` and ``publish_time`` *and* its
+``timestamp`` fields, so Foxglove's timeline, plots and 3D panel agree; the simulation
+time is the ``t`` field of the status schemas and the ``t``/``k`` metadata of each agent
+entity.  Scenes, poses, transforms and agent scalars are written at ``scene_rate_hz``, the
 grid at ``grid_rate_hz`` (simulated seconds; both always include the last tick).  The
 schemas are written here from Foxglove's published schema definitions (field names,
 types, enum values; every field required).
@@ -63,7 +67,7 @@ from supcov.messages import AgentPose, Guidance, Status, SupervisorPose
 from supcov.scenario import Scenario, make_grid, make_importance
 from supcov.transition import Mode
 
-__all__ = ["SCHEMAS", "ExportStats", "export_foxglove"]
+__all__ = ["SCHEMAS", "AgentView", "ExportStats", "Frames", "export_foxglove", "view_of_pose"]
 
 FRAME = "world"
 MESSAGE_ENCODING = "json"
@@ -181,9 +185,9 @@ TEAM_RGB = [(0.12, 0.47, 0.71), (0.84, 0.15, 0.16), (0.17, 0.63, 0.17), (0.58, 0
 # ---------------------------------------------------------------------------
 # Message builders (plain dicts; json.dumps at the end).
 
-def stamp(t: float) -> dict[str, int]:
-    """Simulation time (s, ≥ 0) as a Foxglove time."""
-    ns = max(0, round(t * 1e9))
+def stamp(ns: int) -> dict[str, int]:
+    """A wall-clock time (ns since 1970 UTC, ≥ 0: the time base of export and live view) as a Foxglove time."""
+    ns = max(0, int(ns))
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
 
 
@@ -262,9 +266,11 @@ def domain_entity(sc: Scenario, ts: dict[str, int]) -> dict[str, Any]:
 
 
 @dataclass
-class _AgentView:
+class AgentView:
     """What one agent's scene entity shows at one tick."""
 
+    k: int              # tick
+    t: float            # simulation time, s
     team: str
     agent: int
     team_index: int
@@ -276,9 +282,19 @@ class _AgentView:
     sense: float
     lhat: float
     target: tuple[float, float] | None
+    speed: float = 0.0  # |u|, m/s
 
 
-def agent_entity(sc: Scenario, ts: dict[str, int], a: _AgentView, disks: bool) -> dict[str, Any]:
+def view_of_pose(team_index: int, pose: AgentPose, target: tuple[float, float] | None) -> AgentView:
+    """The :class:`AgentView` of an agent's pose message (the live view builds its scene from these)."""
+    u = np.asarray(pose.u, dtype=float)
+    speed = float(np.hypot(u[0], u[1])) if np.isfinite(u).all() else 0.0
+    return AgentView(pose.k, float(pose.t), pose.team, pose.agent, team_index, float(pose.p[0]), float(pose.p[1]),
+                     float(pose.theta), int(pose.mode), float(pose.gamma), float(pose.sense), float(pose.lhat),
+                     target, speed)
+
+
+def agent_entity(sc: Scenario, ts: dict[str, int], a: AgentView, disks: bool) -> dict[str, Any]:
     """Body sphere (mode colour) at the body centre, heading arrow through the control point, control-point dot,
     sensing disk of radius R (opacity ∝ sensing), label, and a line to the target while deployed."""
     d, L, R = sc.robot.body_diameter, sc.robot.look_ahead, sc.sensor.R
@@ -302,7 +318,7 @@ def agent_entity(sc: Scenario, ts: dict[str, int], a: _AgentView, disks: bool) -
     if a.target is not None and a.mode in (Mode.TO_TRACKING, Mode.TRACKING):
         prims["lines"] = [_line([_point(a.x, a.y, 0.05), _point(*a.target, 0.05)], rgb, thickness=1.5)]
     lhat = "-" if math.isnan(a.lhat) else f"{a.lhat:.4g}"
-    prims["metadata"] = _kv(mode=mode.name if mode is not None else str(a.mode),
+    prims["metadata"] = _kv(k=a.k, t=f"{a.t:.6g}", mode=mode.name if mode is not None else str(a.mode),
                             gamma=f"{a.gamma:.4g}", sense=f"{a.sense:.4g}", lhat=lhat)
     return _entity(ts, f"{a.team}/{a.agent}", **prims)
 
@@ -343,12 +359,12 @@ def team_status(ts: dict[str, int], st: Status) -> dict[str, Any]:
             "e": st.e, "modes": _mode_counts(st.modes), "done": st.done, "lost": len(st.lost)}
 
 
-def agent_status(ts: dict[str, int], t: float, k: int, a: _AgentView, speed: float) -> dict[str, Any]:
+def agent_status(ts: dict[str, int], a: AgentView) -> dict[str, Any]:
     mode = _mode(a.mode)
     name = mode.name.lower() if mode is not None else ""
-    return {"timestamp": ts, "t": t, "k": k, "team": a.team, "agent": a.agent, "x": a.x, "y": a.y,
+    return {"timestamp": ts, "t": a.t, "k": a.k, "team": a.team, "agent": a.agent, "x": a.x, "y": a.y,
             "theta": a.theta, "mode": a.mode, "mode_name": name, "gamma": a.gamma, "sense": a.sense,
-            "lhat": None if math.isnan(a.lhat) else a.lhat, "speed": speed}
+            "lhat": None if math.isnan(a.lhat) else a.lhat, "speed": a.speed}
 
 
 # ---------------------------------------------------------------------------
@@ -474,9 +490,10 @@ def _stride(rate_hz: float, dt: float) -> int:
 
 
 def _views(sc: Scenario, arr: RunArrays, r: int, targets: dict[tuple[str, int], tuple[list, list]],
-           t: float) -> list[_AgentView]:
+           t: float) -> list[AgentView]:
     """The agents with a pose at tick index ``r``; ``targets``: per agent (times, targets) of its guidance."""
     teams = [tm.name for tm in sc.teams]
+    k = int(arr.k[r])
     out = []
     for n, (team, i) in enumerate(sc.agent_ids()):
         if not np.isfinite(arr.p[r, n]).all():
@@ -486,9 +503,11 @@ def _views(sc: Scenario, arr: RunArrays, r: int, targets: dict[tuple[str, int], 
         j = bisect.bisect_right(times, t) - 1
         if j >= 0:
             tg = points[j]
-        out.append(_AgentView(team, i, teams.index(team), float(arr.p[r, n, 0]), float(arr.p[r, n, 1]),
-                              float(arr.theta[r, n]), int(arr.mode[r, n]), float(arr.gamma[r, n]),
-                              float(arr.sense[r, n]), float(arr.lhat[r, n]), tg))
+        u = arr.u[r, n]
+        speed = float(np.hypot(u[0], u[1])) if np.isfinite(u).all() else 0.0
+        out.append(AgentView(k, t, team, i, teams.index(team), float(arr.p[r, n, 0]), float(arr.p[r, n, 1]),
+                             float(arr.theta[r, n]), int(arr.mode[r, n]), float(arr.gamma[r, n]),
+                             float(arr.sense[r, n]), float(arr.lhat[r, n]), tg, speed))
     return out
 
 
@@ -560,10 +579,8 @@ def _write_all(out: _Out, col: _Collected, scene_stride: int, grid_stride: int,
     grid_rows = [r for r in range(K) if int(arr.k[r]) % grid_stride == 0 or r == K - 1]
     grids = accumulate(sc, arr, grid_rows)
     next_grid = next(grids, None)
-    phi_zero = make_importance(sc, make_grid(sc)) <= 0
-    index = {aid: n for n, aid in enumerate(sc.agent_ids())}
     targets = {aid: ([x[0] for x in lst], [x[1] for x in lst]) for aid, lst in col.log.targets.items()}
-    state = _SceneState()
+    frames = Frames(sc, out.write, disks=disks)
     n_scenes = n_grids = 0
     t_first = t_last = 0.0
     for i, k in enumerate(all_ks):
@@ -573,73 +590,88 @@ def _write_all(out: _Out, col: _Collected, scene_stride: int, grid_stride: int,
         if i == 0:
             t_first = t
         t_last = t
-        ts, log_ns = stamp(t), col.log_ns.get(k, 0)
+        log_ns = col.log_ns.get(k, 0)
         if i == 0:
-            out.write("/scene/domain", "foxglove.SceneUpdate", {"deletions": [], "entities": [domain_entity(sc, ts)]},
-                      log_ns)
+            frames.domain(log_ns)
         for team in teams:
             st = col.statuses.get(team, {}).get(k)
             if st is not None:
-                out.write(f"/status/{team}", "supcov.TeamStatus", team_status(ts, st), log_ns)
+                frames.status(st, log_ns)
         if r is None:
             continue
         if k % scene_stride == 0 or k == last_k:
-            views = _views(sc, arr, r, targets, t)
-            _write_agents(out, arr, r, k, t, ts, log_ns, views, index)
-            _write_scene(out, sc, col, k, t, ts, log_ns, views, disks, state)
+            sups = {team: d[k] for team, d in col.sup_poses.items() if k in d}
+            frames.scene(_views(sc, arr, r, targets, t), sups, log_ns)
             n_scenes += 1
         if next_grid is not None and next_grid[0] == r:
-            q = q_of_a(next_grid[1], sc.coverage).astype(np.float32)
-            q[phi_zero] = np.nan   # outside the domain and in holes: Foxglove draws nothing there
-            out.write("/coverage", "foxglove.Grid", grid_message(sc, ts, q), log_ns)
+            frames.grid(next_grid[1], log_ns)
             n_grids += 1
             next_grid = next(grids, None)
     return K, n_scenes, n_grids, t_first, t_last
 
 
-def _write_agents(out: _Out, arr: RunArrays, r: int, k: int, t: float, ts: dict, log_ns: int,
-                  views: list[_AgentView], index: dict[tuple[str, int], int]) -> None:
-    for v in views:
-        u = arr.u[r, index[(v.team, v.agent)]]
-        speed = float(np.hypot(u[0], u[1])) if np.isfinite(u).all() else 0.0
-        out.write(f"/agent/{v.team}/{v.agent}", "supcov.AgentStatus", agent_status(ts, t, k, v, speed), log_ns)
+Emit = Callable[[str, str, dict[str, Any], int], None]
+"""Where :class:`Frames` sends a message: ``emit(topic, schema name, message, time ns)``."""
 
 
-@dataclass
-class _SceneState:
-    """What the scene topics show so far (entities persist in Foxglove until replaced or deleted)."""
+class Frames:
+    """The Foxglove messages of a run, tick by tick: one piece for the export and the live view.
 
-    agents: set[str] = field(default_factory=set)                               # entity ids on /scene/agents
-    supervisors: dict[str, tuple[float, float]] = field(default_factory=dict)   # team → drawn position, m
+    Every method takes the tick's time (wall clock, ns since 1970: the time base in the
+    module docstring) and hands each message to ``emit``.  It remembers what the scene
+    shows (entities persist in Foxglove until replaced or deleted): an agent that stopped
+    reporting is deleted, a supervisor is drawn again only when it moved.
+    """
 
+    def __init__(self, sc: Scenario, emit: Emit, *, disks: bool = True):
+        self.sc, self.emit, self.disks = sc, emit, disks
+        self.teams = [tm.name for tm in sc.teams]
+        self.phi_zero = make_importance(sc, make_grid(sc)) <= 0
+        self.agents: set[str] = set()                          # entity ids on /scene/agents
+        self.supervisors: dict[str, tuple[float, float]] = {}  # team → drawn position, m
 
-def _write_scene(out: _Out, sc: Scenario, col: _Collected, k: int, t: float, ts: dict, log_ns: int,
-                 views: list[_AgentView], disks: bool, state: _SceneState) -> None:
-    teams = [tm.name for tm in sc.teams]
-    entities = [agent_entity(sc, ts, v, disks) for v in views]
-    ids = {e["id"] for e in entities}
-    # An agent that stopped reporting (lost) disappears instead of standing still where it was last seen.
-    gone = sorted(state.agents - ids)
-    state.agents = ids
-    out.write("/scene/agents", "foxglove.SceneUpdate",
-              {"deletions": [{"timestamp": ts, "type": 0, "id": g} for g in gone], "entities": entities}, log_ns)
-    transforms = [_transform(ts, f"{v.team}/{v.agent}", v.x - sc.robot.look_ahead * math.cos(v.theta),
-                             v.y - sc.robot.look_ahead * math.sin(v.theta), v.theta) for v in views]
-    sups = []
-    for ti, team in enumerate(teams):
-        sp = col.sup_poses.get(team, {}).get(k)
-        if sp is not None:
-            # Entities persist until replaced: a supervisor is drawn again only when it has moved.
+    def domain(self, ns: int) -> None:
+        """The domain outline (send once; a live view sends it again to each new client's time)."""
+        self.emit("/scene/domain", "foxglove.SceneUpdate",
+                  {"deletions": [], "entities": [domain_entity(self.sc, stamp(ns))]}, ns)
+
+    def status(self, st: Status, ns: int) -> None:
+        self.emit(f"/status/{st.team}", "supcov.TeamStatus", team_status(stamp(ns), st), ns)
+
+    def grid(self, a: np.ndarray, ns: int) -> None:
+        """The coverage grid of the summed sensing ``a`` (A, s): Q as float32, NaN where φ = 0."""
+        q = q_of_a(a, self.sc.coverage).astype(np.float32)
+        q[self.phi_zero] = np.nan   # outside the domain and in holes: Foxglove draws nothing there
+        self.emit("/coverage", "foxglove.Grid", grid_message(self.sc, stamp(ns), q), ns)
+
+    def scene(self, views: list[AgentView], sups: dict[str, SupervisorPose], ns: int) -> None:
+        """Agent scalars, agent and supervisor entities, transforms and poses of one tick."""
+        sc, ts, emit = self.sc, stamp(ns), self.emit
+        for v in views:
+            emit(f"/agent/{v.team}/{v.agent}", "supcov.AgentStatus", agent_status(ts, v), ns)
+        entities = [agent_entity(sc, ts, v, self.disks) for v in views]
+        ids = {e["id"] for e in entities}
+        # An agent that stopped reporting (lost) disappears instead of standing still where it was last seen.
+        gone = sorted(self.agents - ids)
+        self.agents = ids
+        emit("/scene/agents", "foxglove.SceneUpdate",
+             {"deletions": [{"timestamp": ts, "type": 0, "id": g} for g in gone], "entities": entities}, ns)
+        transforms = [_transform(ts, f"{v.team}/{v.agent}", v.x - sc.robot.look_ahead * math.cos(v.theta),
+                                 v.y - sc.robot.look_ahead * math.sin(v.theta), v.theta) for v in views]
+        drawn = []
+        for ti, team in enumerate(self.teams):
+            sp = sups.get(team)
+            if sp is None:
+                continue
             at = (round(float(sp.p[0]), 3), round(float(sp.p[1]), 3))
-            if state.supervisors.get(team) != at:
-                sups.append(supervisor_entity(sc, ts, team, ti, sp.p))
-                state.supervisors[team] = at
+            if self.supervisors.get(team) != at:
+                drawn.append(supervisor_entity(sc, ts, team, ti, sp.p))
+                self.supervisors[team] = at
             heading = math.atan2(float(sp.v[1]), float(sp.v[0])) if np.hypot(*sp.v) > 0 else 0.0
             transforms.append(_transform(ts, f"{team}/supervisor", float(sp.p[0]), float(sp.p[1]), heading))
-    if sups:
-        out.write("/scene/supervisors", "foxglove.SceneUpdate", {"deletions": [], "entities": sups}, log_ns)
-    out.write("/tf", "foxglove.FrameTransforms", {"transforms": transforms}, log_ns)
-    for ti, team in enumerate(teams):
-        poses = [_pose(v.x, v.y, 0.0, v.theta) for v in views if v.team == team]
-        out.write(f"/poses/{team}", "foxglove.PosesInFrame", {"timestamp": ts, "frame_id": FRAME, "poses": poses},
-                  log_ns)
+        if drawn:
+            emit("/scene/supervisors", "foxglove.SceneUpdate", {"deletions": [], "entities": drawn}, ns)
+        emit("/tf", "foxglove.FrameTransforms", {"transforms": transforms}, ns)
+        for team in self.teams:
+            poses = [_pose(v.x, v.y, 0.0, v.theta) for v in views if v.team == team]
+            emit(f"/poses/{team}", "foxglove.PosesInFrame", {"timestamp": ts, "frame_id": FRAME, "poses": poses}, ns)

@@ -369,8 +369,14 @@ def read_export(path: Path) -> dict[str, list[tuple[int, dict]]]:
     return out
 
 
-def sim_time(ts: dict) -> float:
-    return ts["sec"] + ts["nsec"] / 1e9
+def ns(ts: dict) -> int:
+    """A Foxglove time as ns since 1970."""
+    return ts["sec"] * 1_000_000_000 + ts["nsec"]
+
+
+def entity_tick(m: dict) -> int:
+    """The tick of a /scene/agents update (from its first entity's metadata)."""
+    return int(next(kv["value"] for kv in m["entities"][0]["metadata"] if kv["key"] == "k"))
 
 
 @pytest.fixture(scope="module")
@@ -392,13 +398,23 @@ def test_export_topics_schemas_and_times(tiny, tiny_export):
     statuses = [m for _, m in topics["/status/t0"]]
     ks = [m["k"] for m in statuses]
     assert ks == sorted(ks) and len(ks) == stats.ticks
-    scene_t = [sim_time(m["entities"][0]["timestamp"]) for _, m in topics["/scene/agents"]]
-    grid_t = [sim_time(m["timestamp"]) for _, m in topics["/coverage"]]
+    # One time base: every timestamp is its message's log time (the recording's wall clock for that tick);
+    # the simulated time of a scene or grid is that of the status with the same log time.
+    t_at = {log_ns: m["t"] for log_ns, m in topics["/status/t0"]}
+    assert len(t_at) == len(statuses)   # one log time per tick
+    for topic, lst in topics.items():
+        for log_ns, m in lst:
+            stamps = [m["timestamp"]] if "timestamp" in m else \
+                [x["timestamp"] for key in ("entities", "deletions", "transforms") for x in m.get(key, [])]
+            assert stamps and all(ns(s) == log_ns for s in stamps), topic
+    scene_t = [t_at[lt] for lt, _ in topics["/scene/agents"]]
+    grid_t = [t_at[lt] for lt, _ in topics["/coverage"]]
     assert np.allclose(np.diff(scene_t[:-1]), 0.1) and np.allclose(np.diff(grid_t[:-1]), 0.5)
     assert scene_t[-1] == grid_t[-1] == pytest.approx(statuses[-1]["t"])
-    # Message timestamps are sim time; log times come from the recording, in tick order.
-    for log_ns, m in topics["/status/t0"]:
-        assert sim_time(m["timestamp"]) == pytest.approx(m["t"], abs=1e-9)
+    for _, m in topics["/scene/agents"]:    # each agent entity names its tick and simulated time
+        for e in m["entities"]:
+            meta = {kv["key"]: kv["value"] for kv in e["metadata"]}
+            assert float(meta["t"]) == pytest.approx(int(meta["k"]) * sc.run.dt, abs=1e-6)
     log_times = [lt for lst in topics.values() for lt, _ in lst]
     n = stats.src_messages
     assert T0_NS <= min(log_times) and max(log_times) <= T0_NS + (n - 1) * STEP_NS
@@ -471,10 +487,10 @@ def test_export_two_teams_and_a_lost_agent(two_teams, two_export):
     assert len(topics["/scene/agents"]) == stats.ticks == stats.scene_ticks       # rate 0 = every tick
     assert len(topics["/scene/supervisors"][0][1]["entities"]) == 2
     # b/1 disappears after tick 60: one deletion, then no entity, and its scalars stop.
-    deletions = [(sim_time(d["timestamp"]), d) for _, m in topics["/scene/agents"] for d in m["deletions"]]
+    deletions = [(entity_tick(m), d) for _, m in topics["/scene/agents"] for d in m["deletions"]]
     assert [d["id"] for _, d in deletions] == ["b/1"] and deletions[0][1]["type"] == 0
-    assert deletions[0][0] == pytest.approx(61 * two_teams["run"].sc.run.dt)
-    later = [m for _, m in topics["/scene/agents"] if sim_time(m["entities"][0]["timestamp"]) > deletions[0][0]]
+    assert deletions[0][0] == 61
+    later = [m for _, m in topics["/scene/agents"] if entity_tick(m) > deletions[0][0]]
     assert later and all("b/1" not in {e["id"] for e in m["entities"]} for m in later)
     assert topics["/agent/b/1"][-1][1]["k"] == 60
     assert all(not e["cylinders"] for _, m in topics["/scene/agents"] for e in m["entities"])   # --no-disks
