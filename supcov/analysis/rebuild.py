@@ -89,3 +89,31 @@ def coverage_stats(sc: Scenario, a: np.ndarray, phi: np.ndarray, cell_area: floa
     total = float(phi.sum()) * cell_area
     frac = float(phi[a >= cp.a_star].sum()) * cell_area / total if total > 0 else 1.0
     return frac, e
+
+
+class SensingTotal:
+    """Σ of every agent's sensing A (s), fed one pose at a time: :attr:`Rebuild.total` for a live stream.
+
+    Each pose adds the segment from the agent's previous sample (a gap bridged from the
+    last sample before it), integrated with :func:`supcov.field.segment_increment` as
+    :class:`Rebuild` does; feed each tick's poses in agent order to sum in the same order.
+    """
+
+    def __init__(self, sc: Scenario):
+        self.sc = sc
+        self.grid = make_grid(sc)
+        self.total = np.zeros(self.grid.shape)
+        self.last: dict[object, tuple[float, np.ndarray, float]] = {}
+
+    def add(self, agent: object, t: float, p: np.ndarray, s: float) -> None:
+        """Agent ``agent``'s sample at time ``t`` (s): control point ``p`` (m), sensing intensity ``s`` (-)."""
+        if not (np.isfinite(p).all() and np.isfinite(s)):
+            return
+        prev = self.last.get(agent)
+        if prev is not None and t > prev[0]:
+            win, inc = segment_increment(self.grid, prev[1], p, prev[2], s, t - prev[0], self.sc.sensor.M,
+                                         self.sc.sensor.R)
+            if inc is not None:
+                self.total[win.index] += inc
+        if prev is None or t > prev[0]:
+            self.last[agent] = (t, np.array(p, dtype=float), float(s))

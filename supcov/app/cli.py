@@ -80,7 +80,7 @@ def _cmd_run(ns: argparse.Namespace) -> int:
     return run_distributed(ns.scenario, mode=ns.mode, speed=ns.speed, seed=ns.seed, strategy=ns.strategy,
                            planner=ns.planner, out=ns.out, figures=not ns.no_figures, quiet=ns.quiet,
                            timeout=ns.timeout, secure=ns.secure, stall_timeout=ns.stall_timeout,
-                           lost_timeout=ns.lost_timeout)
+                           lost_timeout=ns.lost_timeout, view_port=ns.view)
 
 
 def _cmd_certs(ns: argparse.Namespace) -> int:
@@ -147,6 +147,8 @@ ROLES = {
     "agent": ("agent.node", "one agent: control laws and feedback linearisation for one robot"),
     "supervisor": ("supervisor.node", "one team's supervisor: coverage, modes, deployments, team exchange"),
     "record": ("supcov.recorder", "the recorder: every message of a run into an MCAP file"),
+    "view": ("supcov.viewer", "the live view: a run or a replay served to Foxglove over its WebSocket protocol "
+             "(subscribes only; ws://127.0.0.1:8765 by default)"),
 }
 
 
@@ -203,6 +205,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--secure", action="store_true",
                    help="mutual TLS and least-privilege access control: a fresh CA and one certificate per process "
                    "in <run folder>/certs/, the router on tls/ only with an ACL generated from the scenario")
+    p.add_argument("--view", type=int, default=None, metavar="PORT",
+                   help="also serve the run live to Foxglove on ws://127.0.0.1:PORT (`supcov view` as a child)")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("certs", help="write a private CA and one certificate per process of a scenario's run",

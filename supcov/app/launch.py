@@ -89,7 +89,7 @@ class LaunchResult:
 
 def build_children(scenario_path: Path, run_dir: Path, *, run_id: str, endpoint: str, mode: str, speed: float,
                    seed: int, strategy: str, planner: str | None, sc, certs: Path | None = None,
-                   lost_timeout: float = 30.0) -> list[Child]:
+                   lost_timeout: float = 30.0, view_port: int | None = None) -> list[Child]:
     # Starting a process costs ~0.4 s of CPU: the wait for everyone grows with their number.
     startup = 60.0 + 2.0 * (sc.n_agents + len(sc.teams))
     common = [str(scenario_path), "--run-id", run_id, "--seed", str(seed), "--strategy", strategy,
@@ -108,6 +108,11 @@ def build_children(scenario_path: Path, run_dir: Path, *, run_id: str, endpoint:
     for t in sc.teams:
         children.append(Child(supervisor_name(t.name), cli + ["supervisor", *common, "--team", t.name], True,
                               logs / f"supervisor-{t.name}.log"))
+    if view_port is not None:
+        # Optional (its death does not stop the run); before the world, to see the first ticks.  It serves
+        # a few seconds after the last tick, so a client gets the final frame.
+        children.append(Child("view", cli + ["view", *common, "--port", str(view_port), "--linger", "3"], False,
+                              logs / "view.log"))
     for team, i in sc.agent_ids():
         children.append(Child(agent_name(team, i), cli + ["agent", *common, "--team", team, "--agent", str(i)],
                               False, logs / f"agent-{team}-{i}.log"))
@@ -212,14 +217,14 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
     inbox = Inbox()
     clock = Clockwatch(dt=info["dt"], rate=tick_rate(info["mode"], info["dt"], info["speed"]))
     required = [c.name for c in children if c.required]
-    watch = Watch([c.name for c in children])
+    watch = Watch([c.name for c in children if c.name != "view"])  # the view reports nothing: it only listens
     zargs = ZenohArgs(mode="client", connect=[endpoint], lease_ms=NODE_LEASE_MS, certs=str(certs) if certs else None,
                       identity=identity("launcher") if certs else None)
     with ZenohNode(make_config(zargs)) as z:
         for team in ctx.teams:
             z.subscribe(keys.status(team), inbox.on_sample)
         z.subscribe(keys.clock(), inbox.on_sample)
-        stats_names = {stats_key_of(keys, c.name): c.name for c in children}
+        stats_names = {stats_key_of(keys, c.name): c.name for c in children if c.name != "view"}
         for key in stats_names:
             z.subscribe(key, inbox.on_sample)
         alive = Alive(z, keys, required, lost_timeout=lost_timeout)
@@ -295,7 +300,8 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
 
 async def _launch(sc, scenario_path: Path, run_dir: Path, *, mode: str, speed: float, seed: int, strategy: str,
                   planner: str | None, quiet: bool, timeout: float | None, secure: bool = False,
-                  stall_timeout: float | None = None, lost_timeout: float = 30.0) -> LaunchResult:
+                  stall_timeout: float | None = None, lost_timeout: float = 30.0,
+                  view_port: int | None = None) -> LaunchResult:
     run_id = f"{sc.name}-{secrets.token_hex(3)}"
     keys = Keys(run=run_id)
     # The router announces the nodes' lease: with a shorter one, a starved client gives up on its
@@ -315,7 +321,7 @@ async def _launch(sc, scenario_path: Path, run_dir: Path, *, mode: str, speed: f
         with open_router(args=router_args) as router:
             children = build_children(scenario_path, run_dir, run_id=run_id, endpoint=router.endpoint, mode=mode,
                                       speed=speed, seed=seed, strategy=strategy, planner=planner, sc=sc, certs=certs,
-                                      lost_timeout=lost_timeout)
+                                      lost_timeout=lost_timeout, view_port=view_port)
             try:
                 info = {"scenario": sc.name, "mode": mode, "speed": speed, "seed": seed, "strategy": strategy,
                         "dt": sc.run.dt, "secure": secure, **({"certs": str(certs)} if certs else {})}
@@ -332,7 +338,8 @@ async def _launch(sc, scenario_path: Path, run_dir: Path, *, mode: str, speed: f
 def run_distributed(scenario: str, *, mode: str = "lockstep", speed: float = 1.0, seed: int | None = None,
                     strategy: str = "supervised", planner: str | None = None, out: str | None = None,
                     figures: bool = True, quiet: bool = False, timeout: float | None = None,
-                    secure: bool = False, stall_timeout: float | None = None, lost_timeout: float = 30.0) -> int:
+                    secure: bool = False, stall_timeout: float | None = None, lost_timeout: float = 30.0,
+                    view_port: int | None = None) -> int:
     if not (speed > 0):
         raise SystemExit(f"supcov run: --speed must be > 0, got {speed}")
     if not (lost_timeout > 0):
@@ -341,6 +348,10 @@ def run_distributed(scenario: str, *, mode: str = "lockstep", speed: float = 1.0
         stall_timeout = lost_timeout + 30.0  # a lost agent is declared before the run counts as stuck
     if not (stall_timeout > 0):
         raise SystemExit(f"supcov run: --stall-timeout must be > 0, got {stall_timeout}")
+    if view_port is not None and not 0 < view_port <= 65535:
+        raise SystemExit(f"supcov run: --view must be a port 1…65535, got {view_port}")
+    if view_port is not None and secure:
+        raise SystemExit("supcov run: --view with --secure is not supported (the generated ACL has no view identity)")
     sc = prepare(scenario, planner)
     seed = sc.run.seed if seed is None else seed
     run_dir = make_run_dir(out, sc.name, strategy, seed)
@@ -348,7 +359,7 @@ def run_distributed(scenario: str, *, mode: str = "lockstep", speed: float = 1.0
     scenario_path.write_text(sc.source, encoding="utf-8")  # every process reads this very file
     result = asyncio.run(_launch(sc, scenario_path, run_dir, mode=mode, speed=speed, seed=seed, strategy=strategy,
                                  planner=planner, quiet=quiet, timeout=timeout, secure=secure,
-                                 stall_timeout=stall_timeout, lost_timeout=lost_timeout))
+                                 stall_timeout=stall_timeout, lost_timeout=lost_timeout, view_port=view_port))
     mcap = run_dir / "run.mcap"
     if not mcap.exists():
         print(f"supcov run: no recording was written ({run_dir / 'logs'} has the processes' logs)", file=sys.stderr)

@@ -1,0 +1,166 @@
+"""``supcov view`` / ``supcov run --view``: the live Foxglove view (supcov.viewer), checked with a Foxglove
+WebSocket protocol client against the run's own recording."""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import dataclasses
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("foxglove")
+pytest.importorskip("websockets")
+
+from supcov.analysis.figures import accumulate  # noqa: E402
+from supcov.analysis.foxglove import SCHEMAS  # noqa: E402
+from supcov.analysis.recording import load_recording  # noqa: E402
+from supcov.field import q_of_a  # noqa: E402
+from supcov.scenario import load_scenario  # noqa: E402
+from supcov.viewer import channel_topics  # noqa: E402
+from supcov.zenoh_io import free_tcp_port  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).parent))
+from foxglove_ws import SUBPROTOCOL, capture  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[3]
+TINY = ROOT / "tests" / "data" / "tiny.toml"
+CLI = [sys.executable, "-m", "supcov.app.cli"]
+
+
+def ns(ts: dict) -> int:
+    return ts["sec"] * 1_000_000_000 + ts["nsec"]
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory):
+    """A lockstep run of tiny with --view, watched from start to end by a protocol client."""
+    out = tmp_path_factory.mktemp("view") / "run"
+    port = free_tcp_port()
+    t0 = time.time_ns()
+    proc = subprocess.Popen(CLI + ["run", str(TINY), "--view", str(port), "--out", str(out), "--no-figures",
+                                   "--quiet", "--timeout", "240"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        cap = asyncio.run(capture(f"ws://127.0.0.1:{port}", connect_timeout=90, run_timeout=260))
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
+    assert proc.returncode == 0, stderr.decode()
+    return {"cap": cap, "rec": load_recording(out / "run.mcap"), "t0": t0, "t1": time.time_ns(), "out": out}
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(400)
+def test_view_advertises_the_exports_channels_and_schemas(live):
+    cap = live["cap"]
+    sc = live["rec"].scenario
+    assert cap.server_info is not None and cap.server_info["op"] == "serverInfo"
+    topics = {ch["topic"]: ch for ch in cap.channels.values()}
+    assert set(topics) == set(channel_topics(sc))
+    assert {"/scene/agents", "/coverage", "/poses/t0", "/status/t0", "/agent/t0/2"} <= set(topics)
+    for topic, ch in topics.items():
+        assert ch["encoding"] == "json" and ch["schemaEncoding"] == "jsonschema"
+        assert ch["schemaName"] == channel_topics(sc)[topic]
+        assert json.loads(ch["schema"]) == SCHEMAS[ch["schemaName"]]
+    # The server closed the connection itself, after the run's end (--linger), not our timeout.
+    assert cap.closed_by_server
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(400)
+def test_view_values_match_the_recording(live):
+    cap, rec = live["cap"], live["rec"]
+    sc, arr = rec.scenario, rec.log.arrays()
+    by_topic: dict[str, list[tuple[int, dict]]] = {}
+    for topic, log_ns, m in cap.messages:
+        by_topic.setdefault(topic, []).append((log_ns, m))
+    row = {int(k): r for r, k in enumerate(arr.k)}
+    # Team status: every tick, each equal to what the supervisor published (the recording holds it).
+    recorded = {s.k: s for s in rec.log.statuses["t0"]}
+    statuses = [m for _, m in by_topic["/status/t0"]]
+    assert len(statuses) > 0.9 * len(recorded) and statuses[-1]["done"]
+    for m in statuses:
+        r = recorded[m["k"]]
+        assert (m["covered_fraction"], m["e"], m["t"]) == (r.covered_fraction, r.e, r.t)
+    # Time base: wall clock, every timestamp equal to the message's log time, within the run.
+    tick_of_ns = {}
+    for topic, lst in by_topic.items():
+        for log_ns, m in lst:
+            stamps = [m["timestamp"]] if "timestamp" in m else \
+                [x["timestamp"] for key in ("entities", "deletions", "transforms") for x in m.get(key, [])]
+            assert stamps and all(ns(s) == log_ns for s in stamps), topic
+            assert live["t0"] <= log_ns <= live["t1"]
+            if topic.startswith("/status/"):
+                tick_of_ns[log_ns] = m["k"]
+    # Agents: scalars and the scene's control-point dots at the recorded poses of their tick.
+    n_checked = 0
+    for i in range(3):
+        for _, m in by_topic[f"/agent/t0/{i}"]:
+            r = row[m["k"]]
+            assert (m["x"], m["y"], m["theta"]) == (arr.p[r, i, 0], arr.p[r, i, 1], arr.theta[r, i])
+    for log_ns, m in by_topic["/scene/agents"]:
+        for e in m["entities"]:
+            meta = {kv["key"]: kv["value"] for kv in e["metadata"]}
+            k, i = int(meta["k"]), int(e["id"].split("/")[1])
+            assert tick_of_ns[log_ns] == k
+            dot = e["spheres"][1]["pose"]["position"]
+            assert (dot["x"], dot["y"]) == pytest.approx(tuple(arr.p[row[k], i]), abs=1e-4)
+            n_checked += 1
+    assert n_checked >= 30
+    # Coverage: the last grid is Q of the sensing rebuilt from the recorded poses of the ticks the view had
+    # (from its first status on; a Rebuild of the recording, not the view's own integration).
+    log_ns, grid = by_topic["/coverage"][-1]
+    k_grid, k_first = tick_of_ns[log_ns], statuses[0]["k"]
+    assert k_grid == statuses[-1]["k"]     # the final frame has the final grid
+    p = arr.p.copy()
+    p[: row[k_first]] = np.nan
+    _, a = next(accumulate(sc, dataclasses.replace(arr, p=p), [row[k_grid]]))
+    q = np.frombuffer(base64.b64decode(grid["data"]), dtype="<f4").reshape(-1, grid["column_count"])
+    expect = q_of_a(a, sc.coverage)
+    inside = np.isfinite(q)
+    assert inside.sum() > 0.9 * q.size
+    np.testing.assert_allclose(q[inside], expect[inside], rtol=1e-5, atol=1e-5)
+    # The covered fraction seen in the grid is the supervisor's (φ = 1 everywhere in tiny).
+    if k_first == 0:
+        frac = float((q[inside] >= sc.coverage.c_star).mean())
+        assert frac == pytest.approx(statuses[-1]["covered_fraction"], abs=2 / q.size)
+
+
+@pytest.mark.timeout(60)
+def test_view_bad_arguments_are_one_line(tmp_path):
+    for argv, needle in ((["--port", "70000"], "--port"), (["--rate", "0"], "--rate"),
+                         (["--linger", "-1"], "--linger")):
+        r = subprocess.run(CLI + ["view", str(TINY), *argv], capture_output=True, text=True, timeout=30)
+        assert r.returncode != 0 and needle in r.stderr and "Traceback" not in r.stderr, r.stderr
+    r = subprocess.run(CLI + ["run", str(TINY), "--view", "0"], capture_output=True, text=True, timeout=30)
+    assert r.returncode != 0 and "--view" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.timeout(60)
+def test_view_port_in_use_is_one_line():
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        r = subprocess.run(CLI + ["view", str(TINY), "--port", str(port), "--startup-timeout", "1"],
+                           capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2 and f"cannot serve on 127.0.0.1:{port}" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_channel_topics_cover_every_team_and_agent():
+    sc = load_scenario(str(ROOT / "tests" / "data" / "tiny-two-teams.toml"))
+    topics = channel_topics(sc)
+    for tm in sc.teams:
+        assert topics[f"/status/{tm.name}"] == "supcov.TeamStatus"
+    assert sum(t.startswith("/agent/") for t in topics) == sc.n_agents
+    assert SUBPROTOCOL == "foxglove.sdk.v1"
