@@ -99,6 +99,8 @@ class ViewNode:
         for tm in self.sc.teams:
             z.subscribe(keys.status(tm.name), self.inbox.on_sample)
             z.subscribe(keys.supervisor_pose(tm.name), self.inbox.on_sample)
+        self.guidance_keys = {keys.guidance(team, i) for team, i in self.agent_ids}
+        self.raw_guidance: dict[str, bytes] = {}
         for team, i in self.agent_ids:
             z.subscribe(keys.pose(team, i), self.inbox.on_sample)
             z.subscribe(keys.guidance(team, i), self.inbox.on_sample)
@@ -116,6 +118,11 @@ class ViewNode:
 
     # -- input -------------------------------------------------------------------------------
     def _handle(self, key: str, payload: bytes, ns: int) -> None:
+        if key in self.guidance_keys:
+            # Only the newest guidance of each agent is drawn (its target): decode it when a scene is drawn,
+            # not every tick (decoding is most of the view's work).
+            self.raw_guidance[key] = payload
+            return
         got = self.rt.decode(key, payload)
         if got is None:
             return
@@ -125,10 +132,6 @@ class ViewNode:
         if isinstance(obj, Clock):
             self.rt.t, self.rt.k = obj.t, obj.k
             self.world_done = self.world_done or obj.done
-            return
-        if isinstance(obj, Guidance):
-            if obj.reference is not None:
-                self.targets[(obj.team, obj.agent)] = tuple(float(x) for x in obj.reference.target)
             return
         if obj.k <= self.done_k:
             return  # a tick already drawn (a late or repeated message): its frame is gone
@@ -142,6 +145,16 @@ class ViewNode:
             tick.statuses[obj.team] = obj
         elif isinstance(obj, SupervisorPose):
             tick.sups[obj.team] = obj
+
+    def _read_guidance(self) -> None:
+        raw, self.raw_guidance = self.raw_guidance, {}
+        for key, payload in raw.items():
+            got = self.rt.decode(key, payload)
+            if got is None or not self.rt.plausible(key, *got):
+                continue
+            g = got[1]
+            if isinstance(g, Guidance) and g.reference is not None:
+                self.targets[(g.team, g.agent)] = tuple(float(x) for x in g.reference.target)
 
     def _complete(self, tick: _Tick) -> bool:
         return len(tick.statuses) == len(self.sc.teams) and all(
@@ -187,6 +200,7 @@ class ViewNode:
             self.frames.supervisors.clear()   # drawn again with the next scene
         if (final or now - self.last_scene >= self.scene_period) and tick.poses:
             self.last_scene = now
+            self._read_guidance()
             if final or self._watched("/scene/agents", "/tf", *[c for c in self.channels if c.startswith(
                     ("/poses/", "/agent/", "/scene/supervisors"))]):
                 views = [view_of_pose(self.team_index[team], tick.poses[(team, i)], self.targets.get((team, i)))

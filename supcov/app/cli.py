@@ -67,6 +67,10 @@ def _cmd_bench(ns: argparse.Namespace) -> int:
         from supcov.app.bench_speed import run_speed_bench
 
         return run_speed_bench(repeat=ns.repeat)
+    if ns.what == "view":
+        from supcov.app.bench_view import run_view_bench
+
+        return run_view_bench(agents=ns.agents, ticks=ns.ticks or 600, repeat=ns.repeat)
     if ns.what == "distributed":
         from supcov.app.bench_distributed import run_from_args
 
@@ -260,9 +264,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_scenarios)
 
     p = sub.add_parser("bench", help="benchmarks (printed side by side, medians over seeds)")
-    p.add_argument("what", choices=["coverage", "speed", "distributed"],
+    p.add_argument("what", choices=["coverage", "speed", "distributed", "view"],
                    help="coverage: strategies × scenarios × seeds; speed: in-process speed and grid-size scaling; "
-                   "distributed: processes over Zenoh against in-process, and realtime deadline misses")
+                   "distributed: processes over Zenoh against in-process, and realtime deadline misses; view: the "
+                   "same lockstep run with and without `--view` and a subscribed Foxglove client")
     p.add_argument("--repeat", type=int, default=3, help="speed, distributed: runs per measurement (default 3)")
     p.add_argument("--scenarios", nargs="+", default=None, help="scenario names (default: all shipped)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds (default: 0 1 2)")

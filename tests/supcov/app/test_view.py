@@ -26,8 +26,7 @@ from supcov.scenario import load_scenario  # noqa: E402
 from supcov.viewer import channel_topics  # noqa: E402
 from supcov.zenoh_io import free_tcp_port  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).parent))
-from foxglove_ws import SUBPROTOCOL, capture  # noqa: E402
+from supcov.app.foxglove_ws import SUBPROTOCOL, capture  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[3]
 TINY = ROOT / "tests" / "data" / "tiny.toml"

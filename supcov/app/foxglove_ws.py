@@ -1,5 +1,6 @@
 """A minimal Foxglove WebSocket protocol client (subprotocol ``foxglove.sdk.v1``), written from the protocol's
-description, for the live view's tests: serverInfo, advertise, subscribe, binary message data."""
+description: serverInfo, advertise, subscribe, binary message data.  The live view's tests and ``supcov bench
+view`` watch ``supcov view`` with it as Foxglove would.  Needs the ``websockets`` package (a test dependency)."""
 
 from __future__ import annotations
 
