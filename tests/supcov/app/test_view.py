@@ -163,3 +163,23 @@ def test_channel_topics_cover_every_team_and_agent():
         assert topics[f"/status/{tm.name}"] == "supcov.TeamStatus"
     assert sum(t.startswith("/agent/") for t in topics) == sc.n_agents
     assert SUBPROTOCOL == "foxglove.sdk.v1"
+
+
+def test_layout_names_only_served_topics_and_fields():
+    """deploy/foxglove-layout.json shows topics the view serves, plots fields their schemas have."""
+    layout = json.loads((ROOT / "deploy" / "foxglove-layout.json").read_text(encoding="utf-8"))
+    served = {}
+    for name in ("default", "two-teams"):
+        served.update(channel_topics(load_scenario(name)))
+    panels = layout["configById"]
+    shown = set(panels["3D!supcov"]["topics"])
+    assert {"/scene/agents", "/coverage", "/scene/domain", "/scene/supervisors"} <= shown <= set(served)
+    paths = [p["value"] for cfg in panels.values() for p in cfg.get("paths", [])]
+    assert paths
+    for path in paths:
+        topic, _, field_path = path.partition(".")
+        schema = SCHEMAS[served[topic]]
+        for part in field_path.split("."):
+            schema = schema["properties"][part]
+        assert schema.get("type") in ("number", "integer"), path
+    assert panels["RawMessages!agent"]["topicPath"] in served
