@@ -26,7 +26,7 @@ def _watch(port: int, result: dict, timeout: float) -> None:
     from supcov.app.foxglove_ws import capture
 
     try:
-        cap = asyncio.run(capture(f"ws://127.0.0.1:{port}", connect_timeout=60, run_timeout=timeout))
+        cap = asyncio.run(capture(f"ws://127.0.0.1:{port}", connect_timeout=timeout, run_timeout=timeout))
         result["messages"] = len(cap.messages)
     except Exception as exc:  # noqa: BLE001 - reported in the table
         result["error"] = str(exc)
