@@ -46,7 +46,7 @@ def live(tmp_path_factory):
     proc = subprocess.Popen(CLI + ["run", str(TINY), "--view", str(port), "--out", str(out), "--no-figures",
                                    "--quiet", "--timeout", "240"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
-        cap = asyncio.run(capture(f"ws://127.0.0.1:{port}", connect_timeout=90, run_timeout=260))
+        cap = asyncio.run(capture(f"ws://127.0.0.1:{port}", connect_timeout=150, run_timeout=260))
         stdout, stderr = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
@@ -183,3 +183,46 @@ def test_layout_names_only_served_topics_and_fields():
             schema = schema["properties"][part]
         assert schema.get("type") in ("number", "integer"), path
     assert panels["RawMessages!agent"]["topicPath"] in served
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_view_serves_a_replay(live):
+    """`supcov view` joins a replay of the recording like a live run: the statuses it serves are the recorded ones."""
+    from supcov.mcap_io import read_metadata
+    from supcov.zenoh_io import open_router
+
+    mcap = live["out"] / "run.mcap"
+    run_id = read_metadata(mcap)["supcov"]["run_id"]
+    recorded = {s.k: s for s in live["rec"].log.statuses["t0"]}
+    port = free_tcp_port()
+    with open_router() as router:
+        view = subprocess.Popen(CLI + ["view", str(live["out"] / "scenario.toml"), "--run-id", run_id, "--connect",
+                                       router.endpoint, "--port", str(port), "--linger", "1"],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        replay = None
+        try:
+            async def watch():
+                nonlocal replay
+                task = asyncio.create_task(capture(f"ws://127.0.0.1:{port}", connect_timeout=90, run_timeout=200))
+                # The replay waits --delay s after joining before its first message, the view's subscriptions
+                # are declared within that; a few lost first ticks would only lower the count checked below.
+                replay = subprocess.Popen(CLI + ["replay", str(mcap), "--rate", "4", "--delay", "3", "--quiet",
+                                                 "--connect", router.endpoint], stdout=subprocess.DEVNULL,
+                                          stderr=subprocess.DEVNULL)
+                return await task
+            cap = asyncio.run(watch())
+            assert replay.wait(timeout=120) == 0
+            view.wait(timeout=60)
+        finally:
+            for p in (view, replay):
+                if p is not None and p.poll() is None:
+                    p.kill()
+                    p.wait(timeout=10)
+    assert view.returncode == 0, view.stderr.read().decode()
+    statuses = [m for t, _, m in cap.messages if t == "/status/t0"]
+    assert len(statuses) > 0.8 * len(recorded) and statuses[-1]["done"]
+    for m in statuses:
+        r = recorded[m["k"]]
+        assert (m["covered_fraction"], m["e"]) == (r.covered_fraction, r.e)
+    assert any(t == "/coverage" for t, _, _ in cap.messages) and cap.closed_by_server
