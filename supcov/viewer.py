@@ -17,6 +17,9 @@ superseded frame is dropped, never queued), and only while a client subscribes. 
 coverage grid is what the view saw sensed since it joined (a view started mid-run
 misses the sensing before), integrated from the poses as a supervisor does.
 
+It runs at a lower CPU priority (``--nice``, 10 by default): on a machine the run
+saturates, the run's processes go first and the view catches up when they wait.
+
 ``--linger S``: after the world's last clock, keep serving S s and exit (``supcov run
 --view`` passes it); without it the view serves until Ctrl-C.
 """
@@ -297,6 +300,9 @@ def add_arguments(p) -> None:
                    help="scene updates (agents, supervisors, poses, transforms) per wall second (default 10)")
     g.add_argument("--grid-rate", type=float, default=2.0, help="coverage grids per wall second (default 2)")
     g.add_argument("--no-disks", action="store_true", help="do not draw the sensing disks")
+    g.add_argument("--nice", type=int, default=10, metavar="N",
+                   help="lower this process's CPU priority by N (default 10: on a busy machine the run's "
+                   "processes go first and the view catches up; 0 keeps it)")
     g.add_argument("--linger", type=float, default=None, metavar="S",
                    help="after the run's last clock, serve S s more and exit (default: serve until Ctrl-C)")
 
@@ -311,7 +317,11 @@ def run_from_args(ns) -> int:
             raise SystemExit(f"supcov view: --{name.replace('_', '-')} must be a number > 0, got {v}")
     if ns.linger is not None and not (math.isfinite(ns.linger) and ns.linger >= 0):
         raise SystemExit(f"supcov view: --linger must be ≥ 0 s, got {ns.linger}")
+    if not 0 <= ns.nice <= 19:
+        raise SystemExit(f"supcov view: --nice must be 0…19, got {ns.nice}")
     configure_logging("view", "")
+    if ns.nice:
+        os.nice(ns.nice)  # the view must never slow the run it watches: it yields the CPU first
     try:
         return asyncio.run(serve_view(cfg, ns.host, ns.port, scene_rate_hz=ns.rate, grid_rate_hz=ns.grid_rate,
                                       linger=ns.linger, disks=not ns.no_disks))

@@ -136,7 +136,7 @@ def test_view_values_match_the_recording(live):
 @pytest.mark.timeout(60)
 def test_view_bad_arguments_are_one_line(tmp_path):
     for argv, needle in ((["--port", "70000"], "--port"), (["--rate", "0"], "--rate"),
-                         (["--linger", "-1"], "--linger")):
+                         (["--linger", "-1"], "--linger"), (["--nice", "30"], "--nice")):
         r = subprocess.run(CLI + ["view", str(TINY), *argv], capture_output=True, text=True, timeout=30)
         assert r.returncode != 0 and needle in r.stderr and "Traceback" not in r.stderr, r.stderr
     r = subprocess.run(CLI + ["run", str(TINY), "--view", "0"], capture_output=True, text=True, timeout=30)
