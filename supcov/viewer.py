@@ -13,8 +13,9 @@ Keeping the run fast: Zenoh callbacks only append to an :class:`~supcov.zenoh_io
 decoding, integrating the coverage and encoding happen on the view's asyncio loop, in
 its own process.  Statuses go out every tick; scenes at ``--rate`` and grids at
 ``--grid-rate`` per *wall* second, each for the newest complete tick only (a
-superseded frame is dropped, never queued), and only while a client subscribes.  The
-coverage grid is what the view saw sensed since it joined (a view started mid-run
+superseded frame is dropped, never queued), and only while a client subscribes.  The view
+starts at the first tick it receives whole (every status and live agent's pose).  The
+coverage grid is what the view saw sensed since then (a view started mid-run
 misses the sensing before), integrated from the poses as a supervisor does.
 
 It runs at a lower CPU priority (``--nice``, 10 by default): on a machine the run
@@ -178,6 +179,8 @@ class ViewNode:
             if not (self._complete(tick) or k + 2 <= newest_k or idle):
                 break
             del self.ticks[k]
+            if self.newest is None and not self._complete(tick):
+                continue  # joined mid-tick: start at the first tick seen whole, so every agent starts there
             self._integrate(tick)
 
     def _integrate(self, tick: _Tick) -> None:
