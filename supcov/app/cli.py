@@ -67,6 +67,10 @@ def _cmd_bench(ns: argparse.Namespace) -> int:
         from supcov.app.bench_speed import run_speed_bench
 
         return run_speed_bench(repeat=ns.repeat)
+    if ns.what == "view":
+        from supcov.app.bench_view import run_view_bench
+
+        return run_view_bench(agents=ns.agents, ticks=ns.ticks or 600, repeat=ns.repeat)
     if ns.what == "distributed":
         from supcov.app.bench_distributed import run_from_args
 
@@ -80,7 +84,7 @@ def _cmd_run(ns: argparse.Namespace) -> int:
     return run_distributed(ns.scenario, mode=ns.mode, speed=ns.speed, seed=ns.seed, strategy=ns.strategy,
                            planner=ns.planner, out=ns.out, figures=not ns.no_figures, quiet=ns.quiet,
                            timeout=ns.timeout, secure=ns.secure, stall_timeout=ns.stall_timeout,
-                           lost_timeout=ns.lost_timeout)
+                           lost_timeout=ns.lost_timeout, view_port=ns.view)
 
 
 def _cmd_certs(ns: argparse.Namespace) -> int:
@@ -147,6 +151,8 @@ ROLES = {
     "agent": ("agent.node", "one agent: control laws and feedback linearisation for one robot"),
     "supervisor": ("supervisor.node", "one team's supervisor: coverage, modes, deployments, team exchange"),
     "record": ("supcov.recorder", "the recorder: every message of a run into an MCAP file"),
+    "view": ("supcov.viewer", "the live view: a run or a replay served to Foxglove over its WebSocket protocol "
+             "(subscribes only; ws://127.0.0.1:8765 by default)"),
 }
 
 
@@ -203,6 +209,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--secure", action="store_true",
                    help="mutual TLS and least-privilege access control: a fresh CA and one certificate per process "
                    "in <run folder>/certs/, the router on tls/ only with an ACL generated from the scenario")
+    p.add_argument("--view", type=int, default=None, metavar="PORT",
+                   help="also serve the run live to Foxglove on ws://127.0.0.1:PORT (`supcov view` as a child)")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("certs", help="write a private CA and one certificate per process of a scenario's run",
@@ -256,9 +264,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_scenarios)
 
     p = sub.add_parser("bench", help="benchmarks (printed side by side, medians over seeds)")
-    p.add_argument("what", choices=["coverage", "speed", "distributed"],
+    p.add_argument("what", choices=["coverage", "speed", "distributed", "view"],
                    help="coverage: strategies × scenarios × seeds; speed: in-process speed and grid-size scaling; "
-                   "distributed: processes over Zenoh against in-process, and realtime deadline misses")
+                   "distributed: processes over Zenoh against in-process, and realtime deadline misses; view: the "
+                   "same lockstep run with and without `--view` and a subscribed Foxglove client")
     p.add_argument("--repeat", type=int, default=3, help="speed, distributed: runs per measurement (default 3)")
     p.add_argument("--scenarios", nargs="+", default=None, help="scenario names (default: all shipped)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds (default: 0 1 2)")
