@@ -97,7 +97,7 @@ def test_view_values_match_the_recording(live):
                 [x["timestamp"] for key in ("entities", "deletions", "transforms") for x in m.get(key, [])]
             assert stamps and all(ns(s) == log_ns for s in stamps), topic
             assert live["t0"] <= log_ns <= live["t1"]
-            if topic.startswith("/status/"):
+            if topic.startswith(("/status/", "/agent/")):  # a tick drawn before its status came has none
                 tick_of_ns[log_ns] = m["k"]
     # Agents: scalars and the scene's control-point dots at the recorded poses of their tick.
     n_checked = 0
