@@ -78,9 +78,10 @@ class Attacker:
 
     def put(self, msg, times: int = 1) -> None:
         key = wire.key_for(self.keys, msg)
-        for n in range(times):
-            self.z.put(key, wire.encode(msg, FORGED_SEQ + n))
-        self.sent += times
+        for _ in range(times):
+            # A new sequence number each time, as a real publisher's: receivers drop exact repeats.
+            self.z.put(key, wire.encode(msg, FORGED_SEQ + self.sent))
+            self.sent += 1
 
     def finish(self, timeout: float = 300) -> tuple[int, str, str]:
         try:
@@ -163,13 +164,18 @@ def test_realtime_forged_commands_never_move_a_robot_faster_than_v_max(tmp_path)
     are taken when they arrive first, but clamped: no robot ever moves faster than v_max."""
     run = Attacker(tmp_path, "--mode", "realtime", "--speed", "2", "--timeout", "150")
     run.wait_tick(10)
-    deadline = time.monotonic() + 3.0
-    while time.monotonic() < deadline:
-        k = run.poll()
-        for agent in range(3):
-            for kk in (k, k + 1):
-                run.put(_cmd(kk, kk * run.dt, agent=agent))
-        time.sleep(0.002)
+    # The real agent t0/0 is frozen meanwhile (well within its 3 s lease), so the forgeries do not race
+    # its own commands for each tick: a quiet machine's agent would otherwise always answer first.
+    victim = run.info["children"]["agent/t0/0"]
+    os.kill(victim, signal.SIGSTOP)
+    try:
+        deadline = time.monotonic() + 1.5
+        while time.monotonic() < deadline:
+            k = run.poll()
+            run.put(_cmd(k, k * run.dt, agent=0))
+            time.sleep(0.002)  # pacing of the flood of forgeries, not a synchronisation
+    finally:
+        os.kill(victim, signal.SIGCONT)
     # A forged world state of the current tick, 3 m off: whichever copy an agent took, the recording
     # holds two different states of one tick, which the summary flags as impossible.
     k = run.poll()
