@@ -119,20 +119,26 @@ def test_agent_declared_lost_then_continued_is_readmitted(tmp_path):
 # ---------------------------------------------------------------------------
 # The launcher never hangs.
 
-@pytest.mark.timeout(180)
-def test_stall_detector_fails_the_run_and_names_who_is_behind(tmp_path):
-    run = LiveRun(tmp_path, TINY, "--timeout", "150", "--stall-timeout", "6", "--lost-timeout", "120")
+def _freeze_supervisor_until_the_run_ends(run: LiveRun) -> tuple[int, str, float]:
+    """SIGSTOP the supervisor 2 s into the run and wait for the launcher to end it; (status, stderr, when stopped)."""
     run.wait_sim_time(2.0)
     victim = run.info["children"]["supervisor/t0"]
     os.kill(victim, signal.SIGSTOP)
     stopped = time.monotonic()
     try:
-        code, out, err = run.finish(timeout=120)
+        code, _, err = run.finish(timeout=120)
     finally:
         try:
             os.kill(victim, signal.SIGCONT)
         except ProcessLookupError:
             pass
+    return code, err, stopped
+
+
+@pytest.mark.timeout(180)
+def test_stall_detector_fails_the_run_and_names_who_is_behind(tmp_path):
+    run = LiveRun(tmp_path, TINY, "--timeout", "150", "--stall-timeout", "6", "--lost-timeout", "120")
+    code, err, stopped = _freeze_supervisor_until_the_run_ends(run)
     assert code == 1, err[-3000:]
     assert "no tick completed" in err, err[-3000:]
     # The stopped supervisor is the one flagged (behind or silent), and only it.
@@ -144,17 +150,7 @@ def test_stall_detector_fails_the_run_and_names_who_is_behind(tmp_path):
 @pytest.mark.timeout(180)
 def test_required_process_declared_gone_fails_the_run_at_once(tmp_path):
     run = LiveRun(tmp_path, TINY, "--timeout", "150", "--lost-timeout", "3", "--stall-timeout", "100")
-    run.wait_sim_time(2.0)
-    victim = run.info["children"]["supervisor/t0"]
-    os.kill(victim, signal.SIGSTOP)
-    stopped = time.monotonic()
-    try:
-        code, out, err = run.finish(timeout=120)
-    finally:
-        try:
-            os.kill(victim, signal.SIGCONT)
-        except ProcessLookupError:
-            pass
+    code, err, stopped = _freeze_supervisor_until_the_run_ends(run)
     assert code == 1, err[-3000:]
     assert "supervisor/t0 is gone" in err, err[-3000:]
     assert "no tick completed" not in err
