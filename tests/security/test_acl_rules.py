@@ -4,6 +4,12 @@ A real router on mutual TLS with a small ACL, two client identities.  Absence of
 never concluded from a wait: after the puts under test the publisher puts once on a sentinel
 key both may use, and the subscriber's view is read when that sentinel has arrived (one
 publisher session, one path: in order).  Only "not matched" is concluded from a bounded wait.
+
+The subscriber callbacks are direct (``indirect=False``): zenoh-python otherwise runs each
+subscriber's Python callback on a thread of its own, so under load the sentinel's callback can
+run before the callbacks of samples that arrived ahead of it (measured: 3 runs in 10 with four
+CPU hogs saw the sentinel first).  Direct callbacks run on the link's receiving thread, in
+arrival order.
 """
 
 import threading
@@ -56,8 +62,8 @@ def deliveries(certs, pub_rules, sub_rules, sub_key, n=5):
         s = client(router, certs, "sub")
         p = client(router, certs, "pub")
         try:
-            s.declare_subscriber(sub_key, on)
-            s.declare_subscriber(SENTINEL, on)
+            s.declare_subscriber(sub_key, zenoh.handlers.Callback(on, indirect=False))
+            s.declare_subscriber(SENTINEL, zenoh.handlers.Callback(on, indirect=False))
             pub, spub = p.declare_publisher(K), p.declare_publisher(SENTINEL)
             s_matched, k_matched = threading.Event(), threading.Event()
             spub.declare_matching_listener(lambda st: st.matching and s_matched.set())
