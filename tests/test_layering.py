@@ -1,6 +1,6 @@
 """The dependency rule of architecture §7, checked on the source (ast) and on a clean interpreter.
 
-shared package ``supcov`` ← process packages (``agent``, ``world``, ``supervisor``) ← ``supcov.app``.
+shared package ``supcov`` ← process packages (``agent``, ``world``, ``supervisor``, ``recorder``) ← ``supcov.app``.
 Process packages never import each other; pure cores use numpy only (no Zenoh, msgpack, asyncio,
 MCAP, no files); nothing in ``supcov`` outside ``supcov.app`` imports a process package.
 """
@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PROCESS = ("agent", "world", "supervisor")
+PROCESS = ("agent", "world", "supervisor", "recorder")
 TRANSPORT = ("zenoh", "msgpack", "asyncio", "mcap")
 # Modules that must be pure: every process package's core and its helpers, and supcov's math.
 PURE = ["agent/core.py", "world/core.py", "supervisor/core.py", "supervisor/planner.py", "supervisor/motion.py",
@@ -180,7 +180,7 @@ def test_pure_cores_load_without_transport_in_a_clean_interpreter():
 
 
 def test_no_import_cycles_between_packages():
-    """Package-level graph (supcov, supcov.app, agent, world, supervisor) is acyclic: shared ← process ← app."""
+    """Package-level graph (supcov, supcov.app, agent, world, supervisor, recorder) is acyclic: shared ← process ← app."""
     def layer(mod: str) -> str:
         if mod == "supcov.app" or mod.startswith("supcov.app."):
             return "app"
@@ -193,6 +193,6 @@ def test_no_import_cycles_between_packages():
             b = layer(m)
             if b in ("supcov", "app") + PROCESS and b != a:
                 edges.add((a, b))
-    rank = {"supcov": 0, "agent": 1, "world": 1, "supervisor": 1, "app": 2}
+    rank = {"supcov": 0, "agent": 1, "world": 1, "supervisor": 1, "recorder": 1, "app": 2}
     for a, b in edges:
         assert rank[a] > rank[b], f"{a} imports {b}: against the layering shared ← process ← app"

@@ -150,7 +150,7 @@ ROLES = {
     "world": ("world.node", "the world: unicycle kinematics and sensors of every robot, the clock"),
     "agent": ("agent.node", "one agent: control laws and feedback linearisation for one robot"),
     "supervisor": ("supervisor.node", "one team's supervisor: coverage, modes, deployments, team exchange"),
-    "record": ("supcov.recorder", "the recorder: every message of a run into an MCAP file"),
+    "record": ("recorder.node", "the recorder: every message of a run into an MCAP file"),
     "view": ("supcov.viewer", "the live view: a run or a replay served to Foxglove over its WebSocket protocol "
              "(subscribes only; ws://127.0.0.1:8765 by default)"),
 }

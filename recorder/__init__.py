@@ -1,0 +1,1 @@
+"""The recorder: every message of a run into an MCAP file, in segments across restarts."""

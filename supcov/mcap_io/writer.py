@@ -1,0 +1,414 @@
+"""Writing: :class:`McapRecorder`, a queue and a writer thread around the MCAP writer.
+
+Writing happens on a dedicated thread fed by a queue, because the MCAP writer does
+blocking file I/O and compression and :meth:`McapRecorder.write` is called from an
+asyncio loop (or a Zenoh callback).  The open chunk is closed and written out
+(``Writer.flush``, then ``os.fsync``) ``flush_interval_s`` after the oldest message
+in it was accepted, so a SIGKILLed recorder loses at most the messages of about the
+last interval.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import queue
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, replace
+from importlib.util import find_spec
+from pathlib import Path
+from typing import BinaryIO
+
+from mcap.writer import Writer
+
+from supcov.mcap_io.metadata import check_metadata as _check_metadata
+from supcov.mcap_io.records import _COMPRESSION, _MAX_CHANNELS, _U32, _U64, LIBRARY, MESSAGE_ENCODING
+
+log = logging.getLogger("supcov.mcap_io")
+
+@dataclass(frozen=True, slots=True)
+class FlushInfo:
+    """Passed to ``on_flush`` after each flush, on the writer thread."""
+
+    messages_durable: int   # messages in the file and handed to the OS (survive a SIGKILL)
+    file_bytes: int         # file size after the flush, bytes
+    duration_s: float       # time spent closing the chunk, writing and fsyncing, s
+    flushes: int            # flushes so far, this one included
+
+
+@dataclass(frozen=True, slots=True)
+class RecorderStats:
+    """Counters of a :class:`McapRecorder`; nothing is lost without showing up here."""
+
+    messages_written: int   # messages handed to the MCAP writer (after a writer error: that reached the file)
+    payload_bytes: int      # payload bytes handed to the writer
+    messages_durable: int   # of those, flushed to the file (survive a SIGKILL of the recorder)
+    dropped: int            # not recorded: queue full, after finish(), too many keys, lost to a writer error
+    queued: int             # accepted, waiting for the writer thread
+    channels: int
+    flushes: int
+    file_bytes: int         # file size at the last flush (or at finish), bytes
+    finished: bool          # finish() completed and the file has its summary and footer
+    error: str | None       # first writer-thread error, if any
+
+
+_STOP = object()
+_NEW, _RUNNING, _STOPPING, _DONE = range(4)
+
+
+class McapRecorder:
+    """Record ``(key, payload)`` messages to an MCAP file from a writer thread.
+
+    :param path: output file; refused if it exists unless ``overwrite``.
+    :param metadata: metadata records written at start, ``{name: {key: value}}``
+        (see :func:`run_metadata`).
+    :param flush_interval_s: the open chunk is closed and written to the file this
+        long (s, wall time) after its oldest message was accepted by :meth:`write`
+        (or after the previous flush, if the writer is behind): the crash-loss bound.
+        An idle recorder does not flush.
+    :param compression: chunk compression, ``"zstd"``, ``"lz4"`` or ``"none"``.
+    :param chunk_size: a chunk is also closed when its uncompressed size exceeds
+        this (bytes).
+    :param max_queue: messages waiting for the writer thread; beyond this
+        :meth:`write` drops and counts (it never blocks the caller).
+    :param fsync: ``os.fsync`` after each flush, so flushed data also survives a
+        power loss (a SIGKILL only needs the flush).
+    :param on_flush: called on the writer thread after each flush with a
+        :class:`FlushInfo`; must be quick, exceptions are logged and ignored.
+
+    Use ``start()``, then ``write()`` any number of times, then ``finish()`` in a
+    ``finally`` (or use the recorder as a context manager).
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        metadata: Mapping[str, Mapping[str, str]] | None = None,
+        *,
+        flush_interval_s: float = 0.5,
+        compression: str = "zstd",
+        chunk_size: int = 1024 * 1024,
+        max_queue: int = 100_000,
+        fsync: bool = True,
+        overwrite: bool = False,
+        on_flush: Callable[[FlushInfo], None] | None = None,
+    ) -> None:
+        if compression not in _COMPRESSION:
+            raise ValueError(f"compression must be one of {sorted(_COMPRESSION)}, got {compression!r}")
+        module = _COMPRESSION[compression][1]
+        if module is not None and find_spec(module) is None:
+            raise ValueError(f"compression {compression!r} needs the Python package {module!r}")
+        if not (isinstance(flush_interval_s, (int, float)) and math.isfinite(flush_interval_s)
+                and flush_interval_s > 0):
+            raise ValueError(f"flush_interval_s must be a finite number > 0 s, got {flush_interval_s!r}")
+        if not isinstance(chunk_size, int) or chunk_size <= 0:
+            raise ValueError(f"chunk_size must be an int > 0 bytes, got {chunk_size!r}")
+        if not isinstance(max_queue, int) or max_queue <= 0:
+            raise ValueError(f"max_queue must be an int > 0, got {max_queue!r}")
+        if not hasattr(Writer, "flush"):
+            # Writer.flush() (close the open chunk on demand) is what bounds the crash loss in time.
+            raise ImportError("supcov.mcap_io needs mcap>=1.6 (mcap.writer.Writer.flush)")
+
+        self.path = Path(path)
+        self.metadata = _check_metadata(metadata or {})
+        self.flush_interval_s = float(flush_interval_s)
+        self.compression = compression
+        self.chunk_size = chunk_size
+        self.fsync = fsync
+        self.overwrite = overwrite
+        self.on_flush = on_flush
+
+        self._queue: queue.Queue = queue.Queue(maxsize=max_queue)
+        # Guards the state check + enqueue in write() against finish(): once finish() has
+        # switched the state, nothing can be enqueued behind the stop marker and be forgotten.
+        self._lock = threading.Lock()
+        self._finish_lock = threading.Lock()
+        self._state = _NEW
+        self._thread: threading.Thread | None = None
+        self._file: BinaryIO | None = None
+        self._writer: Writer | None = None
+        # Touched by the writer thread only (reads from other threads are snapshots).
+        self._channels: dict[str, int] = {}
+        self._next_seq: dict[str, int] = {}
+        self._written = 0
+        self._payload_bytes = 0
+        self._durable = 0
+        self._flushes = 0
+        self._file_bytes = 0
+        self._finished_file = False
+        self._error: str | None = None
+        self._dropped = 0                  # under self._lock
+        self._final: RecorderStats | None = None
+
+    # -- lifecycle ---------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Create the file, write header and metadata (flushed), start the writer thread.
+
+        File errors are raised here, on the caller's thread, before anything runs.
+        """
+        if self._state != _NEW:
+            raise RuntimeError("McapRecorder.start() can only be called once")
+        if self.path.is_dir():
+            raise IsADirectoryError(21, "MCAP output is a directory, not a file", str(self.path))
+        try:
+            # "x": never overwrite an earlier recording by accident.
+            fh = open(self.path, "wb" if self.overwrite else "xb")
+        except FileExistsError as e:
+            raise FileExistsError(e.errno, "MCAP output already exists (pass overwrite=True to replace it)",
+                                  str(self.path)) from None
+        except OSError as e:
+            raise type(e)(e.errno, f"cannot create MCAP output ({e.strerror})", str(self.path)) from None
+        try:
+            writer = Writer(fh, chunk_size=self.chunk_size, compression=_COMPRESSION[self.compression][0],
+                            enable_data_crcs=True)
+            writer.start(profile="", library=LIBRARY)
+            for name, rec in self.metadata.items():
+                writer.add_metadata(name, rec)
+            # Header and metadata go to disk now: even a recorder killed in its first interval
+            # leaves a file that says what it is.
+            writer.flush()
+            self._sync(fh)
+        except BaseException:
+            fh.close()
+            raise
+        self._file, self._writer = fh, writer
+        self._file_bytes = fh.tell()
+        self._state = _RUNNING
+        # Daemon: a forgotten finish() must not hang interpreter exit; the file then stays
+        # unfinished but recoverable.
+        self._thread = threading.Thread(target=self._run, name=f"mcap-writer:{self.path.name}", daemon=True)
+        self._thread.start()
+
+    def write(self, key: str, payload: bytes, log_time_ns: int, publish_time_ns: int | None = None,
+              sequence: int | None = None) -> bool:
+        """Enqueue one message (never blocks on I/O). Returns False if it was dropped (counted).
+
+        :param key: Zenoh key expression; becomes the channel topic.
+        :param payload: msgpack bytes (copied if a bytearray/memoryview).
+        :param log_time_ns: receive time, ns (u64).
+        :param publish_time_ns: send time, ns; defaults to ``log_time_ns``.
+        :param sequence: publisher sequence number (u32); defaults to a per-key counter.
+        """
+        if not isinstance(key, str) or not key:
+            raise TypeError(f"key must be a non-empty str, got {key!r}")
+        if not isinstance(payload, bytes):
+            if isinstance(payload, (bytearray, memoryview)):
+                payload = bytes(payload)  # the caller may reuse its buffer
+            else:
+                raise TypeError(f"payload must be bytes, got {type(payload).__name__}")
+        log_time_ns = int(log_time_ns)
+        publish_time_ns = log_time_ns if publish_time_ns is None else int(publish_time_ns)
+        if not (0 <= log_time_ns <= _U64 and 0 <= publish_time_ns <= _U64):
+            raise ValueError(f"times must be u64 ns, got log={log_time_ns} publish={publish_time_ns}")
+        item = (key, payload, log_time_ns, publish_time_ns, sequence, time.monotonic())
+        with self._lock:
+            if self._state == _NEW:
+                raise RuntimeError("McapRecorder.write() before start()")
+            if self._state != _RUNNING or self._error is not None:
+                self._dropped += 1
+                return False
+            try:
+                self._queue.put_nowait(item)
+            except queue.Full:
+                self._dropped += 1
+                return False
+        return True
+
+    def finish(self, timeout_s: float | None = None) -> RecorderStats:
+        """Write everything accepted so far, the summary and the footer; close the file.
+
+        Safe on every stop path and idempotent: before ``start()`` it does nothing,
+        a later call returns the same stats (plus any drops counted since).  Waits
+        for the writer thread up to ``timeout_s`` (s, None = no limit); on timeout the
+        file is left unfinished (recoverable with :func:`recover`) and ``error`` says so.
+        """
+        with self._finish_lock:
+            if self._final is not None:
+                return self.stats
+            with self._lock:
+                state, self._state = self._state, _STOPPING
+            if state == _RUNNING:
+                assert self._thread is not None
+                # The stop marker goes behind every accepted message (FIFO), so all of them are
+                # written.  put() may wait for room while the thread drains a full queue.
+                while self._thread.is_alive():
+                    try:
+                        self._queue.put(_STOP, timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                self._thread.join(timeout_s)
+                if self._thread.is_alive():
+                    self._set_error(f"writer thread still busy after finish(timeout_s={timeout_s}); "
+                                    "file left unfinished")
+                else:
+                    # Only non-empty if the thread died on an error: count, don't lose silently.
+                    self._count_drops(self._drain_queue())
+            with self._lock:
+                self._state = _DONE
+            self._final = self.stats
+            if self._final.error:
+                log.error("MCAP recorder %s: %s (dropped %d)", self.path, self._final.error, self._final.dropped)
+            return self._final
+
+    def __enter__(self) -> McapRecorder:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.finish()
+
+    @property
+    def stats(self) -> RecorderStats:
+        """A snapshot of the counters (see :class:`RecorderStats`)."""
+        if self._final is not None:
+            # Frozen at finish(), except drops: a write() after finish() still counts.
+            return replace(self._final, dropped=self._dropped)
+        return RecorderStats(
+            messages_written=self._written, payload_bytes=self._payload_bytes,
+            messages_durable=self._durable, dropped=self._dropped, queued=self._queue.qsize(),
+            channels=len(self._channels), flushes=self._flushes, file_bytes=self._file_bytes,
+            finished=self._finished_file, error=self._error)
+
+    # -- writer thread -----------------------------------------------------------------------
+
+    def _run(self) -> None:
+        q, interval = self._queue, self.flush_interval_s
+        # Deadline anchor of the open chunk: the accept time of its oldest message, but never
+        # before the last flush.  Anchoring on accept time alone would, once the thread falls
+        # behind, make every backlogged message "overdue" and flush after each one (measured:
+        # 150k one-message chunks, 2k msg/s); this way flushes stay at most one per interval.
+        oldest: float | None = None
+        last_flush = time.monotonic()
+        stop = False
+        in_flight = 0  # 1 while an item is being added: if that fails, it is lost too
+        try:
+            while not stop:
+                # Sleep until a message arrives or the open chunk is due.
+                timeout = None if oldest is None else max(0.0, oldest + interval - time.monotonic())
+                try:
+                    item = q.get(timeout=timeout)
+                except queue.Empty:
+                    item = None
+                # Drain what is queued without blocking, but check the deadline per message so a
+                # steady stream that never empties the queue is still flushed on time.
+                while item is not None:
+                    if item is _STOP:
+                        stop = True
+                        break
+                    in_flight = 1
+                    self._add(item)
+                    in_flight = 0
+                    if oldest is None:
+                        oldest = max(item[5], last_flush)
+                    if time.monotonic() - oldest >= interval:
+                        break
+                    try:
+                        item = q.get_nowait()
+                    except queue.Empty:
+                        item = None
+                if not stop and oldest is not None and time.monotonic() - oldest >= interval:
+                    self._flush()
+                    oldest, last_flush = None, time.monotonic()
+            self._finish_file()
+        except BaseException as e:  # noqa: BLE001 - report any failure through stats, never hang
+            log.exception("MCAP writer thread failed for %s", self.path)
+            self._set_error(f"{type(e).__name__}: {e}")
+            self._abandon_file()
+            # Whatever did not reach the file is dropped: the failing message, the open chunk
+            # (handed to the writer, never flushed) and everything still queued.
+            lost_in_chunk = self._written - self._durable
+            self._written = self._durable
+            self._count_drops(in_flight + lost_in_chunk + self._drain_queue())
+
+    def _add(self, item: tuple) -> None:
+        key, payload, log_ns, pub_ns, seq, _ = item
+        writer = self._writer
+        assert writer is not None
+        cid = self._channels.get(key)
+        if cid is None:
+            if len(self._channels) >= _MAX_CHANNELS:
+                self._count_drops(1)
+                log.warning("MCAP recorder: more than %d keys, dropping %s", _MAX_CHANNELS, key)
+                return
+            # Channels are created lazily; the channel record lands in the same chunk as the first
+            # message, so a recovered file never has a message without its channel.
+            cid = writer.register_channel(topic=key, message_encoding=MESSAGE_ENCODING, schema_id=0)
+            self._channels[key] = cid
+            self._next_seq[key] = 0
+        if seq is None:
+            seq = self._next_seq[key]
+            self._next_seq[key] = (seq + 1) & _U32
+        writer.add_message(channel_id=cid, log_time=log_ns, data=payload, publish_time=pub_ns,
+                           sequence=int(seq) & _U32)
+        self._written += 1
+        self._payload_bytes += len(payload)
+
+    def _flush(self) -> None:
+        assert self._writer is not None and self._file is not None
+        t0 = time.monotonic()
+        self._writer.flush()   # closes the open chunk (if it has messages) and flushes the stream
+        self._sync(self._file)
+        self._durable = self._written
+        self._flushes += 1
+        self._file_bytes = self._file.tell()
+        if self.on_flush is not None:
+            info = FlushInfo(self._durable, self._file_bytes, time.monotonic() - t0, self._flushes)
+            try:
+                self.on_flush(info)
+            except Exception:  # noqa: BLE001 - a bad callback must not stop the recording
+                log.exception("MCAP recorder on_flush callback failed")
+
+    def _finish_file(self) -> None:
+        writer, fh = self._writer, self._file
+        assert writer is not None and fh is not None
+        # The recorder's own counters, as a last metadata record: a finished file says whether
+        # anything was dropped.  Drops that happen after this point are only in finish()'s stats.
+        writer.add_metadata("recorder", {
+            "messages_written": str(self._written), "payload_bytes": str(self._payload_bytes),
+            "dropped": str(self._dropped), "channels": str(len(self._channels)),
+            "flush_interval_s": repr(self.flush_interval_s), "compression": self.compression,
+        })
+        writer.finish()
+        fh.flush()
+        self._sync(fh)
+        self._file_bytes = fh.tell()
+        fh.close()
+        self._durable = self._written
+        self._finished_file = True
+
+    def _abandon_file(self) -> None:
+        fh = self._file
+        if fh is not None and not fh.closed:
+            try:
+                fh.close()
+            except OSError:
+                pass
+
+    def _sync(self, fh: BinaryIO) -> None:
+        fh.flush()
+        if self.fsync:
+            os.fsync(fh.fileno())
+
+    def _set_error(self, msg: str) -> None:
+        if self._error is None:
+            self._error = msg
+
+    def _count_drops(self, n: int) -> None:
+        if n:
+            with self._lock:
+                self._dropped += n
+
+    def _drain_queue(self) -> int:
+        n = 0
+        while True:
+            try:
+                item = self._queue.get_nowait()
+            except queue.Empty:
+                return n
+            if item is not _STOP:
+                n += 1
