@@ -1,4 +1,4 @@
-"""The recorder process: every message of a run into one MCAP file (architecture §6, §9).
+"""The recorder process: every message of a run into an MCAP file (architecture §6, §9).
 
 The Zenoh callback hands each sample straight to :class:`McapRecorder`, whose
 ``write`` only enqueues for its writer thread, so the callback never blocks;
@@ -6,6 +6,12 @@ clock and stats samples also go to the asyncio loop, which ends the recording
 when the world has sent its last clock and every other live process its final
 stats (or has gone).  On SIGINT/SIGTERM it waits at most ``drain_timeout`` for
 those final reports, then finishes the file; ``finish()`` runs on every path.
+
+``--continue`` (a restarted recorder): an existing recording at ``--out`` is kept, and
+this recorder writes the next segment beside it (``run.seg1.mcap``, ... see
+:mod:`supcov.mcap_io.segments`), created exclusively, never over an existing file; the
+readers read the segments in order as one recording.  The first segment must be of the
+same run id.
 """
 
 from __future__ import annotations
@@ -16,7 +22,8 @@ import time
 from pathlib import Path
 
 from supcov import __version__
-from supcov.mcap_io import McapRecorder, run_metadata
+from supcov.mcap_io import McapError, McapRecorder, read_metadata, run_metadata
+from supcov.mcap_io.segments import next_segment, recording_segments
 from supcov.security.acl import plan, recorded_keys, team_sizes
 from supcov.node import (Alive, NodeConfig, Runtime, add_node_arguments, node_config_from_namespace, run_role)
 from supcov.paths import check_writable
@@ -26,17 +33,55 @@ from supcov.zenoh_io import Inbox, ZenohNode
 DRAIN_TIMEOUT = 5.0
 
 
+class SegmentProblem(Exception):
+    """--out and --continue do not fit what is on disk (one line for the user)."""
+
+
+def plan_output(path: Path, run_id: str, cont: bool) -> tuple[Path, dict[str, dict[str, str]]]:
+    """The file this recorder writes and the metadata that says which segment it is.
+
+    Without ``--continue``: ``path`` itself (replaced), refused if later segments of an earlier
+    recording lie beside it (they would be read as part of the new one).  With it: ``path`` if
+    it does not exist yet, else the next segment, after checking that ``path`` is a recording
+    of the same run.
+    """
+    later = recording_segments(path)[1:] if path.exists() else []
+    if not cont:
+        if later:
+            raise SegmentProblem(f"{path} has later segments ({', '.join(p.name for p in later)}) of an earlier "
+                                 "recording beside it: pass --continue to add to it, or move them away")
+        return path, {}
+    index, target = next_segment(path)
+    if index == 0:
+        return target, {}
+    try:
+        first_run = read_metadata(path).get("supcov", {}).get("run_id")   # also checks every later segment
+    except (McapError, OSError) as exc:
+        raise SegmentProblem(f"--continue: {path} is not a readable recording ({exc})") from None
+    if first_run != run_id:
+        raise SegmentProblem(f"--continue: {path} is a recording of run {first_run!r}, not of {run_id!r}: "
+                             "give the same --run-id, or another --out")
+    previous = (later[-1] if later else path).name
+    return target, {"segment": {"index": str(index), "first": path.name, "previous": previous}}
+
+
 class RecorderNode:
-    def __init__(self, rt: Runtime, z: ZenohNode, path: Path, flush_interval: float, compression: str):
+    def __init__(self, rt: Runtime, z: ZenohNode, path: Path, flush_interval: float, compression: str,
+                 cont: bool = False):
         self.rt, keys = rt, rt.keys
+        target, segment = plan_output(path, rt.cfg.run_id, cont)
         meta = run_metadata(scenario_name=rt.sc.name, run_id=rt.cfg.run_id, mode=rt.cfg.mode, seed=rt.seed,
                             scenario_toml=rt.sc.source,
                             extra={"strategy": rt.cfg.strategy, "planner": rt.sc.policy.planner,
                                    "speed": str(rt.cfg.speed), "root": rt.cfg.root, "supcov": __version__,
                                    "scenario_digest": rt.sc.digest()})
-        self.mcap = McapRecorder(path, meta, flush_interval_s=flush_interval, compression=compression,
-                                 overwrite=True)
+        meta.update(segment)
+        # A later segment is created exclusively: two recorders racing for one name never overwrite.
+        self.mcap = McapRecorder(target, meta, flush_interval_s=flush_interval, compression=compression,
+                                 overwrite=not segment)
         self.mcap.start()
+        if segment:
+            rt.log.info("continuing %s: writing segment %s to %s", path, segment["segment"]["index"], target)
         self.control = Inbox()
         self._clock_key = keys.clock()
         self._stats_prefix = keys.stats("")
@@ -101,13 +146,18 @@ class RecorderNode:
         return 0 if not self.mcap.stats.error else 4
 
 
-def main(cfg: NodeConfig, path: Path, flush_interval: float = 0.5, compression: str = "zstd") -> int:
-    return run_role(cfg, "recorder", "", lambda rt, z: RecorderNode(rt, z, path, flush_interval, compression))
+def main(cfg: NodeConfig, path: Path, flush_interval: float = 0.5, compression: str = "zstd",
+         cont: bool = False) -> int:
+    return run_role(cfg, "recorder", "", lambda rt, z: RecorderNode(rt, z, path, flush_interval, compression, cont))
 
 
 def add_arguments(p) -> None:
     add_node_arguments(p)
-    p.add_argument("--out", required=True, help="MCAP file to write (replaced if it exists)")
+    p.add_argument("--out", required=True, help="MCAP file to write (replaced if it exists, unless --continue)")
+    p.add_argument("--continue", dest="cont", action="store_true",
+                   help="keep an existing recording at --out (same run id) and write the next segment beside it: "
+                   "OUT.seg1.mcap, OUT.seg2.mcap, ... (stem.segN.suffix), never overwriting; info, report, replay, "
+                   "export and recover given OUT read every segment in order. For a restarted recorder")
     p.add_argument("--flush-interval", type=float, default=0.5,
                    help="s between flushes to disk: at most this much is lost if the recorder is killed (default 0.5)")
     p.add_argument("--compression", choices=["zstd", "lz4", "none"], default="zstd", help="chunk compression")
@@ -117,8 +167,13 @@ def run_from_args(ns) -> int:
     if not ns.flush_interval > 0:
         raise SystemExit("supcov record: --flush-interval must be > 0")
     cfg = node_config_from_namespace(ns)
-    problem = check_writable(Path(ns.out))
+    try:
+        target, _ = plan_output(Path(ns.out), cfg.run_id, ns.cont)   # refuse before connecting anywhere
+    except SegmentProblem as exc:
+        print(f"supcov record: {exc}", file=sys.stderr)
+        return 2
+    problem = check_writable(target)
     if problem:
         print(f"supcov record: --out: {problem}", file=sys.stderr)
         return 2
-    return main(cfg, Path(ns.out), ns.flush_interval, ns.compression)
+    return main(cfg, Path(ns.out), ns.flush_interval, ns.compression, ns.cont)

@@ -26,7 +26,7 @@ __all__ = ["CommandError", "cmd_export", "cmd_info", "cmd_recover", "format_full
            "info_dict", "register"]
 
 # Metadata records shown in their own readable section; anything else is listed as is.
-_KNOWN_RECORDS = ("supcov", "scenario", "recorder", "recovery", "export")
+_KNOWN_RECORDS = ("supcov", "scenario", "recorder", "recovery", "export", "segments")
 _VERSIONS = (("supcov_version", "supcov"), ("zenoh_version", "eclipse-zenoh"), ("mcap_version", "mcap"),
              ("numpy_version", "numpy"), ("msgpack_version", "msgpack"), ("python_version", "Python"))
 
@@ -91,6 +91,8 @@ def info_dict(path: str | os.PathLike[str]) -> dict[str, Any]:
     run = dict(meta.get("supcov", {}))
     toml = meta.get("scenario", {}).get("toml")
     info["status"] = "finished" if info["finished"] else "unfinished"
+    if info.get("segments"):
+        info["gaps"] = segment_gaps_of(path)
     info["kinds"] = _kinds(info, _keys_of(meta))
     info["run"] = {
         "run_id": run.get("run_id"), "scenario": run.get("scenario"), "mode": run.get("mode"),
@@ -101,6 +103,49 @@ def info_dict(path: str | os.PathLike[str]) -> dict[str, Any]:
         "scenario_info": _scenario_summary(toml) if toml else None,
     }
     return info
+
+
+def payload_seq(payload: bytes) -> int | None:
+    """The publisher's sequence number of a supcov payload (a msgpack map with ``seq``), or None."""
+    import msgpack
+
+    try:
+        m = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+    except Exception:  # noqa: BLE001 - garbage on the bus was recorded too; it has no sequence
+        return None
+    seq = m.get("seq") if isinstance(m, dict) else None
+    return seq if isinstance(seq, int) and not isinstance(seq, bool) and seq >= 0 else None
+
+
+def segment_gaps_of(path: str | os.PathLike[str]) -> list[dict[str, Any]]:
+    """The gaps between a recording's segments, with the messages lost per key (JSON-ready)."""
+    from supcov.mcap_io import FileOrderReader
+    from supcov.mcap_io.segments import recording_segments, segment_gaps
+
+    segments = recording_segments(path)
+    gaps = segment_gaps(segments, lambda p: FileOrderReader(p, lambda _k: True, segments=False), payload_seq)
+    return [g.as_dict() for g in gaps]
+
+
+def format_gaps(gaps: list[dict[str, Any]], keys: Keys | None, top: int = 8) -> list[str]:
+    """One line per gap between segments, then its most hurt keys (relative to the run's prefix)."""
+    lines = []
+    prefix = f"{keys.root}/{keys.run}/" if keys is not None else ""
+    for g in gaps:
+        dur = "?" if g["duration_s"] is None else f"{g['duration_s']:.3f} s"
+        lost = g["lost"]
+        lines.append(_row("Gap", f"{g['before']} -> {g['after']}: recorder down {dur}, {lost} messages lost on "
+                                 f"{len(g['keys'])} keys (by sequence numbers)"
+                                 + (f", {g['unknown_keys']} keys without sequence numbers" if g["unknown_keys"]
+                                    else "")))
+        for n, (k, v) in enumerate(g["keys"].items()):
+            if n == top:
+                lines.append(f"  ... {len(g['keys']) - top} more keys (supcov info --json lists all)")
+                break
+            name = k[len(prefix):] if prefix and k.startswith(prefix) else k
+            before = "none" if v["last_seq"] is None else v["last_seq"]
+            lines.append(f"  {name}: {v['lost']} lost (last seq before {before}, first after {v['first_seq']})")
+    return lines
 
 
 def _row(label: str, value: object) -> str:
@@ -150,6 +195,8 @@ def format_run_info(info: Mapping[str, Any]) -> list[str]:
         lines.append(_row("Exported", f"{exp.get('format', '?')} export of {exp.get('source', '?')} "
                                       f"(scenes {exp.get('scene_rate_hz', '?')} Hz, grid {exp.get('grid_rate_hz', '?')} "
                                       f"Hz, frame {exp.get('frame', '?')})"))
+    if info.get("gaps") is not None:
+        lines += format_gaps(info["gaps"], _keys_of(meta))
     kinds = info.get("kinds") or {}
     if kinds and set(kinds) != {"other"}:
         width = max(len(k) for k in kinds)
@@ -195,10 +242,16 @@ def _human(n: int) -> str:
 
 
 def _check_output(src: Path, dst: Path, force: bool) -> None:
+    from supcov.mcap_io.segments import is_segment_name, recording_segments
+
     if dst.is_dir():
         raise CommandError(f"{dst}: is a directory; give the output file name")
-    if dst.exists() and src.exists() and os.path.samefile(src, dst):
+    segments = _guard(lambda: recording_segments(src), src)
+    if dst.exists() and any(s.exists() and os.path.samefile(s, dst) for s in segments):
         raise CommandError(f"{dst}: is the input file; write to another file")
+    if is_segment_name(segments[0], dst):
+        raise CommandError(f"{dst}: is named as a later segment of {segments[0]}, so it would be read as part of "
+                           "that recording; write to another name")
     if dst.exists() and not force:
         raise CommandError(f"{dst}: already exists (pass --force to overwrite it)")
     if not dst.parent.is_dir():
@@ -206,14 +259,18 @@ def _check_output(src: Path, dst: Path, force: bool) -> None:
 
 
 def _check_input(src: Path) -> None:
-    """An existing MCAP file (finished or not), checked before anything is written."""
-    from supcov.mcap_io import is_finished
+    """An existing MCAP recording (finished or not, one file or segments, or a run folder), checked before
+    anything is written."""
+    from supcov.mcap_io import is_finished, read_metadata
+    from supcov.mcap_io.segments import recording_segments
 
     if not src.exists():
         raise CommandError(f"{src}: no such file")
-    if src.is_dir():
-        raise CommandError(f"{src}: is a directory, not an MCAP file")
-    _guard(lambda: is_finished(src), src)  # reads the magic and header: a non-MCAP file fails here
+    segments = _guard(lambda: recording_segments(src), src)
+    for seg in segments:
+        _guard(lambda: is_finished(seg), seg)  # reads the magic and header: a non-MCAP file fails here
+    if len(segments) > 1:
+        _guard(lambda: read_metadata(src), src)  # segments of another run beside it fail here, named
 
 
 def _guard(fn, path: str | os.PathLike[str], *, writing: bool = False):
@@ -221,6 +278,7 @@ def _guard(fn, path: str | os.PathLike[str], *, writing: bool = False):
     from mcap.exceptions import McapError
 
     from supcov.mcap_io import McapFormatError
+    from supcov.mcap_io.segments import NOT_A_RUN_FOLDER
 
     try:
         return fn()
@@ -229,7 +287,8 @@ def _guard(fn, path: str | os.PathLike[str], *, writing: bool = False):
     except FileNotFoundError as exc:
         raise CommandError(f"{exc.filename or path}: no such file or folder") from None
     except IsADirectoryError as exc:
-        raise CommandError(f"{exc.filename or path}: is a directory") from None
+        what = exc.strerror if exc.strerror == NOT_A_RUN_FOLDER else "is a directory"
+        raise CommandError(f"{exc.filename or path}: {what}") from None
     except PermissionError as exc:
         raise CommandError(f"{exc.filename or path}: permission denied") from None
     except McapFormatError as exc:
@@ -247,7 +306,12 @@ def cmd_recover(ns: argparse.Namespace) -> int:
     _check_input(src)
     _check_output(src, dst, ns.force)
     st = _guard(lambda: recover(src, dst, compression=ns.compression, overwrite=ns.force), src, writing=True)
+    from supcov.mcap_io.segments import recording_segments
+
+    segments = recording_segments(src)
     state = "already finished (faithful copy)" if st.src_finished else "unfinished"
+    if len(segments) > 1:
+        state = f"{len(segments)} segments joined, {'all finished' if st.src_finished else 'not all finished'}"
     detail = [f"{st.chunks_read} complete chunks read"]
     if st.truncated_bytes:
         detail.append(f"{st.truncated_bytes} B torn tail ignored")
@@ -257,6 +321,11 @@ def cmd_recover(ns: argparse.Namespace) -> int:
             detail.append(f"{n} {what}")
     print(f"recovered {st.messages} messages on {st.channels} channels ({st.metadata} metadata records, "
           f"{st.attachments} attachments) from {src} [{state}: {', '.join(detail)}]")
+    if len(segments) > 1:
+        for g in segment_gaps_of(src):
+            dur = "?" if g["duration_s"] is None else f"{g['duration_s']:.3f} s"
+            print(f"  gap {g['before']} -> {g['after']}: recorder down {dur}, {g['lost']} messages lost "
+                  f"(not in any segment; `supcov info {src}` lists them per key)")
     print(f"wrote {dst} ({_human(st.dst_bytes)}, finished)")
     return 0
 
@@ -329,7 +398,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "messages and rates per key and per message kind, the run's metadata (scenario, versions, "
                        "seed, mode, strategy), and whether the file was finished cleanly or is read by linear scan "
                        "(recorder killed). Works on unfinished files.")
-    p.add_argument("file", help="MCAP file")
+    p.add_argument("file", help="MCAP file or run folder (its later segments run.seg1.mcap, ... (written by a recorder restarted with --continue) are read with it, in order, as one recording; a run folder means its run.mcap; the gaps between segments are listed with the "
+                   "messages lost per key, by their sequence numbers)")
     p.add_argument("--json", action="store_true", help="print everything as one JSON object")
     p.set_defaults(func=_wrap(cmd_info), command="info")
 
@@ -337,7 +407,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Rewrite an MCAP file whose recorder was killed (no summary, no footer, maybe a "
                        "torn chunk at the end) as a finished file: every complete chunk's messages, channels and "
                        "metadata, plus a 'recovery' metadata record. A finished input is copied faithfully.")
-    p.add_argument("file", help="MCAP file to recover")
+    p.add_argument("file", help="MCAP file to recover, or a run folder (its later segments run.seg1.mcap, ... (written by a recorder restarted with --continue) are read with it, in order, as one recording; a run folder means its run.mcap: OUT is then one finished file "
+                   "holding every segment)")
     p.add_argument("out", help="output MCAP file")
     p.add_argument("--force", action="store_true", help="overwrite OUT if it exists")
     p.add_argument("--compression", choices=["zstd", "lz4", "none"], default=None,
@@ -352,7 +423,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     fmt = p.add_mutually_exclusive_group(required=True)
     fmt.add_argument("--foxglove", dest="format", action="store_const", const="foxglove",
                      help="Foxglove: JSON-encoded channels with Foxglove's JSON schemas")
-    p.add_argument("file", help="supcov MCAP recording (finished or not)")
+    p.add_argument("file", help="supcov MCAP recording (finished or not) or run folder (its later segments run.seg1.mcap, ... (written by a recorder restarted with --continue) are read with it, in order, as one recording; a run folder means its run.mcap)")
     p.add_argument("out", help="output MCAP file")
     p.add_argument("--rate", type=_rate, default=10.0,
                    help="scene, pose and agent-status messages per simulated second (0 = every tick; default 10)")

@@ -495,7 +495,8 @@ def _run_id(value: str) -> str:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("file", metavar="FILE", help="MCAP recording of a run (e.g. runs/<...>/run.mcap)")
+    p.add_argument("file", metavar="FILE", help="MCAP recording of a run (e.g. runs/<...>/run.mcap; its later segments "
+                   "run.seg1.mcap, ... are replayed after it, the time the recorder was down included) or a run folder")
     p.add_argument("--rate", "-r", type=_positive, default=1.0,
                    help="playback speed: recorded spacing ÷ RATE (default 1: as recorded)")
     g = p.add_argument_group(
@@ -538,7 +539,11 @@ def run_from_args(ns: argparse.Namespace) -> int:
     except (ValueError, ZenohConfigError) as e:
         print(f"supcov replay: {e}", file=sys.stderr)
         return 2
-    if not Path(ns.file).is_file():
+    src = Path(ns.file)
+    if src.is_dir() and not (src / "run.mcap").is_file():
+        print(f"supcov replay: {ns.file}: is a directory, not a run folder (no run.mcap in it)", file=sys.stderr)
+        return 2
+    if not src.exists():
         print(f"supcov replay: no such file: {ns.file}", file=sys.stderr)
         return 2
     try:

@@ -101,6 +101,7 @@ class Consistency:
     teams: list[TeamConsistency] = field(default_factory=list)
     ticks: int = 0
     undecodable_patches: int = 0
+    missing_ticks: int = 0              # in a recording of several segments: ticks with no pose recorded (gaps)
 
     @property
     def max_difference(self) -> float:
@@ -115,7 +116,19 @@ class Consistency:
         return max((t.frac_excess for t in self.teams), default=0.0)
 
     def problems(self, slack: float = COVERAGE_SLACK) -> list[str]:
-        """One line per way the published coverage is not explained by the recorded poses, in any mode."""
+        """One line per way the published coverage is not explained by the recorded poses, in any mode.
+
+        None when ticks are missing from the recording (the recorder was down between two segments):
+        the supervisors integrated poses the rebuild never saw, so a difference proves nothing; those
+        lines are :meth:`unjudged` instead.
+        """
+        return [] if self.missing_ticks else self._differences(slack)
+
+    def unjudged(self, slack: float = COVERAGE_SLACK) -> list[str]:
+        """The differences :meth:`problems` would report, had no ticks been missing."""
+        return self._differences(slack) if self.missing_ticks else []
+
+    def _differences(self, slack: float) -> list[str]:
         out = []
         if self.mode == "lockstep" and not self.ok:
             out.append(f"the recorded coverage does not follow from the recorded poses: largest difference "
@@ -130,7 +143,8 @@ class Consistency:
     def as_dict(self) -> dict:
         return {"mode": self.mode, "tolerance": self.tolerance, "coverage_slack": COVERAGE_SLACK,
                 "frac_excess": self.frac_excess, "problems": self.problems(), "ticks": self.ticks,
-                "undecodable_patches": self.undecodable_patches,
+                "undecodable_patches": self.undecodable_patches, "missing_ticks": self.missing_ticks,
+                "unjudged": self.unjudged(),
                 "max_difference": self.max_difference, "within_tolerance": self.ok,
                 "teams": {t.team: {k: v for k, v in asdict(t).items() if k != "team"} for t in self.teams}}
 
@@ -189,7 +203,10 @@ def check(rec: Recording, *, n_frames: int = N_FRAMES, status_checks: int = STAT
     rb = Rebuild(sc, arr)
     grid, phi = rb.grid, make_importance(sc, rb.grid)
     teams = {name: ti for ti, name in enumerate(rb.teams)}
-    cons = Consistency(mode=rec.mode, tolerance=tolerance, ticks=len(arr.k),
+    # Only a recording in several segments may lack ticks for a reason other than a fault: the recorder was
+    # down between them (a realtime run can skip ticks too, and must still be judged).
+    span = int(arr.k[-1] - arr.k[0] + 1) if len(arr.k) and "segments" in rec.meta else len(arr.k)
+    cons = Consistency(mode=rec.mode, tolerance=tolerance, ticks=len(arr.k), missing_ticks=span - len(arr.k),
                        teams=[TeamConsistency(name) for name in rb.teams])
     statuses = _status_ticks(rec, status_checks)
     for name, tc in zip(rb.teams, cons.teams, strict=True):
@@ -324,8 +341,33 @@ def format_consistency(c: Consistency) -> str:
 
 
 def default_out(path: Path) -> Path:
-    """``runs/x/run.mcap`` → ``runs/x/run-report`` (never the run folder itself: its summary.json is kept)."""
+    """``runs/x/run.mcap`` (or the run folder ``runs/x``) → ``runs/x/run-report`` (never the run folder itself:
+    its summary.json is the launcher's)."""
+    from supcov.mcap_io.segments import first_segment
+
+    path = first_segment(path)
     return path.with_name(path.stem + "-report")
+
+
+SUMMARY_BY = "supcov report"   # summary.json's `summary_by` when report wrote a run folder's summary
+
+
+def write_missing_run_summary(path: Path, *, figures: bool = True) -> Path | None:
+    """A run folder whose launcher died before writing ``summary.json``: write it (and the figures) there, as
+    the launcher would have, from the recording.  Returns the file written, or None (not a run folder, or it
+    already has a summary: the launcher's is never replaced).
+
+    The launcher's own function does it (``launch.write_run_outputs``), so the fields are the launcher's, but
+    for what only the launcher knew: ``wall_time`` is the recording's span, and ``launcher_lost``, ``failed``
+    and ``interrupted`` are absent; ``summary_by`` says who wrote it.
+    """
+    if not path.is_dir() or (path / "summary.json").exists():
+        return None
+    from supcov.app.launch import write_run_outputs
+    from supcov.mcap_io.segments import first_segment
+
+    write_run_outputs(first_segment(path), path, figures=figures, extra={"summary_by": SUMMARY_BY})
+    return path / "summary.json"
 
 
 def report(path: str | Path, out: str | Path | None = None, *, figures: bool = True, animation: bool = True,
@@ -339,11 +381,18 @@ def report(path: str | Path, out: str | Path | None = None, *, figures: bool = T
     t0 = time.monotonic()
     say(f"supcov report: reading {path}")
     rec = load_recording(path)
-    say(f"supcov report: {rec.messages} messages read in {time.monotonic() - t0:.1f} s; rebuilding coverage")
+    say(f"supcov report: {rec.messages} messages read in {time.monotonic() - t0:.1f} s")
+    launcher_summary = write_missing_run_summary(path, figures=figures)
+    if launcher_summary is not None:
+        say(f"supcov report: {path} had no summary.json (no launcher wrote one: killed?): wrote {launcher_summary} "
+            "and the run's figures there, as the launcher would have")
+    say("supcov report: rebuilding coverage")
     res = check(rec, n_frames=n_frames if animation else 0, status_checks=status_checks, tolerance=tolerance)
     out.mkdir(parents=True, exist_ok=True)
     summary = write_summary_json(rec, res.arrays, out)
     files = [out / "summary.json", out / "consistency.json"]
+    if launcher_summary is not None:
+        files.append(launcher_summary)
     (out / "consistency.json").write_text(json.dumps(res.consistency.as_dict(), indent=2) + "\n", encoding="utf-8")
     if figures and len(res.arrays.t):
         from supcov.analysis.figures import write_figures
@@ -362,10 +411,13 @@ def report(path: str | Path, out: str | Path | None = None, *, figures: bool = T
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("file", metavar="FILE", help="MCAP recording of a run (e.g. runs/<...>/run.mcap)")
+    p.add_argument("file", metavar="FILE", help="MCAP recording of a run (e.g. runs/<...>/run.mcap: its later "
+                   "segments run.seg1.mcap, ... are read with it) or a run folder (its run.mcap; if the folder has "
+                   "no summary.json, because its launcher died, that and the run's figures are written there as "
+                   "the launcher would have)")
     p.add_argument("--out", "-o", default=None, metavar="DIR",
                    help="folder for summary.json, consistency.json, figures and animation "
-                   "(default: next to FILE, <FILE stem>-report/)")
+                   "(default: next to FILE, <FILE stem>-report/; for a run folder, run-report/ in it)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--dpi", type=int, default=None, help="resolution of the PNG figures (default: as `supcov run`)")
     p.add_argument("--no-animation", action="store_true", help="skip the animation")
@@ -386,7 +438,11 @@ def run_from_args(ns: argparse.Namespace) -> int:
         print("supcov report: --frames must be ≥ 1, --status-checks ≥ 0, --tolerance ≥ 0, --dpi ≥ 10",
               file=sys.stderr)
         return 2
-    if not Path(ns.file).is_file():
+    src = Path(ns.file)
+    if src.is_dir() and not (src / "run.mcap").is_file():
+        print(f"supcov report: {ns.file}: is a directory, not a run folder (no run.mcap in it)", file=sys.stderr)
+        return 2
+    if not src.exists():
         print(f"supcov report: no such file: {ns.file}", file=sys.stderr)
         return 2
     if ns.animation_format == "mp4" and not ns.no_animation and shutil.which("ffmpeg") is None:
@@ -396,13 +452,19 @@ def run_from_args(ns: argparse.Namespace) -> int:
                                      animation_format=ns.animation_format, n_frames=ns.frames,
                                      status_checks=ns.status_checks, tolerance=ns.tolerance, dpi=ns.dpi,
                                      quiet=ns.quiet)
-    except (McapError, ValueError) as e:
+    except (McapError, ValueError, OSError) as e:
         print(f"supcov report: {e}", file=sys.stderr)
         return 2
     print(summary_table(summary))
     print(format_consistency(res.consistency))
     print(f"  report folder                  {files[0].parent}")
     problems = summary["impossible"] + res.consistency.problems()
+    if res.consistency.missing_ticks:
+        print(f"supcov report: {res.consistency.missing_ticks} ticks have no recorded pose (the recorder was down "
+              "between segments: `supcov info` lists the gaps); the consistency check is not judged",
+              file=sys.stderr)
+    for line in res.consistency.unjudged():
+        print(f"supcov report: not judged: {line}", file=sys.stderr)
     for line in problems:
         print(f"supcov report: IMPOSSIBLE: {line}", file=sys.stderr)
     return 1 if problems else 0

@@ -14,6 +14,7 @@ from mcap.records import Channel, Header, Metadata
 from supcov.mcap_io.metadata import merge_metadata as _merge_metadata
 from supcov.mcap_io.records import _open_checked, _tail_is_footer
 from supcov.mcap_io.scan import _iter_scan, _scan_layout, _ScanCounters
+from supcov.mcap_io.segments import check_same_run, merge_segment_metadata, recording_segments
 
 def _time_fields(prefix: str, ns: int | None) -> dict[str, Any]:
     if ns is None:
@@ -28,14 +29,74 @@ def _time_fields(prefix: str, ns: int | None) -> dict[str, Any]:
 
 
 def mcap_info(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """Summarise a file like ``ros2 bag info``; a JSON-serialisable dict.
+    """Summarise a recording like ``ros2 bag info``; a JSON-serialisable dict.
 
     Keys: path, file_size_bytes, finished, recovered (read by linear scan), library,
     profile, compression ({name: chunks}), chunk_count, message_count, channel_count,
     start/end as ``*_ns``, ``*_s`` and ``*_iso`` (UTC), duration_s, keys ({topic:
     {count, rate_hz, message_encoding}}; rate = count / duration), metadata, and for
     scanned files truncated_bytes, corrupt_chunks, orphan_messages.
+
+    A recording in several segments (``path`` the first one or a run folder) is summed
+    over its files (finished only if every one is; metadata merged as by
+    :func:`supcov.mcap_io.read_metadata`) and has ``segments``: one such summary per file,
+    without its metadata, in order.
     """
+    segments = recording_segments(path)
+    if len(segments) == 1:
+        return _file_info(segments[0], shown=path)
+    parts = [_file_info(seg, shown=seg) for seg in segments]
+    metas = [p.pop("metadata") for p in parts]
+    check_same_run(segments, metas)
+    return _combine(os.fspath(path), parts, merge_segment_metadata(segments, metas))
+
+
+_SCAN_EXTRA = ("truncated_bytes", "corrupt_chunks", "corrupt_records", "orphan_messages")
+
+
+def _combine(shown: str, parts: list[dict[str, Any]], metadata: dict[str, dict[str, str]]) -> dict[str, Any]:
+    counts: dict[str, int] = {}
+    encodings: dict[str, str] = {}
+    compression: Counter = Counter()
+    for p in parts:
+        for k, v in p["keys"].items():
+            counts[k] = counts.get(k, 0) + v["count"]
+            encodings.setdefault(k, v["message_encoding"])
+        compression.update(p["compression"])
+    starts = [p["start_time_ns"] for p in parts if p["start_time_ns"] is not None]
+    ends = [p["end_time_ns"] for p in parts if p["end_time_ns"] is not None]
+    start_ns, end_ns = (min(starts), max(ends)) if starts else (None, None)
+    total = sum(p["message_count"] for p in parts)
+    duration_s = (end_ns - start_ns) / 1e9 if total else 0.0
+    finished = all(p["finished"] for p in parts)
+    info: dict[str, Any] = {
+        "path": shown,
+        "file_size_bytes": sum(p["file_size_bytes"] for p in parts),
+        "finished": finished,
+        "recovered": not finished,
+        "library": parts[0]["library"],
+        "profile": parts[0]["profile"],
+        "compression": dict(compression),
+        "chunk_count": sum(p["chunk_count"] for p in parts),
+        "message_count": total,
+        "channel_count": len(counts),
+        **_time_fields("start_time", start_ns),
+        **_time_fields("end_time", end_ns),
+        "duration_s": duration_s,
+        "keys": {
+            k: {"count": n, "rate_hz": (n / duration_s if duration_s > 0 else None),
+                "message_encoding": encodings.get(k, "")}
+            for k, n in sorted(counts.items())
+        },
+        "metadata": metadata,
+    }
+    if not finished:
+        info.update({k: sum(p.get(k, 0) for p in parts) for k in _SCAN_EXTRA})
+    info["segments"] = parts
+    return info
+
+
+def _file_info(path: str | os.PathLike[str], *, shown: str | os.PathLike[str]) -> dict[str, Any]:
     fh, size = _open_checked(path)
     with fh:
         finished = _tail_is_footer(fh, size)
@@ -94,7 +155,7 @@ def mcap_info(path: str | os.PathLike[str]) -> dict[str, Any]:
                      "corrupt_records": counters.corrupt_records, "orphan_messages": counters.orphan_messages}
     duration_s = (end_ns - start_ns) / 1e9 if total else 0.0
     info: dict[str, Any] = {
-        "path": os.fspath(path),
+        "path": os.fspath(shown),
         "file_size_bytes": size,
         "finished": finished,
         "recovered": not finished,
@@ -154,6 +215,15 @@ def format_info(info: Mapping[str, Any]) -> str:
                                           f"{ns % 1_000_000_000:09d} s)")
     row("Messages", info["message_count"])
     row("Channels", info["channel_count"])
+    segments = info.get("segments") or []
+    if segments:
+        row("Segments", f"{len(segments)} files, read in this order as one recording:")
+        for s in segments:
+            state = "finished" if s["finished"] else (f"NOT finished ({s['chunk_count']} complete chunks, "
+                                                      f"{s.get('truncated_bytes', 0)} B torn tail ignored)")
+            span = "-" if s["start_time_ns"] is None else f"{s['start_time_iso'] or '?'} + {s['duration_s']:.3f} s"
+            lines.append(f"  {s['path']}: {s['message_count']} messages, {_human_bytes(s['file_size_bytes'])}, "
+                         f"{span}, {state}")
     keys = info.get("keys") or {}
     if keys:
         width = max(len(k) for k in keys)
