@@ -347,3 +347,86 @@ def _wait(cond, timeout: float = WAIT_S) -> bool:
             return True
         time.sleep(0.05)
     return False
+
+
+# ---------------------------------------------------------------------------------------------
+# A launcher killed after the world finished: report writes the summary it would have written
+
+# Fields only the launcher knows (its own wall clock, the processes it watched), or that differ by design.
+LAUNCHER_ONLY = {"wall_time", "realtime_factor", "launcher_lost", "failed", "interrupted", "summary_by"}
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().split()[2] == "Z"   # a zombie waits for its new parent only
+    except FileNotFoundError:
+        return True
+
+
+@pytest.mark.timeout(400)
+def test_report_writes_the_summary_of_a_run_whose_launcher_was_sigkilled(tmp_path):
+    """`supcov run` SIGKILLed once the world sent its last clock (router and all: it lives in the launcher):
+    the children stop by themselves, the recording is complete, and `supcov report RUN_FOLDER` writes the
+    summary.json and figures the launcher would have: equal, field for field, to a normal run's but for what
+    only a launcher knows."""
+    quick = tmp_path / "quick.toml"
+    quick.write_text(TINY.read_text().replace("goal = 0.999 ", "goal = 0.6   "), encoding="utf-8")
+    normal = tmp_path / "normal"
+    res = subprocess.run([*CLI, "run", str(quick), "--out", str(normal), "--quiet", "--no-figures",
+                          "--timeout", "300"], capture_output=True, text=True, timeout=360)
+    assert res.returncode == 0, res.stderr[-3000:]
+
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen([*CLI, "run", str(quick), "--out", str(killed), "--quiet", "--no-figures",
+                             "--timeout", "300"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    info = None
+    try:
+        assert _wait(lambda: (killed / "run.json").exists() and (killed / "run.json").read_text().strip(), 120)
+        info = json.loads((killed / "run.json").read_text())
+        keys = Keys(run=info["run_id"], root=info["root"])
+        ctx = wire.WireContext.from_scenario(load_scenario(str(quick)))
+        done = threading.Event()
+
+        def on_clock(_key: str, payload: bytes) -> None:
+            try:
+                if wire.decode("clock", payload, ctx)[0].done:
+                    done.set()
+            except wire.WireError:
+                pass
+
+        with ZenohNode(make_config(ZenohArgs(mode="client", connect=[info["router"]]))) as z:
+            z.subscribe(keys.clock(), on_clock)
+            assert done.wait(300), "the world never sent its last clock"
+            proc.send_signal(signal.SIGKILL)
+            assert proc.wait(timeout=WAIT_S) == -signal.SIGKILL
+        children = info["children"]
+        assert _wait(lambda: all(_gone(pid) for pid in children.values()), 60), "children outlived the launcher"
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        if info is not None:
+            try:
+                os.killpg(info["process_group"], signal.SIGKILL)   # only if a child was left behind
+            except ProcessLookupError:
+                pass
+    assert not (killed / "summary.json").exists(), "the launcher was killed too late to test anything"
+
+    res = subprocess.run([*CLI, "report", str(killed), "--no-animation", "--quiet"], capture_output=True,
+                         text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    got = json.loads((killed / "summary.json").read_text())
+    want = json.loads((normal / "summary.json").read_text())
+    assert got["summary_by"] == rpt.SUMMARY_BY
+    assert {k: v for k, v in got.items() if k not in LAUNCHER_ONLY} == \
+        {k: v for k, v in want.items() if k not in LAUNCHER_ONLY}
+    assert got["goal_reached"] and got["ticks"] > 0
+    for png in ("trajectories.png", "error.png", "gamma.png", "distances.png"):
+        assert (killed / png).stat().st_size > 0, png
+    assert (killed / "run-report" / "consistency.json").exists()
