@@ -23,7 +23,7 @@ from pathlib import Path
 
 from supcov import __version__
 from supcov.mcap_io import McapError, McapRecorder, read_metadata, run_metadata
-from supcov.mcap_io.segments import next_segment, recording_segments
+from supcov.mcap_io.segments import later_segments, next_segment
 from supcov.security.acl import plan, recorded_keys, team_sizes
 from supcov.node import (Alive, NodeConfig, Runtime, add_node_arguments, node_config_from_namespace, run_role)
 from supcov.paths import check_writable
@@ -45,7 +45,12 @@ def plan_output(path: Path, run_id: str, cont: bool) -> tuple[Path, dict[str, di
     it does not exist yet, else the next segment, after checking that ``path`` is a recording
     of the same run.
     """
-    later = recording_segments(path)[1:] if path.exists() else []
+    if path.is_dir() or not path.parent.is_dir():
+        return path, {}   # not a file name at all: check_writable says why, in one line
+    later = [p for _, p in later_segments(path)]
+    if later and not path.exists():
+        raise SegmentProblem(f"{path} is missing but its later segments ({', '.join(p.name for p in later)}) are "
+                             "there: move them away, or restore the first segment")
     if not cont:
         if later:
             raise SegmentProblem(f"{path} has later segments ({', '.join(p.name for p in later)}) of an earlier "
@@ -54,6 +59,10 @@ def plan_output(path: Path, run_id: str, cont: bool) -> tuple[Path, dict[str, di
     index, target = next_segment(path)
     if index == 0:
         return target, {}
+    if index == 1 and path.stat().st_size == 0:
+        # A recorder killed between creating the file and its first flush left it empty: it holds no
+        # data to keep, and no reader can open it, so this recorder starts the recording afresh.
+        return path, {}
     try:
         first_run = read_metadata(path).get("supcov", {}).get("run_id")   # also checks every later segment
     except (McapError, OSError) as exc:

@@ -49,7 +49,7 @@ def segment_path(first: str | os.PathLike[str], index: int) -> Path:
     return first if index == 0 else first.with_name(f"{first.stem}{_INFIX}{index}{first.suffix}")
 
 
-def _later_segments(first: Path) -> list[tuple[int, Path]]:
+def later_segments(first: Path) -> list[tuple[int, Path]]:
     """(index, path) of the later segments that exist beside ``first``, by index."""
     pattern = _segment_pattern(first)
     out = []
@@ -98,7 +98,7 @@ def recording_segments(path: str | os.PathLike[str]) -> list[Path]:
     first = first_segment(path)
     if not first.exists():
         raise FileNotFoundError(2, "no such file", str(first))
-    return [first] + [p for _, p in _later_segments(first)]
+    return [first] + [p for _, p in later_segments(first)]
 
 
 def next_segment(first: str | os.PathLike[str]) -> tuple[int, Path]:
@@ -107,7 +107,7 @@ def next_segment(first: str | os.PathLike[str]) -> tuple[int, Path]:
     first = Path(first)
     if not first.exists():
         return 0, first
-    later = _later_segments(first)
+    later = later_segments(first)
     index = later[-1][0] + 1 if later else 1
     return index, segment_path(first, index)
 

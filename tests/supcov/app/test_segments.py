@@ -32,6 +32,7 @@ from supcov.mcap_io import (FileOrderReader, McapRecorder, Record, is_finished, 
 from supcov.mcap_io.segments import next_segment, recording_segments, segment_path
 from supcov.messages import AgentPose, Mode
 from supcov.scenario import load_scenario
+from recorder.node import plan_output
 from supcov.zenoh_io import ZenohArgs, ZenohNode, make_config, open_router
 
 REPO = Path(__file__).resolve().parents[3]
@@ -244,6 +245,13 @@ def test_record_refuses_what_would_mix_or_lose_recordings(run_msgs, tmp_path, ca
     assert cli_main(base + ["--run-id", "seg"]) == 2     # would replace run.mcap and leave seg1 to be mixed in
     assert "has later segments (run.seg1.mcap)" in capsys.readouterr().err
     assert fields(read_records(tmp_path / "run.seg1.mcap")) == fields(recs[:50]), "nothing was touched"
+    (tmp_path / "run.seg1.mcap").unlink()
+    (tmp_path / "run.mcap").write_bytes(b"")   # killed before its first flush: nothing to keep, unreadable
+    assert plan_output(tmp_path / "run.mcap", "seg", cont=True) == (tmp_path / "run.mcap", {})
+    (tmp_path / "run.mcap").unlink()
+    write(tmp_path / "run.mcap", meta, recs[:5])
+    assert plan_output(tmp_path / "run.mcap", "seg", cont=True) == (
+        tmp_path / "run.seg1.mcap", {"segment": {"index": "1", "first": "run.mcap", "previous": "run.mcap"}})
 
 
 class Tokens:
