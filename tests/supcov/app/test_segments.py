@@ -383,7 +383,7 @@ def test_report_writes_the_summary_of_a_run_whose_launcher_was_sigkilled(tmp_pat
     summary.json and figures the launcher would have: equal, field for field, to a normal run's but for what
     only a launcher knows."""
     quick = tmp_path / "quick.toml"
-    quick.write_text(TINY.read_text().replace("goal = 0.999 ", "goal = 0.6   "), encoding="utf-8")
+    quick.write_text(TINY.read_text().replace("goal = 0.999 ", "goal = 0.5   "), encoding="utf-8")
     normal = tmp_path / "normal"
     res = subprocess.run([*CLI, "run", str(quick), "--out", str(normal), "--quiet", "--no-figures",
                           "--timeout", "300"], capture_output=True, text=True, timeout=360)
