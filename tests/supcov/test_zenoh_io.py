@@ -23,6 +23,7 @@ from pathlib import Path
 import pytest
 
 from supcov import zenoh_io as zio
+from supcov.zenoh_io import session as zio_session
 
 CHILD = str(Path(__file__).with_name("zenoh_child.py"))
 SPAWN_TIMEOUT = 15.0  # child start (interpreter + zenoh import + connect) on a busy machine
@@ -202,7 +203,8 @@ def test_open_router_retries_when_its_port_was_taken(monkeypatch):
     taken = squatter.getsockname()[1]
     real = zio.free_tcp_port
     ports = iter([taken])
-    monkeypatch.setattr(zio, "free_tcp_port", lambda host=zio.LOOPBACK: next(ports, None) or real(host))
+    # open_router looks the name up in the module that defines it
+    monkeypatch.setattr(zio_session, "free_tcp_port", lambda host=zio.LOOPBACK: next(ports, None) or real(host))
     try:
         with zio.open_router() as r:
             assert r.port != taken

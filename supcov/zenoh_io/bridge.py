@@ -1,0 +1,168 @@
+"""Hand samples from Zenoh's threads to one asyncio consumer, never blocking the producer.
+
+Zenoh calls callbacks on its own Python threads.  Callbacks here never block, await or call
+Zenoh; they push onto a :class:`Bridge` (a deque guarded by a lock) and wake the asyncio loop
+with ``call_soon_threadsafe`` only on the empty → non-empty transition.  No Zenoh import:
+the bridge is plain threading + asyncio.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import threading
+import time
+from typing import Callable, Generic, NamedTuple, TypeVar
+
+T = TypeVar("T")
+
+
+class Message(NamedTuple):
+    key: str
+    payload: bytes
+    t: float  # arrival time (Bridge clock, monotonic by default)
+
+
+class LivelinessEvent(NamedTuple):
+    key: str
+    alive: bool  # True: token appeared, False: token gone
+    t: float
+
+
+class Bridge(Generic[T]):
+    """Hand items from Zenoh threads to one asyncio consumer, never blocking the producer.
+
+    ``push`` (any thread) appends under a lock and, only when the queue went from empty to
+    non-empty, wakes the loop with ``call_soon_threadsafe``.  The consumer awaits
+    :meth:`wait` and takes everything with :meth:`drain`.  ``maxlen=None`` is unbounded
+    (lockstep: nothing may be lost); with ``maxlen`` the *oldest* item is dropped and
+    counted (realtime: newest data wins).  The loop is the running one at the first
+    ``wait``/``get`` unless given.
+    """
+
+    def __init__(self, maxlen: int | None = None, *, loop: asyncio.AbstractEventLoop | None = None) -> None:
+        if maxlen is not None and maxlen < 1:
+            raise ValueError(f"maxlen must be >= 1 or None, got {maxlen}")
+        self.maxlen = maxlen
+        self._q: collections.deque[T] = collections.deque()
+        # The lock makes "was empty" and the append one step; without it two producer
+        # threads and a draining consumer can lose a wake-up.
+        self._lock = threading.Lock()
+        self._loop = loop
+        self._event = asyncio.Event()
+        self.received = 0
+        self.dropped = 0
+        self.errors = 0
+
+    # producer side (Zenoh threads) -------------------------------------------------
+    def push(self, item: T) -> None:
+        """Queue ``item``; never raises, never blocks beyond a short lock."""
+        try:
+            with self._lock:
+                was_empty = not self._q
+                if self.maxlen is not None and len(self._q) >= self.maxlen:
+                    self._q.popleft()
+                    self.dropped += 1
+                self._q.append(item)
+                self.received += 1
+                loop = self._loop
+            if was_empty and loop is not None:
+                try:
+                    loop.call_soon_threadsafe(self._event.set)
+                except RuntimeError:  # loop closed during shutdown: nobody is waiting
+                    pass
+        except BaseException:  # noqa: BLE001 - a callback must never raise into Zenoh
+            self.errors += 1
+
+    # consumer side (event loop) ----------------------------------------------------
+    def _bind(self) -> None:
+        loop = asyncio.get_running_loop()
+        if self._loop is None:
+            with self._lock:
+                self._loop = loop
+        elif self._loop is not loop:
+            raise RuntimeError("a Bridge serves one event loop")
+
+    def __len__(self) -> int:
+        return len(self._q)
+
+    def drain(self, max_items: int | None = None) -> list[T]:
+        """Take up to ``max_items`` (all by default) queued items, oldest first."""
+        with self._lock:
+            if max_items is None or max_items >= len(self._q):
+                items = list(self._q)
+                self._q.clear()
+            else:
+                items = [self._q.popleft() for _ in range(max_items)]
+        return items
+
+    async def wait(self, timeout: float | None = None) -> bool:
+        """Wait until an item is queued; ``False`` on timeout."""
+        self._bind()
+        loop = asyncio.get_running_loop()
+        deadline = None if timeout is None else loop.time() + timeout
+        while True:
+            with self._lock:
+                if self._q:
+                    return True
+                # Cleared under the lock: a push after this sees "empty" and sets it again.
+                self._event.clear()
+            if deadline is None:
+                await self._event.wait()
+                continue
+            remaining = deadline - loop.time()
+            if remaining <= 0:
+                return False
+            try:
+                async with asyncio.timeout(remaining):
+                    await self._event.wait()
+            except TimeoutError:
+                pass  # loop re-checks the queue once more, then returns False
+
+    async def get(self, timeout: float | None = None) -> T:
+        """The oldest item, waiting for one; :class:`TimeoutError` after ``timeout``."""
+        while True:
+            if not await self.wait(timeout):
+                raise TimeoutError("no message within timeout")
+            items = self.drain(1)
+            if items:
+                return items[0]
+
+    def stats(self) -> dict[str, int]:
+        return {
+            "received": self.received,
+            "dropped_messages": self.dropped,
+            "callback_errors": self.errors,
+            "queued": len(self._q),
+        }
+
+
+class _StampedBridge(Bridge[T]):
+    """A bridge whose items carry the arrival time from ``clock``."""
+
+    def __init__(
+        self,
+        maxlen: int | None = None,
+        *,
+        loop: asyncio.AbstractEventLoop | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        super().__init__(maxlen, loop=loop)
+        self.clock = clock  # e.g. time.time_ns for a recorder's log time
+
+
+class Inbox(_StampedBridge[Message]):
+    """Bridge of :class:`Message`; pass ``inbox.on_sample`` to :meth:`ZenohNode.subscribe`."""
+
+    def on_sample(self, key: str, payload: bytes) -> None:
+        self.push(Message(key, payload, self.clock()))
+
+
+class LivelinessInbox(_StampedBridge[LivelinessEvent]):
+    """Bridge of :class:`LivelinessEvent`; pass ``on_appeared``/``on_gone`` to ``watch_liveliness``."""
+
+    def on_appeared(self, key: str) -> None:
+        self.push(LivelinessEvent(key, True, self.clock()))
+
+    def on_gone(self, key: str) -> None:
+        self.push(LivelinessEvent(key, False, self.clock()))
