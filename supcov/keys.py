@@ -6,8 +6,10 @@ Zenoh network.  The functions return plain strings.
 
 from __future__ import annotations
 
+import functools
 import re
 from dataclasses import dataclass
+from typing import NamedTuple
 
 DEFAULT_ROOT = "supcov"
 _SEGMENT = re.compile(r"^[A-Za-z0-9_-]+$")
@@ -78,3 +80,50 @@ class Keys:
     # liveliness
     def alive(self, role: str, *ids: str | int) -> str:
         return "/".join([f"{self.prefix}/alive", role, *map(str, ids)])
+
+
+# ---------------------------------------------------------------------------
+# The grammar back: which kind of message (and whose) a key carries.
+
+class KeyInfo(NamedTuple):
+    kind: str
+    team: str | None
+    agent: int | None
+
+
+_TEAM_SEGMENT = re.compile(r"[A-Za-z0-9_-]+")
+_AGENT_SEGMENT = re.compile(r"0|[1-9][0-9]{0,8}")  # canonical decimal, as Keys writes it
+_LEAF_KIND = {("world", "state"): "state", ("agent", "pose"): "pose", ("agent", "cmd"): "cmd",
+              ("supervisor", "guidance"): "guidance", ("supervisor", "patch"): "patch",
+              ("supervisor", "pose"): "supervisor_pose", ("supervisor", "status"): "status",
+              ("supervisor", "coverage"): "coverage", ("supervisor", "claims"): "claims"}
+
+
+def kind_of_key(keys: Keys, key: str) -> KeyInfo | None:
+    """(kind, team, agent) of a key made by ``keys``; None for any other key (liveliness, other runs)."""
+    return _kind_of_key(keys, key) if isinstance(key, str) else None
+
+
+@functools.lru_cache(maxsize=65536)  # a run has few distinct keys and each is parsed once per message
+def _kind_of_key(keys: Keys, key: str) -> KeyInfo | None:
+    prefix = keys.prefix + "/"
+    if not isinstance(key, str) or not key.startswith(prefix):
+        return None
+    parts = key[len(prefix):].split("/")
+    match parts:
+        case ["world", "clock"]:
+            return KeyInfo("clock", None, None)
+        case ["stats", ("world" | "agent" | "supervisor" | "recorder"), *rest] if len(rest) <= 2:
+            return KeyInfo("stats", None, None) if all(_TEAM_SEGMENT.fullmatch(x) for x in rest) else None
+        case ["world" | "agent" as role, team, agent, leaf]:
+            pass
+        case ["supervisor", team, "agent", agent, ("guidance" | "patch") as leaf]:
+            role = "supervisor"
+        case ["supervisor", team, ("pose" | "status" | "coverage" | "claims") as leaf]:
+            return KeyInfo(_LEAF_KIND["supervisor", leaf], team, None) if _TEAM_SEGMENT.fullmatch(team) else None
+        case _:
+            return None
+    kind = _LEAF_KIND.get((role, leaf))
+    if kind is None or not _TEAM_SEGMENT.fullmatch(team) or not _AGENT_SEGMENT.fullmatch(agent):
+        return None
+    return KeyInfo(kind, team, int(agent))

@@ -26,7 +26,7 @@ import msgpack
 import numpy as np
 
 from supcov import wire
-from supcov.keys import DEFAULT_ROOT, Keys
+from supcov.keys import DEFAULT_ROOT, Keys, kind_of_key
 from supcov.plausible import Clockwatch, tick_rate
 from supcov.messages import NodeStats
 from supcov.security.certs import identity_of_node
@@ -301,7 +301,7 @@ class Runtime:
         except WireError as exc:
             self.invalid += 1
             other = payload_kind(payload)
-            info = wire.kind_of_key(self.keys, key)
+            info = kind_of_key(self.keys, key)
             if other is not None and info is not None and other != info.kind:
                 self.misdelivered += 1
                 self.log.error("cross-key delivery #%d: a %r message arrived on the %r key %s (transport fault)",

@@ -25,19 +25,18 @@ Conventions on the wire:
 
 from __future__ import annotations
 
-import functools
 import math
 import operator
 import re
 from dataclasses import dataclass, field
 from functools import cached_property
 from types import MappingProxyType
-from typing import Any, Callable, Mapping, NamedTuple
+from typing import Any, Callable, Mapping
 
 import msgpack
 import numpy as np
 
-from supcov.keys import Keys
+from supcov.keys import Keys, kind_of_key  # noqa: F401 - the key grammar lives in keys; re-exported for readers
 from supcov.messages import (ROLES, AgentCmd, AgentPose, AgentState, Claims, Clock, CoverageIncrement, Guidance,
                              NodeStats, Patch,
                              Status, SupervisorPose)
@@ -697,142 +696,8 @@ def kind_of(obj: Any) -> str:
     return spec.kind
 
 
-# One pair per message kind (the names the nodes use).
-
-def clock_to_msg(obj: Clock, seq: int) -> bytes:
-    return _encode(_BY_KIND["clock"], obj, seq)
-
-
-def clock_from_msg(data: bytes, ctx: WireContext) -> tuple[Clock, int]:
-    return _decode(_BY_KIND["clock"], data, ctx)
-
-
-def state_to_msg(obj: AgentState, seq: int) -> bytes:
-    return _encode(_BY_KIND["state"], obj, seq)
-
-
-def state_from_msg(data: bytes, ctx: WireContext) -> tuple[AgentState, int]:
-    return _decode(_BY_KIND["state"], data, ctx)
-
-
-def pose_to_msg(obj: AgentPose, seq: int) -> bytes:
-    return _encode(_BY_KIND["pose"], obj, seq)
-
-
-def pose_from_msg(data: bytes, ctx: WireContext) -> tuple[AgentPose, int]:
-    return _decode(_BY_KIND["pose"], data, ctx)
-
-
-def cmd_to_msg(obj: AgentCmd, seq: int) -> bytes:
-    return _encode(_BY_KIND["cmd"], obj, seq)
-
-
-def cmd_from_msg(data: bytes, ctx: WireContext) -> tuple[AgentCmd, int]:
-    return _decode(_BY_KIND["cmd"], data, ctx)
-
-
-def guidance_to_msg(obj: Guidance, seq: int) -> bytes:
-    return _encode(_BY_KIND["guidance"], obj, seq)
-
-
-def guidance_from_msg(data: bytes, ctx: WireContext) -> tuple[Guidance, int]:
-    return _decode(_BY_KIND["guidance"], data, ctx)
-
-
-def patch_to_msg(obj: Patch, seq: int) -> bytes:
-    return _encode(_BY_KIND["patch"], obj, seq)
-
-
-def patch_from_msg(data: bytes, ctx: WireContext) -> tuple[Patch, int]:
-    return _decode(_BY_KIND["patch"], data, ctx)
-
-
-def supervisor_pose_to_msg(obj: SupervisorPose, seq: int) -> bytes:
-    return _encode(_BY_KIND["supervisor_pose"], obj, seq)
-
-
-def supervisor_pose_from_msg(data: bytes, ctx: WireContext) -> tuple[SupervisorPose, int]:
-    return _decode(_BY_KIND["supervisor_pose"], data, ctx)
-
-
-def status_to_msg(obj: Status, seq: int) -> bytes:
-    return _encode(_BY_KIND["status"], obj, seq)
-
-
-def status_from_msg(data: bytes, ctx: WireContext) -> tuple[Status, int]:
-    return _decode(_BY_KIND["status"], data, ctx)
-
-
-def coverage_to_msg(obj: CoverageIncrement, seq: int) -> bytes:
-    return _encode(_BY_KIND["coverage"], obj, seq)
-
-
-def coverage_from_msg(data: bytes, ctx: WireContext) -> tuple[CoverageIncrement, int]:
-    return _decode(_BY_KIND["coverage"], data, ctx)
-
-
-def claims_to_msg(obj: Claims, seq: int) -> bytes:
-    return _encode(_BY_KIND["claims"], obj, seq)
-
-
-def claims_from_msg(data: bytes, ctx: WireContext) -> tuple[Claims, int]:
-    return _decode(_BY_KIND["claims"], data, ctx)
-
-
-def stats_to_msg(obj: NodeStats, seq: int) -> bytes:
-    return _encode(_BY_KIND["stats"], obj, seq)
-
-
-def stats_from_msg(data: bytes, ctx: WireContext) -> tuple[NodeStats, int]:
-    return _decode(_BY_KIND["stats"], data, ctx)
-
-
 # ---------------------------------------------------------------------------
 # Key expressions ↔ kinds.
-
-class KeyInfo(NamedTuple):
-    kind: str
-    team: str | None
-    agent: int | None
-
-
-_TEAM_SEGMENT = re.compile(r"[A-Za-z0-9_-]+")
-_AGENT_SEGMENT = re.compile(r"0|[1-9][0-9]{0,8}")  # canonical decimal, as Keys writes it
-_LEAF_KIND = {("world", "state"): "state", ("agent", "pose"): "pose", ("agent", "cmd"): "cmd",
-              ("supervisor", "guidance"): "guidance", ("supervisor", "patch"): "patch",
-              ("supervisor", "pose"): "supervisor_pose", ("supervisor", "status"): "status",
-              ("supervisor", "coverage"): "coverage", ("supervisor", "claims"): "claims"}
-
-
-def kind_of_key(keys: Keys, key: str) -> KeyInfo | None:
-    """(kind, team, agent) of a key made by ``keys``; None for any other key (liveliness, other runs)."""
-    return _kind_of_key(keys, key) if isinstance(key, str) else None
-
-
-@functools.lru_cache(maxsize=65536)  # a run has few distinct keys and each is parsed once per message
-def _kind_of_key(keys: Keys, key: str) -> KeyInfo | None:
-    prefix = keys.prefix + "/"
-    if not isinstance(key, str) or not key.startswith(prefix):
-        return None
-    parts = key[len(prefix):].split("/")
-    match parts:
-        case ["world", "clock"]:
-            return KeyInfo("clock", None, None)
-        case ["stats", ("world" | "agent" | "supervisor" | "recorder"), *rest] if len(rest) <= 2:
-            return KeyInfo("stats", None, None) if all(_TEAM_SEGMENT.fullmatch(x) for x in rest) else None
-        case ["world" | "agent" as role, team, agent, leaf]:
-            pass
-        case ["supervisor", team, "agent", agent, ("guidance" | "patch") as leaf]:
-            role = "supervisor"
-        case ["supervisor", team, ("pose" | "status" | "coverage" | "claims") as leaf]:
-            return KeyInfo(_LEAF_KIND["supervisor", leaf], team, None) if _TEAM_SEGMENT.fullmatch(team) else None
-        case _:
-            return None
-    kind = _LEAF_KIND.get((role, leaf))
-    if kind is None or not _TEAM_SEGMENT.fullmatch(team) or not _AGENT_SEGMENT.fullmatch(agent):
-        return None
-    return KeyInfo(kind, team, int(agent))
-
 
 def key_for(keys: Keys, obj: Any) -> str:
     """The key expression a message object is published on."""

@@ -79,7 +79,6 @@ def samples() -> list:
 
 SAMPLES = samples()
 FIRST = {wire.kind_of(m): m for m in reversed(SAMPLES)}  # first sample of each kind
-PAIRS = {kind: (getattr(wire, f"{kind}_to_msg"), getattr(wire, f"{kind}_from_msg")) for kind in wire.KINDS}
 
 
 def assert_same(a, b, where="msg"):
@@ -141,14 +140,10 @@ def test_samples_cover_every_kind():
 @pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: type(m).__name__)
 def test_round_trip_is_exact(msg):
     kind = wire.kind_of(msg)
-    to_msg, from_msg = PAIRS[kind]
-    data = to_msg(msg, 12345)
-    assert data == wire.encode(msg, 12345)
-    back, seq = from_msg(data, CTX)
+    data = wire.encode(msg, 12345)
+    back, seq = wire.decode(kind, data, CTX)
     assert seq == 12345
     assert_same(msg, back)
-    back2, _ = wire.decode(kind, data, CTX)
-    assert_same(msg, back2)
 
 
 def test_envelope_fields_and_order():
@@ -331,8 +326,6 @@ def test_encoder_refuses_non_messages():
     for obj in (None, {"t": 1.0}, MinJerk((0, 0), (1, 1), 0.0, 1.0)):
         with pytest.raises(WireError):
             wire.encode(obj, 0)
-    with pytest.raises(WireError):
-        wire.clock_to_msg(FIRST["cmd"], 0)  # a pair takes only its own type
 
 
 # ---------------------------------------------------------------------------
