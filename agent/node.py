@@ -14,8 +14,8 @@ import time
 
 from agent.core import AgentCore
 from supcov.messages import AgentState
-from supcov.node import (NodeConfig, Out, Runtime, add_node_arguments, agent_name, node_config_from_namespace,
-                         run_role)
+from supcov.node import (NodeConfig, Out, Runtime, Stall, add_node_arguments, agent_name, node_config_from_namespace,
+                         pump, run_role)
 from supcov.zenoh_io import Inbox, Message, ZenohNode
 
 
@@ -127,13 +127,10 @@ class AgentNode:
         return f"no clock or state from the world for {quiet:.0f} s ({what}); giving up"
 
     async def run(self, stop: asyncio.Event) -> int:
-        cfg = self.rt.cfg
-        waiting_since: float | None = None
+        stall = Stall(self.rt.cfg.stall_warning)
         started = time.monotonic()
         while not stop.is_set() and not self.over:
-            if await self.inbox.wait(timeout=0.25):
-                for m in self.inbox.drain():
-                    self.handle(m)
+            await pump(self.inbox, self.handle)
             if (why := self.world_silent(started)) is not None:
                 self.rt.log.error(why)
                 return 3
@@ -144,15 +141,13 @@ class AgentNode:
                 self.cmd_out.send(cmd)
                 self.last_k = st.k
                 self.rt.t, self.rt.k = st.t, st.k
-                waiting_since = None
-            elif self.pending is not None:
-                now = time.monotonic()
-                waiting_since = waiting_since or now
-                if now - waiting_since > cfg.stall_warning:
-                    self.rt.misses += 1
-                    self.rt.log.warning("tick %d: still no guidance for tick %d from the supervisor",
-                                        self.pending.k, self.pending.k - 1)
-                    waiting_since = now
+                stall.progress()
+            elif self.pending is None:
+                stall.progress()  # not waiting for anything: the count starts with a state
+            elif stall.due():
+                self.rt.misses += 1
+                self.rt.log.warning("tick %d: still no guidance for tick %d from the supervisor",
+                                    self.pending.k, self.pending.k - 1)
         return 0
 
 

@@ -20,10 +20,9 @@ import os
 import sys
 import time
 from dataclasses import dataclass, field
-from typing import Any, Awaitable, Callable, Iterable, Protocol
+from typing import Any, Callable, Iterable, Protocol
 
 import msgpack
-import numpy as np
 
 from supcov import wire
 from supcov.keys import DEFAULT_ROOT, Keys, kind_of_key
@@ -32,7 +31,7 @@ from supcov.messages import NodeStats
 from supcov.security.certs import identity_of_node
 from supcov.scenario import PLANNERS, STRATEGIES, Scenario, load_scenario, make_grid, make_importance
 from supcov.wire import WireContext, WireError
-from supcov.zenoh_io import (Inbox, LivelinessInbox, RouterUnreachable, ZenohArgs, ZenohConfigError, ZenohNode,
+from supcov.zenoh_io import (Inbox, LivelinessInbox, Message, RouterUnreachable, ZenohArgs, ZenohConfigError, ZenohNode,
                              add_zenoh_arguments,
                              install_stop_signals, make_config, zenoh_args_from_namespace)
 
@@ -349,13 +348,12 @@ class Runtime:
                          dropped=self.dropped, deadline_misses=self.misses, final=final,
                          implausible=self.implausible)
 
-    def alive_names(self) -> dict[str, str]:
+    def alive_names(self) -> set[str]:
         """Liveliness name of every process the run expects: world, supervisors, agents."""
-        out = {"world": "world"}
+        out = {"world"}
         for t in self.sc.teams:
-            out[supervisor_name(t.name)] = supervisor_name(t.name)
-            for i in range(t.size):
-                out[agent_name(t.name, i)] = agent_name(t.name, i)
+            out.add(supervisor_name(t.name))
+            out.update(agent_name(t.name, i) for i in range(t.size))
         return out
 
 
@@ -448,26 +446,82 @@ def entry_point(run: Callable[[argparse.Namespace], int], ns: argparse.Namespace
         return 2
 
 
-async def drain_until(inbox: Inbox, handle: Callable[[Any], None], done: Callable[[], bool],
-                      stop: asyncio.Event, timeout: float, on_idle: Callable[[], Awaitable[None] | None] | None = None
-                      ) -> bool:
-    """Feed messages to ``handle`` until ``done()``; False on stop or after ``timeout`` s without success."""
-    deadline = time.monotonic() + timeout
-    while not done():
-        if stop.is_set():
-            return False
-        left = deadline - time.monotonic()
-        if left <= 0:
-            return False
-        if await inbox.wait(timeout=min(left, 0.25)):
-            for m in inbox.drain():
-                handle(m)
-        if on_idle is not None:
-            r = on_idle()
-            if r is not None:
-                await r
+# ---------------------------------------------------------------------------
+# The node loops' shared parts: hand what arrived to a handler, notice a stall, keep a period.
+
+# How long a loop waits for a message before it looks at its clocks again (stall warnings,
+# liveliness, a silent world): s of wall time.
+POLL = 0.25
+
+
+async def pump(inbox: Inbox, handle: Callable[[Message], None], timeout: float = POLL) -> bool:
+    """Wait up to ``timeout`` s for messages and hand each, oldest first, to ``handle``.
+
+    Returns whether any came.  Everything queued is taken at once: one wake-up of the loop
+    serves a whole burst (a tick's state, guidance, patch and clock arrive together).
+    """
+    if not await inbox.wait(timeout=timeout):
+        return False
+    for m in inbox.drain():
+        handle(m)
     return True
 
 
-def as_array(x: Any) -> np.ndarray:
-    return np.asarray(x, dtype=float)
+class Stall:
+    """Time without progress, for "still waiting" warnings (s of monotonic wall time).
+
+    :meth:`progress` restarts the count; :meth:`due` says whether ``after`` s have passed
+    since then (or since the last warning it allowed) and, when so, restarts the count too,
+    so a long stall is reported once per ``after`` s; ``once=True`` reports it only once
+    until the next progress.
+    """
+
+    def __init__(self, after: float, *, once: bool = False, clock: Callable[[], float] = time.monotonic):
+        self.after, self.once, self.clock = after, once, clock
+        self.since = clock()
+        self._warned = False
+
+    def progress(self) -> None:
+        self.since = self.clock()
+        self._warned = False
+
+    @property
+    def waited(self) -> float:
+        return self.clock() - self.since
+
+    def due(self) -> bool:
+        if self._warned or self.waited <= self.after:
+            return False
+        if self.once:
+            self._warned = True
+        else:
+            self.since = self.clock()
+        return True
+
+
+class Ticker:
+    """The realtime loop's period on the event loop's clock: wait out each period, catch up after overruns.
+
+    Created at the start of the loop (the first period ends ``period`` s later).
+    :meth:`wait_period` hands everything that arrives until the period's deadline to
+    ``handle``; :meth:`overran` counts the periods the caller overran and, when it was more
+    than one, starts afresh from now rather than run a burst of late periods back to back.
+    """
+
+    def __init__(self, period: float):
+        self.period = period
+        self._loop = asyncio.get_running_loop()
+        self.deadline = self._loop.time()
+
+    async def wait_period(self, inbox: Inbox, handle: Callable[[Message], None]) -> None:
+        self.deadline += self.period
+        while (left := self.deadline - self._loop.time()) > 0:
+            await pump(inbox, handle, left)
+
+    def overran(self) -> int:
+        """Whole periods lost since the deadline (0 when on time or less than one period late)."""
+        behind = self._loop.time() - self.deadline
+        if behind <= self.period:
+            return 0
+        self.deadline = self._loop.time()
+        return int(behind // self.period)

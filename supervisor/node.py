@@ -11,10 +11,9 @@ and the planner works with the others.
 from __future__ import annotations
 
 import asyncio
-import time
 
-from supcov.node import (Alive, NodeConfig, Out, Runtime, add_node_arguments, agent_name, node_config_from_namespace,
-                         run_role, supervisor_name)
+from supcov.node import (Alive, NodeConfig, Out, Runtime, Stall, Ticker, add_node_arguments, agent_name,
+                         node_config_from_namespace, pump, run_role, supervisor_name)
 from supcov.plausible import MotionGate, max_control_point_speed
 from supcov.scenario import Scenario, initial_poses
 from supcov.unicycle import control_point
@@ -143,41 +142,30 @@ class SupervisorNode:
 
     async def _lockstep(self, stop: asyncio.Event) -> None:
         dt, k = self.rt.sc.run.dt, 0
-        waiting_since = time.monotonic()
+        stall = Stall(self.rt.cfg.stall_warning)
         while not stop.is_set() and not self.over:
-            if await self.inbox.wait(timeout=0.25):
-                for m in self.inbox.drain():
-                    self.handle(m)
+            await pump(self.inbox, self.handle)
             self._check_liveliness(k * dt)
             if self._ready(k):
                 self._step(k * dt, k)
                 k += 1
-                waiting_since = time.monotonic()
-            elif time.monotonic() - waiting_since > self.rt.cfg.stall_warning:
+                stall.progress()
+            elif stall.due():
                 self.rt.misses += 1
                 late = [agent_name(self.team, i) for i in self._live_agents() if self.pose_k[i] < k]
                 late += [supervisor_name(p) for p in self._live_peers() if min(self.peer_k[p]) < k - 1]
                 self.rt.log.warning("tick %d stalled, waiting for: %s", k, ", ".join(late) or "nothing?")
-                waiting_since = time.monotonic()
 
     async def _realtime(self, stop: asyncio.Event) -> None:
-        period = self.rt.sc.run.dt / self.rt.cfg.speed
-        loop = asyncio.get_running_loop()
-        deadline = loop.time()
+        ticker = Ticker(self.rt.sc.run.dt / self.rt.cfg.speed)
         last_k = -1
         while not stop.is_set() and not self.over:
-            deadline += period
-            while (left := deadline - loop.time()) > 0:
-                if await self.inbox.wait(timeout=left):
-                    for m in self.inbox.drain():
-                        self.handle(m)
+            await ticker.wait_period(self.inbox, self.handle)
             self._check_liveliness(self.clock_t)
             if self.clock_k > last_k:
                 self._step(self.clock_t, self.clock_k)
                 last_k = self.clock_k
-            if (behind := loop.time() - deadline) > period:
-                self.rt.misses += int(behind // period)  # every period it overran
-                deadline = loop.time()
+            self.rt.misses += ticker.overran()  # every period it overran
 
 
 def main(cfg: NodeConfig, team: str) -> int:

@@ -14,8 +14,8 @@ import asyncio
 import time
 
 from supcov.messages import AgentCmd, Clock, Status
-from supcov.node import (Alive, NodeConfig, Out, Runtime, add_node_arguments, agent_name, node_config_from_namespace,
-                         run_role, supervisor_name)
+from supcov.node import (Alive, NodeConfig, Out, Runtime, Stall, Ticker, add_node_arguments, agent_name,
+                         node_config_from_namespace, pump, run_role, supervisor_name)
 from supcov.scenario import initial_poses
 from supcov.plausible import time_matches_tick
 from supcov.zenoh_io import Inbox, Message, ZenohNode
@@ -37,7 +37,7 @@ class WorldNode:
         self.state_out = {aid: Out(z, keys.state(*aid)) for aid in self.core.ids}
         self.z = z
         lockstep = rt.cfg.mode == "lockstep"
-        self.alive = Alive(z, keys, set(rt.alive_names()) - {"world"},
+        self.alive = Alive(z, keys, rt.alive_names() - {"world"},
                            lost_timeout=rt.cfg.lost_timeout if lockstep else 0.0)
         # The world is the clock: a status may acknowledge only a tick it has published.
         rt.watch.ahead, rt.watch.rate = 0, 0.0
@@ -127,7 +127,7 @@ class WorldNode:
 
     async def run(self, stop: asyncio.Event) -> int:
         cfg = self.rt.cfg
-        expected = set(self.rt.alive_names()) - {"world"} | ({"recorder"} if cfg.expect_recorder else set())
+        expected = self.rt.alive_names() - {"world"} | ({"recorder"} if cfg.expect_recorder else set())
         if not await self.alive.wait_for(expected, cfg.startup_timeout, stop):
             return 0 if stop.is_set() else 3
         self.rt.log.info("all %d processes are up; starting %s run", len(expected), cfg.mode)
@@ -170,22 +170,17 @@ class WorldNode:
         cfg = self.rt.cfg
         while not stop.is_set():
             self._publish_tick()
-            started = time.monotonic()
-            warned = False
+            stall = Stall(cfg.stall_warning, once=True)
             while not self._tick_complete():
                 if stop.is_set():
                     return False
-                if await self.inbox.wait(timeout=0.25):
-                    for m in self.inbox.drain():
-                        self.handle(m)
+                await pump(self.inbox, self.handle)
                 self._check_liveliness()
-                waited = time.monotonic() - started
-                if waited > cfg.stall_warning and not warned:
-                    warned = True
+                if stall.due():
                     self.rt.misses += 1
-                    self.rt.log.warning("tick %d stalled for %.0f s, waiting for: %s", self.core.k, waited,
+                    self.rt.log.warning("tick %d stalled for %.0f s, waiting for: %s", self.core.k, stall.waited,
                                         ", ".join(self._missing()))
-                if waited > cfg.lost_timeout:
+                if stall.waited > cfg.lost_timeout:
                     self._declare_silent_lost()
             if self.finished or self.core.k >= self.limit:
                 return True
@@ -202,25 +197,17 @@ class WorldNode:
                                   self.rt.cfg.lost_timeout, self.core.k)
 
     async def _realtime(self, stop: asyncio.Event) -> bool:
-        period = self.core.dt / self.rt.cfg.speed
-        loop = asyncio.get_running_loop()
-        deadline = loop.time()
+        ticker = Ticker(self.core.dt / self.rt.cfg.speed)
         while not stop.is_set():
             self._publish_tick()
-            deadline += period
-            while (left := deadline - loop.time()) > 0:
-                if await self.inbox.wait(timeout=left):
-                    for m in self.inbox.drain():
-                        self.handle(m)
+            await ticker.wait_period(self.inbox, self.handle)
             self._check_liveliness()
             core = self.core
             late = [aid for aid in core.ids if self._cmd_k(aid) < core.k and not core.lost[core.index[aid]]]
             for aid in late:
                 self.misses_by[aid] += 1
             self.rt.misses += len(late)  # agents whose command for this tick did not arrive in its period
-            if (behind := loop.time() - deadline) > period:
-                self.rt.misses += int(behind // period)  # periods the world itself overran: resynchronise
-                deadline = loop.time()
+            self.rt.misses += ticker.overran()  # periods the world itself overran: resynchronise
             if self.finished or core.k >= self.limit:
                 return True
             core.advance()

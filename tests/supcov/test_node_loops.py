@@ -1,0 +1,95 @@
+"""The node loops' shared parts in supcov.node: pump, Stall, Ticker (no Zenoh: Inbox fed by hand)."""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+
+import pytest
+
+from supcov.node import Stall, Ticker, pump
+from supcov.zenoh_io import Inbox
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def test_stall_is_due_once_per_period_and_restarts_on_progress():
+    clock = FakeClock()
+    s = Stall(5.0, clock=clock)
+    clock.now += 4.9
+    assert not s.due()
+    clock.now += 0.2
+    assert s.due() and not s.due()        # reported, and the count restarted
+    clock.now += 5.1
+    assert s.due()                        # a stall that goes on is reported again after another period
+    clock.now += 3.0
+    s.progress()
+    clock.now += 4.0
+    assert not s.due() and s.waited == pytest.approx(4.0)
+
+
+def test_stall_once_reports_a_stall_a_single_time_but_keeps_counting():
+    clock = FakeClock()
+    s = Stall(5.0, once=True, clock=clock)
+    clock.now += 6.0
+    assert s.due()
+    clock.now += 30.0
+    assert not s.due() and s.waited == pytest.approx(36.0)   # the lost-timeout check reads this
+    s.progress()
+    clock.now += 6.0
+    assert s.due()
+
+
+@pytest.mark.timeout(30)
+def test_pump_hands_over_a_burst_from_another_thread_in_order_and_times_out_when_idle():
+    async def main():
+        inbox = Inbox()
+        got = []
+        assert not await pump(inbox, got.append, timeout=0.01)
+        producer = threading.Thread(target=lambda: [inbox.on_sample(f"k/{i}", bytes([i])) for i in range(50)])
+        producer.start()
+        while len(got) < 50:
+            assert await pump(inbox, got.append, timeout=10.0), "no message within 10 s"
+        producer.join()
+        assert [m.key for m in got] == [f"k/{i}" for i in range(50)]
+
+    asyncio.run(main())
+
+
+@pytest.mark.timeout(30)
+def test_ticker_waits_out_each_period_and_handles_what_arrives_meanwhile():
+    async def main():
+        loop = asyncio.get_running_loop()
+        inbox = Inbox()
+        got = []
+        t = Ticker(0.05)
+        start = t.deadline
+        loop.call_later(0.01, inbox.on_sample, "a", b"1")
+        await t.wait_period(inbox, got.append)
+        assert loop.time() >= start + 0.05            # never returns before the period's end
+        assert [m.key for m in got] == ["a"]
+        await t.wait_period(inbox, got.append)
+        assert loop.time() >= start + 0.10 and t.deadline == pytest.approx(start + 0.10)
+
+    asyncio.run(main())
+
+
+@pytest.mark.timeout(30)
+def test_ticker_counts_overrun_periods_and_starts_afresh():
+    async def main():
+        loop = asyncio.get_running_loop()
+        t = Ticker(0.05)
+        t.deadline = loop.time() - 0.26      # as if the caller's work ran 0.26 s past the deadline
+        lost = t.overran()
+        assert lost >= 5                     # 0.26 s behind: at least 5 whole periods of 0.05 s
+        assert loop.time() - t.deadline < 0.05 or lost > 5   # resynchronised to now
+        t.deadline = loop.time() + 1.0       # ahead of time: nothing lost, deadline kept
+        assert t.overran() == 0 and t.deadline > loop.time()
+
+    asyncio.run(main())
