@@ -28,7 +28,6 @@ from supcov import wire
 from supcov.keys import DEFAULT_ROOT, Keys, kind_of_key
 from supcov.plausible import Clockwatch, tick_rate
 from supcov.messages import NodeStats
-from supcov.security.certs import identity_of_node
 from supcov.scenario import PLANNERS, STRATEGIES, Scenario, load_scenario, make_grid, make_importance
 from supcov.wire import WireContext, WireError
 from supcov.zenoh_io import (Inbox, LivelinessInbox, Message, RouterUnreachable, ZenohArgs, ZenohConfigError, ZenohNode,
@@ -376,6 +375,10 @@ async def serve(cfg: NodeConfig, role: str, name: str, build: Callable[[Runtime,
     try:
         zargs = cfg.zenoh
         if zargs.certs and zargs.identity is None:
+            # Imported here: the certificate module pulls in cryptography (~0.1 s and several MB per
+            # process), which only a secure run needs.
+            from supcov.security.certs import identity_of_node
+
             # The certificate this process presents follows from its role, team and index.
             zargs = dataclasses.replace(zargs, identity=identity_of_node(role, name))
         z = ZenohNode(make_config(zargs))

@@ -32,12 +32,13 @@ class LivelinessEvent(NamedTuple):
 class Bridge(Generic[T]):
     """Hand items from Zenoh threads to one asyncio consumer, never blocking the producer.
 
-    ``push`` (any thread) appends under a lock and, only when the queue went from empty to
-    non-empty, wakes the loop with ``call_soon_threadsafe``.  The consumer awaits
-    :meth:`wait` and takes everything with :meth:`drain`.  ``maxlen=None`` is unbounded
-    (lockstep: nothing may be lost); with ``maxlen`` the *oldest* item is dropped and
-    counted (realtime: newest data wins).  The loop is the running one at the first
-    ``wait``/``get`` unless given.
+    ``push`` (any thread) appends under a lock and wakes the loop with
+    ``call_soon_threadsafe`` only when a consumer is waiting in :meth:`wait` (it registered
+    a future because the queue was empty), once per wait: items that arrive while the
+    consumer is busy cost no wake-up, it finds them on its next :meth:`wait`.  The consumer
+    takes everything with :meth:`drain`.  ``maxlen=None`` is unbounded (lockstep: nothing
+    may be lost); with ``maxlen`` the *oldest* item is dropped and counted (realtime: newest
+    data wins).  The loop is the running one at the first ``wait``/``get`` unless given.
     """
 
     def __init__(self, maxlen: int | None = None, *, loop: asyncio.AbstractEventLoop | None = None) -> None:
@@ -45,11 +46,11 @@ class Bridge(Generic[T]):
             raise ValueError(f"maxlen must be >= 1 or None, got {maxlen}")
         self.maxlen = maxlen
         self._q: collections.deque[T] = collections.deque()
-        # The lock makes "was empty" and the append one step; without it two producer
-        # threads and a draining consumer can lose a wake-up.
+        # The lock makes "the queue is empty, so I wait" (consumer) and "append, then wake
+        # whoever waits" (producers) one step each; without it a wake-up can be lost.
         self._lock = threading.Lock()
         self._loop = loop
-        self._event = asyncio.Event()
+        self._waiters: list[asyncio.Future] = []  # futures of consumers waiting on an empty queue
         self.received = 0
         self.dropped = 0
         self.errors = 0
@@ -59,29 +60,32 @@ class Bridge(Generic[T]):
         """Queue ``item``; never raises, never blocks beyond a short lock."""
         try:
             with self._lock:
-                was_empty = not self._q
                 if self.maxlen is not None and len(self._q) >= self.maxlen:
                     self._q.popleft()
                     self.dropped += 1
                 self._q.append(item)
                 self.received += 1
+                waiters = self._waiters
+                if waiters:
+                    self._waiters = []  # each wait is woken once; later items find the queue non-empty
                 loop = self._loop
-            if was_empty and loop is not None:
+            if waiters and loop is not None:
                 try:
-                    loop.call_soon_threadsafe(self._event.set)
+                    loop.call_soon_threadsafe(_wake, waiters)
                 except RuntimeError:  # loop closed during shutdown: nobody is waiting
                     pass
         except BaseException:  # noqa: BLE001 - a callback must never raise into Zenoh
             self.errors += 1
 
     # consumer side (event loop) ----------------------------------------------------
-    def _bind(self) -> None:
+    def _bind(self) -> asyncio.AbstractEventLoop:
         loop = asyncio.get_running_loop()
         if self._loop is None:
             with self._lock:
                 self._loop = loop
         elif self._loop is not loop:
             raise RuntimeError("a Bridge serves one event loop")
+        return loop
 
     def __len__(self) -> int:
         return len(self._q)
@@ -96,28 +100,44 @@ class Bridge(Generic[T]):
                 items = [self._q.popleft() for _ in range(max_items)]
         return items
 
+    def _forget(self, fut: asyncio.Future) -> None:
+        with self._lock:
+            try:
+                self._waiters.remove(fut)
+            except ValueError:  # already taken by a push
+                pass
+
     async def wait(self, timeout: float | None = None) -> bool:
-        """Wait until an item is queued; ``False`` on timeout."""
-        self._bind()
-        loop = asyncio.get_running_loop()
+        """Wait until an item is queued; ``False`` on timeout (s)."""
+        if self._q:
+            return True  # the common case under load: no future, no timer
+        loop = self._bind()
         deadline = None if timeout is None else loop.time() + timeout
         while True:
+            fut = loop.create_future()
             with self._lock:
                 if self._q:
                     return True
-                # Cleared under the lock: a push after this sees "empty" and sets it again.
-                self._event.clear()
-            if deadline is None:
-                await self._event.wait()
-                continue
-            remaining = deadline - loop.time()
-            if remaining <= 0:
-                return False
+                self._waiters.append(fut)
+            timer = None
+            if deadline is not None:
+                remaining = deadline - loop.time()
+                if remaining <= 0:
+                    self._forget(fut)
+                    return bool(self._q)
+                # One timer handle per wait (asyncio.timeout would add a context manager and a
+                # task cancellation on expiry): it resolves the future with False.
+                timer = loop.call_at(deadline, _expire, fut)
             try:
-                async with asyncio.timeout(remaining):
-                    await self._event.wait()
-            except TimeoutError:
-                pass  # loop re-checks the queue once more, then returns False
+                await fut
+            finally:
+                if timer is not None:
+                    timer.cancel()
+                self._forget(fut)
+            if self._q:
+                return True
+            if deadline is not None and loop.time() >= deadline:
+                return False
 
     async def get(self, timeout: float | None = None) -> T:
         """The oldest item, waiting for one; :class:`TimeoutError` after ``timeout``."""
@@ -166,3 +186,16 @@ class LivelinessInbox(_StampedBridge[LivelinessEvent]):
 
     def on_gone(self, key: str) -> None:
         self.push(LivelinessEvent(key, False, self.clock()))
+
+
+def _wake(waiters: list[asyncio.Future]) -> None:
+    """On the loop: an item was queued; wake every consumer that was waiting for one."""
+    for fut in waiters:
+        if not fut.done():
+            fut.set_result(True)
+
+
+def _expire(fut: asyncio.Future) -> None:
+    """On the loop: a wait's timeout passed."""
+    if not fut.done():
+        fut.set_result(False)
