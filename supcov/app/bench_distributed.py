@@ -50,7 +50,7 @@ from pathlib import Path
 from supcov.scenario import ScenarioError, load_scenario, parse_scenario, resolve_scenario_path
 
 DEFAULT_AGENTS = (4, 16, 64)
-REALTIME_AGENTS = (16, 64)
+REALTIME_AGENTS = (16, 64, 100)
 SECURE_AGENTS = (4, 16)
 BASE_SIDE = 40.0      # m, default.toml's square
 BASE_AGENTS = 4
@@ -129,6 +129,7 @@ class RunResult:
     load: tuple = ()                 # load average (1, 5, 15 min) when the run started
     lost_at_end: int = 0             # agents reported lost at the final time (shutdown order, not a loss)
     cpu: float = math.nan            # s of CPU (user + system) of the launcher and all it started
+    per_role: dict = field(default_factory=dict)  # role → CPU ms per tick (median, max), peak RSS and private MB
     secure: bool = False
 
     @property
@@ -166,6 +167,163 @@ def _read_run(mcap: Path) -> tuple[list[tuple[int, int, bool]], dict]:
     return clocks, stats
 
 
+# --------------------------------------------------------------------------- CPU and memory per process
+
+_TICKS_PER_S = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+# The role of a process of a run, from its command line (`python -m supcov.app.cli <role> ...`).
+_ROLE_WORDS = {"agent": "agent", "world": "world", "supervisor": "supervisor", "record": "recorder", "view": "view"}
+SAMPLE_PERIOD = 0.25  # s between two readings of /proc
+
+
+def _proc_stat(pid: int) -> tuple[int, float] | None:
+    """(parent pid, CPU s = user + system) of ``pid`` from /proc, or None if it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            raw = fh.read().decode(errors="replace")
+    except OSError:
+        return None
+    fields = raw[raw.rfind(")") + 2:].split()  # after "pid (comm) ": state ppid ... utime(12) stime(13)
+    return int(fields[1]), (int(fields[11]) + int(fields[12])) / _TICKS_PER_S
+
+
+def _peak_rss_mb(pid: int) -> float:
+    """Peak resident memory (VmHWM) of ``pid``, MB (10^6 bytes); NaN if unreadable."""
+    try:
+        with open(f"/proc/{pid}/status", encoding="utf-8", errors="replace") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024 / 1e6
+    except OSError:
+        pass
+    return math.nan
+
+
+def _private_mb(pid: int) -> float:
+    """Memory only this process holds (Private_Clean + Private_Dirty of smaps_rollup), MB; NaN if unreadable.
+
+    What one more process of the run costs: the shared libraries (Python, numpy, Zenoh) that
+    RSS counts in full for every process are mapped once for all of them.
+    """
+    total = 0
+    try:
+        with open(f"/proc/{pid}/smaps_rollup", encoding="utf-8", errors="replace") as fh:
+            for line in fh:
+                if line.startswith(("Private_Clean:", "Private_Dirty:")):
+                    total += int(line.split()[1])
+    except OSError:
+        return math.nan
+    return total * 1024 / 1e6
+
+
+def _role_of(pid: int) -> str | None:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as fh:
+            argv = fh.read().decode(errors="replace").split("\0")
+    except OSError:
+        return None
+    for a, b in zip(argv, argv[1:]):
+        if a == "supcov.app.cli" and b in _ROLE_WORDS:
+            return _ROLE_WORDS[b]
+    return None
+
+
+class ProcSampler:
+    """Reads CPU time and peak memory of a launcher and everything it started, every ``period`` s, from /proc.
+
+    Runs in a thread of the bench (it only reads files).  :attr:`samples` maps pid → (role,
+    [(wall time s, CPU s)], peak RSS MB); the launcher's role is ``launcher`` (it also hosts the
+    router).  A process is seen from its first reading after it started until its last before it
+    exited, so per-tick CPU is taken between two readings inside the run (:meth:`per_tick`).
+    """
+
+    def __init__(self, root_pid: int, period: float = SAMPLE_PERIOD):
+        import threading
+
+        self.root, self.period = root_pid, period
+        self.samples: dict[int, tuple[str, list[tuple[float, float]], float]] = {}
+        self.private: dict[int, float] = {}  # pid → largest private memory seen, MB
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, name="proc-sampler", daemon=True)
+
+    def __enter__(self) -> "ProcSampler":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+
+    def _descendants(self) -> dict[int, float]:
+        parent: dict[int, int] = {}
+        cpu: dict[int, float] = {}
+        for name in os.listdir("/proc"):
+            if name.isdigit():
+                st = _proc_stat(int(name))
+                if st is not None:
+                    parent[int(name)], cpu[int(name)] = st
+        keep = {self.root}
+        grew = True
+        while grew:  # children, grandchildren, ...
+            new = {p for p, pp in parent.items() if pp in keep and p not in keep}
+            keep |= new
+            grew = bool(new)
+        return {p: cpu[p] for p in keep if p in cpu}
+
+    def _loop(self) -> None:
+        n = 0
+        while not self._stop.is_set():
+            now = time.time()
+            n += 1
+            for pid, c in self._descendants().items():
+                entry = self.samples.get(pid)
+                if entry is None:
+                    role = "launcher" if pid == self.root else _role_of(pid)
+                    if role is None:
+                        continue  # e.g. a helper process of the launcher: not a role of the run
+                    entry = self.samples[pid] = (role, [], math.nan)
+                role, series, _ = entry
+                series.append((now, c))
+                self.samples[pid] = (role, series, _peak_rss_mb(pid))
+                if n % 4 == 1:  # smaps_rollup walks the page tables: once a second is enough
+                    priv = _private_mb(pid)
+                    if not math.isnan(priv):
+                        self.private[pid] = max(priv, self.private.get(pid, 0.0))
+            self._stop.wait(self.period)
+
+    def per_tick(self, tick_times: dict[int, float]) -> dict[str, dict[str, float]]:
+        """Per role: median and max over its processes of CPU ms per tick, and the largest peak RSS (MB).
+
+        ``tick_times``: k → wall time (s) of tick k's first clock.  For each process, the CPU used
+        between its first reading after the first tick and its last reading before the last tick,
+        over the ticks that began in that window: startup and shutdown are left out.
+        """
+        if len(tick_times) < 2:
+            return {}
+        times = sorted(tick_times.values())
+        first, last = times[0], times[-1]
+        by_role: dict[str, tuple[list[float], list[float], list[float]]] = {}
+        for pid, (role, series, rss) in self.samples.items():
+            inside = [(t, c) for t, c in series if first <= t <= last]
+            per = math.nan
+            if len(inside) >= 2:
+                (ta, ca), (tb, cb) = inside[0], inside[-1]
+                ticks = sum(1 for t in times if ta < t <= tb)
+                if ticks > 0:
+                    per = (cb - ca) / ticks * 1e3
+            cpus, rsss, privs = by_role.setdefault(role, ([], [], []))
+            cpus.append(per)
+            rsss.append(rss)
+            privs.append(self.private.get(pid, math.nan))
+        out = {}
+        for role, (cpus, rsss, privs) in by_role.items():
+            ok = [c for c in cpus if not math.isnan(c)]
+            out[role] = {"processes": len(cpus), "cpu_ms_per_tick": statistics.median(ok) if ok else math.nan,
+                         "cpu_ms_per_tick_max": max(ok) if ok else math.nan,
+                         "rss_mb_max": max((r for r in rsss if not math.isnan(r)), default=math.nan),
+                         "private_mb_max": max((r for r in privs if not math.isnan(r)), default=math.nan)}
+        return out
+
+
 def _children_cpu() -> float:
     ru = resource.getrusage(resource.RUSAGE_CHILDREN)  # every waited-for descendant, grandchildren included
     return ru.ru_utime + ru.ru_stime
@@ -179,11 +337,13 @@ def run_distributed_once(scenario: Path, n: int, mode: str, out: Path, timeout: 
     cpu0 = _children_cpu()
     t0 = time.time()
     with open(out.parent / f"{out.name}.log", "wb") as log:
-        try:
-            status = subprocess.run(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                    timeout=timeout + 120).returncode
-        except subprocess.TimeoutExpired:
-            status = -9
+        proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        with ProcSampler(proc.pid) as sampler:
+            try:
+                status = proc.wait(timeout=timeout + 120)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                status = proc.wait()
     t1 = time.time()
     res = RunResult(n=n, mode=mode, status=status, wall=t1 - t0, run_dir=str(out), load=load,
                     cpu=_children_cpu() - cpu0, secure=secure)
@@ -208,6 +368,7 @@ def run_distributed_once(scenario: Path, n: int, mode: str, out: Path, timeout: 
         res.shutdown = t1 - ticks[ks[-1]] / 1e9
         gaps = [(ticks[b] - ticks[a]) / 1e9 / (b - a) for a, b in zip(ks, ks[1:])]
         res.median_tick = statistics.median(gaps) if gaps else math.nan
+        res.per_role = sampler.per_tick({k: t_ns / 1e9 for k, t_ns in ticks.items()})
     by_role: dict[str, int] = {}
     for s in stats.values():
         by_role[s.role] = by_role.get(s.role, 0) + s.deadline_misses
@@ -276,7 +437,8 @@ def _load() -> str:
 
 
 def format_tables(lock: dict[int, dict], real: dict[int, dict], repeat: int, realtime_seconds: float,
-                  dense: bool, secure: dict[int, dict] | None = None) -> str:
+                  dense: bool, secure: dict[int, dict] | None = None,
+                  per_role: dict[tuple[str, int], dict] | None = None, host_us: float | None = None) -> str:
     lines = []
     if lock:
         lines.append(f"lockstep throughput (median of {repeat} runs each; distributed: from the recording's clock log "
@@ -309,6 +471,25 @@ def format_tables(lock: dict[int, dict], real: dict[int, dict], repeat: int, rea
         lines.append("  world: one miss per live agent whose cmd(k) had not arrived when period k ended, plus one per "
                      "period the world overran; supervisor: its own overruns; late cmd % = world misses / (ticks·N);\n"
                      "  unrecorded = clock ticks absent from the recording (the recorder missed them)")
+    if per_role:
+        lines.append("")
+        lines.append("CPU and memory per process kind (read from /proc every 0.25 s; CPU = user + system of all its "
+                     "threads between the first and the last tick, per tick; lockstep: median over the runs)")
+        lines.append(f"{'run':>14} {'kind':<10} {'count':>5} {'CPU ms/tick':>11} {'max':>6} {'CPU % of a core':>15} "
+                     f"{'peak RSS MB':>11} {'private MB':>10}")
+        for (mode, n), roles in sorted(per_role.items(), key=lambda x: (x[0][0], x[0][1])):
+            rate = roles.get("_rate", math.nan)
+            for role in ("agent", "world", "supervisor", "recorder", "launcher", "view"):
+                v = roles.get(role)
+                if not v:
+                    continue
+                core = v["cpu_ms_per_tick"] * rate / 1e3 if rate == rate else math.nan
+                lines.append(f"{f'{mode} N={n}':>14} {role:<10} {v['processes']:>5} "
+                             f"{_f(v['cpu_ms_per_tick'], '.2f'):>11} {_f(v['cpu_ms_per_tick_max'], '.2f'):>6} "
+                             f"{_f(core, '.0%'):>15} {_f(v['rss_mb_max'], '.0f'):>11} "
+                             f"{_f(v['private_mb_max'], '.0f'):>10}")
+        lines.append("  launcher = `supcov run` with the Zenoh router it hosts; CPU % of a core at the run's tick rate; "
+                     "private = memory no other process shares (RSS counts the shared libraries in every process)")
     if secure:
         lines.append("")
         lines.append(f"secure (--secure: mutual TLS + ACL) against plain TCP, lockstep, median of {repeat} pairs each; "
@@ -322,7 +503,8 @@ def format_tables(lock: dict[int, dict], real: dict[int, dict], repeat: int, rea
                          f"{_f(r['secure_cpu'], '.1f'):>12} {_f(r['cpu_ratio'], '.3f'):>6}  "
                          f"{_f(r['plain_startup'], '.1f'):>15} {_f(r['secure_startup'], '.1f'):>16}")
         lines.append("  ratio = secure / plain")
-    lines.append(f"(domain {'kept at 40 m (dense)' if dense else 'side 40·√(N/4) m'}, cell 0.25 m; {_load()})")
+    host = f"host reference (np.exp, 33×33) {host_us:.2f} µs; " if host_us else ""
+    lines.append(f"(domain {'kept at 40 m (dense)' if dense else 'side 40·√(N/4) m'}, cell 0.25 m; {host}{_load()})")
     return "\n".join(lines)
 
 
@@ -335,6 +517,22 @@ def _lockstep_row(n: int, k: int, dist: list[RunResult], inproc: list[dict], den
             "shutdown": _med(r.shutdown for r in dist), "wall": _med(r.wall for r in dist),
             "misses": max(r.deadline_misses for r in dist), "lost": max(len(r.lost) for r in dist),
             "unrecorded": max(r.missing for r in dist)}
+
+
+def _merge_roles(runs: list[RunResult]) -> dict:
+    """Per process kind over several runs: median CPU ms per tick, the largest max and memory; ``_rate``: median ticks/s."""
+    out: dict = {"_rate": _med(r.rate for r in runs)}
+    for role in {role for r in runs for role in r.per_role}:
+        vs = [r.per_role[role] for r in runs if role in r.per_role]
+        out[role] = {"processes": max(v["processes"] for v in vs),
+                     "cpu_ms_per_tick": _med(v["cpu_ms_per_tick"] for v in vs),
+                     "cpu_ms_per_tick_max": max((v["cpu_ms_per_tick_max"] for v in vs
+                                                 if not math.isnan(v["cpu_ms_per_tick_max"])), default=math.nan),
+                     "rss_mb_max": max((v["rss_mb_max"] for v in vs if not math.isnan(v["rss_mb_max"])),
+                                       default=math.nan),
+                     "private_mb_max": max((v["private_mb_max"] for v in vs if not math.isnan(v["private_mb_max"])),
+                                           default=math.nan)}
+    return out
 
 
 def run_distributed_bench(agents: list[int] | None = None, repeat: int = 2, realtime_seconds: float = 20.0,
@@ -362,9 +560,13 @@ def run_distributed_bench(agents: list[int] | None = None, repeat: int = 2, real
     print(f"bench distributed: lockstep {lock_plan or 'skipped'} (agents: ticks) × {repeat} repetitions, realtime "
           f"{realtime_agents or 'skipped'} agents × {realtime_seconds:g} s; scenarios and runs in {work}; {_load()}",
           file=sys.stderr)
+    from supcov.app.bench_speed import host_reference_us
+
+    host_us = host_reference_us()
     start = time.perf_counter()
     raw: list[dict] = []
     lock: dict[int, dict] = {}
+    per_role: dict[tuple[str, int], dict] = {}
     bad = False
     for n, k in lock_plan.items():
         path = paths[("lockstep", n)]
@@ -389,6 +591,7 @@ def run_distributed_bench(agents: list[int] | None = None, repeat: int = 2, real
             print(f"  lockstep N={n:<3} rep {rep}: in-process  {x['rate']:.1f} ticks/s over {x['ticks']} ticks "
                   f"(median tick {x['median_tick'] * 1e3:.2f} ms), load {load[0]:.1f}", file=sys.stderr)
         lock[n] = _lockstep_row(n, k, dist, inproc, dense)
+        per_role[("lockstep", n)] = _merge_roles(dist)
     real: dict[int, dict] = {}
     for n in realtime_agents:
         path = paths[("realtime", n)]
@@ -400,6 +603,7 @@ def run_distributed_bench(agents: list[int] | None = None, repeat: int = 2, real
               f"startup {_f(r.startup, '.1f')} s, {_lost_text(r)}, status {r.status}, load {r.load[0]:.1f}"
               f"{f', {r.missing} clocks missing from the recording' if r.missing else ''}"
               f"{'' if ok else ' FAILED ' + (r.error or str(r.failed or ''))}", file=sys.stderr)
+        per_role[("realtime", n)] = _merge_roles([r])
         world_misses = r.misses_by_role.get("world", 0)
         real[n] = {"ticks": r.ticks, "rate": r.rate, "fraction": r.rate * DT, "span": r.span,
                    "misses": r.deadline_misses, "per_second": r.deadline_misses / r.span if r.span > 0 else math.nan,
@@ -428,7 +632,7 @@ def run_distributed_bench(agents: list[int] | None = None, repeat: int = 2, real
                   "cpu_ratio": s_cpu / p_cpu if p_cpu else math.nan,
                   "plain_startup": _med(r.startup for r in runs[False]),
                   "secure_startup": _med(r.startup for r in runs[True])}
-    print(format_tables(lock, real, repeat, realtime_seconds, dense, sec))
+    print(format_tables(lock, real, repeat, realtime_seconds, dense, sec, per_role, host_us))
     if keep or bad:
         print(f"({time.perf_counter() - start:.0f} s wall; run folders in {work})")
     else:
@@ -436,6 +640,8 @@ def run_distributed_bench(agents: list[int] | None = None, repeat: int = 2, real
         print(f"({time.perf_counter() - start:.0f} s wall)")
     if out:
         Path(out).write_text(json.dumps({"lockstep": {str(n): v for n, v in lock.items()},
+                                         "per_role": {f"{m}-{n}": v for (m, n), v in per_role.items()},
+                                         "host_reference_us": host_us,
                                          "realtime": {str(n): v for n, v in real.items()},
                                          "secure": {str(n): v for n, v in sec.items()},
                                          "runs": raw, "repeat": repeat, "realtime_seconds": realtime_seconds,
@@ -459,7 +665,7 @@ def add_arguments(p, *, skip: tuple[str, ...] = ()) -> None:
     add("--agents", type=int, nargs="+", default=list(DEFAULT_AGENTS),
         help="distributed: lockstep agent counts (default: 4 16 64)")
     add("--realtime-agents", type=int, nargs="+", default=list(REALTIME_AGENTS),
-        help="distributed: realtime agent counts (default: 16 64)")
+        help="distributed: realtime agent counts (default: 16 64 100)")
     add("--repeat", type=int, default=2, help="lockstep repetitions, medians reported (default 2)")
     add("--ticks", type=int, default=None,
         help="distributed: lockstep ticks per run (default: 300 up to 16 agents, 4800/N beyond, ≥ 60)")
