@@ -281,9 +281,10 @@ class ProcSampler:
                     if role is None:
                         continue  # e.g. a helper process of the launcher: not a role of the run
                     entry = self.samples[pid] = (role, [], math.nan)
-                role, series, _ = entry
+                role, series, peak = entry
                 series.append((now, c))
-                self.samples[pid] = (role, series, _peak_rss_mb(pid))
+                rss = _peak_rss_mb(pid)  # NaN once the process is exiting: keep the last good reading
+                self.samples[pid] = (role, series, peak if math.isnan(rss) else rss)
                 if n % 4 == 1:  # smaps_rollup walks the page tables: once a second is enough
                     priv = _private_mb(pid)
                     if not math.isnan(priv):
