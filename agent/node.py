@@ -10,17 +10,27 @@ dropped (and counted).
 from __future__ import annotations
 
 import asyncio
+import dataclasses
+import math
 import time
+from collections import deque
 
 from agent.core import AgentCore
+from supcov.checkpoint import CheckpointError
 from supcov.messages import AgentState
 from supcov.node import (NodeConfig, Out, Runtime, add_node_arguments, agent_name, node_config_from_namespace,
                          run_role)
 from supcov.zenoh_io import Inbox, Message, ZenohNode
 
 
+# Realtime: an agent whose newest guidance is older than this (s of simulated time) brakes until
+# its supervisor speaks again (it is away: killed and being restarted, or cut off).  Until then it
+# holds the last guidance; its avoidance and proximity laws act either way.
+GUIDANCE_TIMEOUT = 1.0
+
+
 class AgentNode:
-    def __init__(self, rt: Runtime, z: ZenohNode, team: str, agent: int):
+    def __init__(self, rt: Runtime, z: ZenohNode, team: str, agent: int, guidance_timeout: float = GUIDANCE_TIMEOUT):
         self.rt, keys = rt, rt.keys
         if team not in {t.name for t in rt.sc.teams} or not 0 <= agent < rt.sc.team(team).size:
             raise SystemExit(f"supcov agent: no agent {team}/{agent} in scenario {rt.sc.name!r}")
@@ -37,6 +47,13 @@ class AgentNode:
         self.last_k = -1
         self.over = False
         self.heard_world: float | None = None  # monotonic time of the world's last clock or state
+        self.guidance_timeout = guidance_timeout
+        self.braking = False
+        self.last_patch = None                 # the newest patch adopted (a checkpoint restores the field from it)
+        self.z = z
+        self.store = rt.state_dir()
+        if self.store is not None:
+            self._restore()
         z.declare_token(keys.alive(*agent_name(team, agent).split("/")))
 
     def handle(self, m: Message) -> None:
@@ -63,6 +80,47 @@ class AgentNode:
             self.over = self.over or obj.done
         else:
             self.handlers[m.key](obj)
+            if kind == "patch" and self.core.patch_k == obj.k:
+                self.last_patch = obj
+
+    # --- checkpoint -------------------------------------------------------------
+    def _save(self) -> None:
+        """After each step: what the next step depends on (the field only as the newest patch plus own history).
+
+        The coverage law reads A only within R of the control point, always inside the newest patch's
+        window (radius R + top speed × patch period + margin): the field rebuilt from that patch and
+        the own segments after its epoch equals the original there, bit for bit.
+        """
+        c = self.core
+        self.store.save({"last_k": self.last_k, "guidance": c.guidance, "supervisor": c.supervisor,
+                         "patch": self.last_patch, "patch_k": c.patch_k, "last": c._last,
+                         "history": list(c._history), "t": self.rt.t, "k": self.rt.k,
+                         "counters": self.rt.counters(),
+                         "outs": {"pose": self.pose_out.snapshot(), "cmd": self.cmd_out.snapshot()}})
+
+    def _restore(self) -> None:
+        try:
+            st = self.store.load()
+        except CheckpointError as exc:
+            raise SystemExit(f"supcov agent: {exc}") from None
+        if st is None:
+            return
+        c = self.core
+        c.guidance, c.supervisor, c._last = st["guidance"], st["supervisor"], st["last"]
+        c._history = deque(st["history"])
+        if st["patch"] is not None:
+            c.patch_k = -1
+            c.on_patch(st["patch"])   # the patch, then own sensing after its epoch, in the original order
+            self.last_patch = st["patch"]
+        c.patch_k = st["patch_k"]
+        self.last_k, self.rt.t, self.rt.k = st["last_k"], st["t"], st["k"]
+        self.rt.restore_counters(st["counters"])
+        # Its own record of the clock is the yardstick for the ticks it hears now (a fresh watch would
+        # refuse the run's real clock as far ahead).
+        self.rt.watch.saw_clock(max(self.last_k, st["k"]), time.monotonic())
+        self.pose_out.restore(st["outs"]["pose"])
+        self.cmd_out.restore(st["outs"]["cmd"])
+        self.rt.log.warning("resumed from the checkpoint after tick %d", self.last_k)
 
     def ready(self) -> bool:
         """Lockstep: guidance of tick k−1 plus the patch and supervisor pose it goes with.
@@ -106,6 +164,19 @@ class AgentNode:
         self._partial_since = None
         return True
 
+    def _brake_if_stale(self, st: AgentState, cmd):
+        """Realtime: hold the last guidance, but stop once it is older than the guidance timeout."""
+        age = st.t - self.core.guidance.t
+        stale = not age <= self.guidance_timeout  # also before the first guidance (t = −inf)
+        if stale != self.braking:
+            self.braking = stale
+            if stale and math.isfinite(age):
+                self.rt.log.warning("t=%.2f s: no guidance for %.2f s: braking until the supervisor is back",
+                                    st.t, age)
+            elif not stale:
+                self.rt.log.info("t=%.2f s: guidance again: moving", st.t)
+        return dataclasses.replace(cmd, v=0.0, omega=0.0) if stale else cmd
+
     def world_silent(self, since: float) -> str | None:
         """Why to give up on a world that says nothing, or None.
 
@@ -130,6 +201,9 @@ class AgentNode:
         cfg = self.rt.cfg
         waiting_since: float | None = None
         started = time.monotonic()
+        if self.store is not None and self.last_k >= 0:
+            self.z.republish()  # the outputs of the restored tick, in case the originals never left
+            self.rt.resumed_at(self.last_k + 1)
         while not stop.is_set() and not self.over:
             if await self.inbox.wait(timeout=0.25):
                 for m in self.inbox.drain():
@@ -140,9 +214,20 @@ class AgentNode:
             if self.ready():
                 st, self.pending = self.pending, None
                 pose, cmd = self.core.step(st)
-                self.pose_out.send(pose)
-                self.cmd_out.send(cmd)
+                if cfg.mode == "realtime":
+                    cmd = self._brake_if_stale(st, cmd)
                 self.last_k = st.k
+                if self.store is None:
+                    self.pose_out.send(pose)
+                    self.cmd_out.send(cmd)
+                else:
+                    # Checkpoint first, then put: a restored agent puts these again (same sequence numbers).
+                    self.pose_out.replay(pose)
+                    self.cmd_out.replay(cmd)
+                    self.rt.t, self.rt.k = st.t, st.k
+                    self._save()
+                    self.pose_out.pub.put(self.pose_out.pub.last)
+                    self.cmd_out.pub.put(self.cmd_out.pub.last)
                 self.rt.t, self.rt.k = st.t, st.k
                 waiting_since = None
             elif self.pending is not None:
@@ -156,15 +241,20 @@ class AgentNode:
         return 0
 
 
-def main(cfg: NodeConfig, team: str, agent: int) -> int:
-    return run_role(cfg, "agent", f"{team}/{agent}", lambda rt, z: AgentNode(rt, z, team, agent))
+def main(cfg: NodeConfig, team: str, agent: int, guidance_timeout: float = GUIDANCE_TIMEOUT) -> int:
+    return run_role(cfg, "agent", f"{team}/{agent}", lambda rt, z: AgentNode(rt, z, team, agent, guidance_timeout))
 
 
 def add_arguments(p) -> None:
     add_node_arguments(p)
     p.add_argument("--team", required=True, help="the agent's team name")
     p.add_argument("--agent", type=int, required=True, help="the agent's index within its team (0-based)")
+    p.add_argument("--guidance-timeout", type=float, default=GUIDANCE_TIMEOUT,
+                   help="realtime: brake (v = ω = 0) while the newest guidance is older than this many s of "
+                   f"simulated time, e.g. while the supervisor restarts (default {GUIDANCE_TIMEOUT:g})")
 
 
 def run_from_args(ns) -> int:
-    return main(node_config_from_namespace(ns), ns.team, ns.agent)
+    if not (ns.guidance_timeout > 0 and math.isfinite(ns.guidance_timeout)):
+        raise SystemExit(f"supcov agent: --guidance-timeout must be a positive number, got {ns.guidance_timeout}")
+    return main(node_config_from_namespace(ns), ns.team, ns.agent, ns.guidance_timeout)

@@ -65,6 +65,8 @@ class NodeConfig:
     expect_recorder: bool = False      # wait for the recorder before the first tick
     stats_period: float = 1.0          # s of wall time between stats reports
     parent_pid: int | None = None      # stop when this process (the launcher) is gone
+    state_dir: str | None = None       # checkpoints to resume from after a restart (supcov.checkpoint)
+    rejoin_grace: float = 0.0          # s a process whose session closed is waited for (being restarted)
 
 
 def add_node_arguments(p: argparse.ArgumentParser) -> None:
@@ -89,6 +91,12 @@ def add_node_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lease-ms", type=int, default=NODE_LEASE_MS,
                    help=f"liveliness lease: a frozen process counts as gone after this long (default {NODE_LEASE_MS} "
                    "ms; a killed one is noticed at once through its closed connection)")
+    p.add_argument("--state-dir", default=None,
+                   help="directory (created 0700) for this process's checkpoints: started again with the same "
+                   "arguments, it resumes from them where it was killed (default: none, no checkpoints)")
+    p.add_argument("--rejoin-grace", type=float, default=0.0,
+                   help="lockstep: s to wait for a process whose session closed (killed, being restarted) before "
+                   "declaring it lost (default 0: at once; `supcov run --restart` sets it)")
     add_zenoh_arguments(p, default_mode="client")
 
 
@@ -98,6 +106,8 @@ def node_config_from_namespace(ns: argparse.Namespace) -> NodeConfig:
     for name in ("startup_timeout", "lost_timeout"):
         if not getattr(ns, name) > 0:
             raise SystemExit(f"supcov: --{name.replace('_', '-')} must be > 0")
+    if not (ns.rejoin_grace >= 0 and math.isfinite(ns.rejoin_grace)):
+        raise SystemExit(f"supcov: --rejoin-grace must be >= 0, got {ns.rejoin_grace}")
     if not ns.lease_ms > 0:
         raise SystemExit("supcov: --lease-ms must be > 0")
     Keys(run=ns.run_id, root=ns.root)  # validates both, with a message naming the bad one
@@ -108,7 +118,8 @@ def node_config_from_namespace(ns: argparse.Namespace) -> NodeConfig:
                       planner=ns.planner, mode=ns.time_mode, speed=ns.speed,
                       zenoh=zenoh_args_from_namespace(ns, lease_ms=ns.lease_ms),
                       startup_timeout=ns.startup_timeout, lost_timeout=ns.lost_timeout,
-                      expect_recorder=ns.expect_recorder, parent_pid=ns.parent_pid)
+                      expect_recorder=ns.expect_recorder, parent_pid=ns.parent_pid, state_dir=ns.state_dir,
+                      rejoin_grace=ns.rejoin_grace)
 
 
 def load_run_scenario(cfg: NodeConfig) -> Scenario:
@@ -126,6 +137,21 @@ class Out:
     def send(self, msg: Any) -> None:
         self.pub.put(wire.encode(msg, self.seq))
         self.seq += 1
+
+    def replay(self, msg: Any) -> None:
+        """What :meth:`send` would do, without putting it: a restored process re-deriving its outputs.
+
+        The payload becomes the one :meth:`ZenohNode.republish` puts again, with the sequence number the
+        original had, so receivers that got the original drop the repeat.
+        """
+        self.pub.last = wire.encode(msg, self.seq)
+        self.seq += 1
+
+    def snapshot(self) -> tuple[int, bytes | None]:
+        return self.seq, self.pub.last
+
+    def restore(self, snap: tuple[int, bytes | None]) -> None:
+        self.seq, self.pub.last = snap
 
 
 # A process publishes its stats every second (NodeConfig.stats_period), so a live one is never
@@ -168,16 +194,20 @@ class Alive:
     """
 
     def __init__(self, z: ZenohNode, keys: Keys, heartbeats: Iterable[str] = (), *, lost_timeout: float = 0.0,
-                 clock: Callable[[], float] = time.monotonic):
+                 clock: Callable[[], float] = time.monotonic, closed_grace: float = 0.0):
         self.prefix = keys.alive("")  # ".../alive/"
         self.clock = clock
         self.inbox = LivelinessInbox(clock=clock)
         self.beats = Inbox(clock=clock)
         self.lost_timeout = lost_timeout
+        # A closed session is a loss at once, unless the process may be restarted (lockstep with
+        # --rejoin-grace): then it is absent for that long, and waited for, like a late one.
+        self.closed_grace = closed_grace if lost_timeout > 0 else 0.0
         self.present: set[str] = set()
         self.absent: dict[str, float] = {}        # late process → wall time of the last sign of life
         self.gone: list[tuple[str, float]] = []   # (name, wall time) in the order declared gone
         self.gone_names: set[str] = set()
+        self._gone_at: dict[str, float] = {}
         self.last_heard: dict[str, float] = {}
         self._pending: dict[str, tuple[float, int]] = {}  # DELETE seen (time, session generation)
         self._returned: list[str] = []
@@ -198,6 +228,11 @@ class Alive:
             n = self._stats_names.get(m.key)
             if n is not None:
                 self.last_heard[n] = m.t
+                if n in self.gone_names and m.t > self._gone_at.get(n, math.inf):
+                    # Declared lost by silence while its token lived on, and now it reports again: a
+                    # return, as much as a token coming back (a killed process reports nothing more).
+                    self.gone_names.discard(n)
+                    self._returned.append(n)
         for ev in self.inbox.drain():
             n = self.name(ev.key)
             if ev.alive:
@@ -221,7 +256,9 @@ class Alive:
             if self._z.stale or self._z.generation != gen:
                 continue  # our own link dropped meanwhile: the replacement session reports afresh
             heard = self.last_heard.get(n, -math.inf)
-            if t_del - heard < CLOSED_SILENCE or self.lost_timeout <= 0:
+            if t_del - heard < CLOSED_SILENCE and self.closed_grace > 0:
+                self.absent[n] = now - self.lost_timeout + self.closed_grace
+            elif t_del - heard < CLOSED_SILENCE or self.lost_timeout <= 0:
                 lost.append(n)
             else:
                 self.absent[n] = heard
@@ -230,9 +267,26 @@ class Alive:
                 del self.absent[n]
                 lost.append(n)
         for n in lost:
-            self.gone.append((n, now))
-            self.gone_names.add(n)
+            self.declare_gone(n, now)
         return lost
+
+    def declare_gone(self, name: str, now: float | None = None) -> None:
+        """Record ``name`` as gone (also when the role judged it lost itself, e.g. silent at a barrier)."""
+        now = self.clock() if now is None else now
+        self.gone.append((name, now))
+        self.gone_names.add(name)
+        self._gone_at[name] = now
+
+    def waited_for(self, name: str) -> bool:
+        """Present, or missing but not (yet) declared gone: a lockstep barrier still waits for it."""
+        return name in self.present or name in self.absent or name in self._pending
+
+    def expect(self, names: Iterable[str]) -> None:
+        """After a restart: each of ``names`` not present is judged as silent from now (lost after the timeout)."""
+        now = self.clock()
+        for n in names:
+            if n not in self.present and n not in self.gone_names:
+                self.absent.setdefault(n, now)
 
     def take_returned(self) -> list[str]:
         """Names whose token reappeared after they were absent or gone (since the last call)."""
@@ -286,6 +340,13 @@ class Runtime:
         self._last_seq: dict[str, int] = {}
         self.log = logging.getLogger(f"supcov.{role}" + (f".{name}" if name else ""))
         self.t, self.k = 0.0, 0  # latest simulation time this process knows
+        self.report_now: Callable[[], None] = lambda: None  # a stats report at once (set by serve)
+
+    def resumed_at(self, k: int) -> None:
+        """A restored process says at once, in a stats report, the tick it resumes at (the launcher lists it)."""
+        self.t, self.k = k * self.sc.run.dt, k
+        self.watch.saw_clock(k, time.monotonic())
+        self.report_now()
 
     def decode(self, key: str, payload: bytes) -> tuple[str, Any] | None:
         """Decode a sample; a bad one is counted, logged once per key, and gives None.
@@ -344,6 +405,23 @@ class Runtime:
             self.watch.saw_clock(obj.k, now)
         return True
 
+    def state_dir(self):
+        """This process's :class:`~supcov.checkpoint.StateDir` under ``--state-dir``, or None without one."""
+        if self.cfg.state_dir is None:
+            return None
+        from supcov.checkpoint import Identity, StateDir, scenario_sha
+
+        return StateDir(self.cfg.state_dir, Identity(run_id=self.cfg.run_id, role=self.role, name=self.name,
+                                                     scenario_sha=scenario_sha(self.sc.source), seed=self.seed,
+                                                     strategy=self.cfg.strategy, mode=self.cfg.mode))
+
+    def counters(self) -> dict:
+        return {n: getattr(self, n) for n in ("invalid", "dropped", "misses", "implausible")}
+
+    def restore_counters(self, c: dict) -> None:
+        for n, v in c.items():
+            setattr(self, n, v)
+
     def stats(self, final: bool) -> NodeStats:
         return NodeStats(t=self.t, k=self.k, role=self.role, name=self.name, invalid=self.invalid,
                          dropped=self.dropped, deadline_misses=self.misses, final=final,
@@ -389,6 +467,7 @@ async def serve(cfg: NodeConfig, role: str, name: str, build: Callable[[Runtime,
             return EXIT_NO_ROUTER
         async with z:
             stats_out = Out(z, rt.keys.stats(role, name))
+            rt.report_now = lambda: stats_out.send(rt.stats(final=False))
             node = build(rt, z)
             reporter = asyncio.create_task(_report(rt, stats_out, stop, z))
             try:

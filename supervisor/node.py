@@ -13,6 +13,8 @@ from __future__ import annotations
 import asyncio
 import time
 
+from supcov import wire
+from supcov.checkpoint import CheckpointError
 from supcov.node import (Alive, NodeConfig, Out, Runtime, add_node_arguments, agent_name, node_config_from_namespace,
                          run_role, supervisor_name)
 from supcov.plausible import MotionGate, max_control_point_speed
@@ -47,18 +49,28 @@ class SupervisorNode:
         lockstep = rt.cfg.mode == "lockstep"
         self.alive = Alive(z, keys, [agent_name(team, i) for i in range(self.core.n)]
                            + [supervisor_name(p) for p in self.peers],
-                           lost_timeout=rt.cfg.lost_timeout if lockstep else 0.0)
+                           lost_timeout=rt.cfg.lost_timeout if lockstep else 0.0, closed_grace=rt.cfg.rejoin_grace)
         self.pose_k = {i: -1 for i in range(self.core.n)}    # newest pose tick per agent
         self.peer_k = {p: (-2, -2) for p in self.peers}        # newest (coverage, claims) tick per peer
         self.clock_t, self.clock_k, self.over = 0.0, 0, False
         self.motion = motion_gate(sc, rt.seed, team)
+        self.k = 0                 # lockstep: the next tick to step
+        self.store = rt.state_dir()
+        self._replaying = False
+        self._since_snapshot = 0
         z.declare_token(keys.alive(*supervisor_name(team).split("/")))
 
-    def _send(self, key: str, msg) -> None:
+    def _out(self, key: str) -> Out:
         out = self.out.get(key)
         if out is None:
             out = self.out[key] = Out(self.z, key)
-        out.send(msg)
+        return out
+
+    def _send(self, key: str, msg) -> None:
+        if self._replaying:
+            self._out(key).replay(msg)  # re-deriving the outputs of a journalled step: nothing is put
+        else:
+            self._out(key).send(msg)
 
     def handle(self, m: Message) -> None:
         got = self.rt.decode(m.key, m.payload)
@@ -67,26 +79,96 @@ class SupervisorNode:
         kind, obj = got
         if not self.rt.plausible(m.key, kind, obj):
             return
+        if self._accept(m.key, kind, obj):
+            self._journal("in", m.key, m.payload)
+
+    # --- durable state: checkpoint + journal --------------------------------------
+    # The supervisor's state is a function of the inputs it accepted and the ticks it stepped at:
+    # the core integrates poses in agent order and merges increments sorted by (t, team), so
+    # replaying the journalled inputs and steps after a checkpoint rebuilds it bit for bit.
+    SNAPSHOT_TICKS = 200       # ticks between full checkpoints (the journal covers those in between)
+    SNAPSHOT_BYTES = 8 << 20   # or sooner, once the journal holds this many bytes
+
+    def _snapshot(self) -> None:
+        self._since_snapshot = 0
+        self.store.save_with_journal({
+            "core": self.core, "pose_k": self.pose_k, "peer_k": self.peer_k, "clock": (self.clock_t, self.clock_k),
+            "over": self.over, "motion": self.motion, "k": self.k, "counters": self.rt.counters(),
+            "t": self.rt.t, "outs": {key: o.snapshot() for key, o in self.out.items()}})
+
+    def _restore(self) -> bool:
+        try:
+            st = self.store.load()
+        except CheckpointError as exc:
+            raise SystemExit(f"supcov supervisor: {exc}") from None
+        if st is None:
+            return False
+        t0 = time.perf_counter()
+        self.core, self.pose_k, self.peer_k = st["core"], st["pose_k"], st["peer_k"]
+        self.handlers = self.core.inputs(self.rt.keys)
+        (self.clock_t, self.clock_k), self.over, self.motion = st["clock"], st["over"], st["motion"]
+        self.k, self.rt.t = st["k"], st["t"]
+        self.rt.restore_counters(st["counters"])
+        for key, snap in st["outs"].items():
+            self._out(key).restore(snap)
+        n_in = n_steps = 0
+        self._replaying = True
+        try:
+            for rec in self.store.records(st["journal_gen"]):
+                if rec[0] == "in":
+                    kind, obj, _ = wire.decode_sample(self.rt.keys, rec[1], rec[2], self.rt.ctx)
+                    self._accept(rec[1], kind, obj)
+                    n_in += 1
+                elif rec[0] == "step":
+                    self._step(rec[1], rec[2])
+                    self.k = rec[2] + 1
+                    n_steps += 1
+                elif rec[0] == "lost":
+                    self.core.mark_lost(rec[1], rec[2])
+                elif rec[0] == "readmit":
+                    self.core.readmit(rec[1], rec[2])
+        finally:
+            self._replaying = False
+        self.rt.k = self.k - 1
+        # Its own record of the clock is the yardstick for the ticks it hears now (a fresh watch would
+        # refuse the run's real clock as far ahead).
+        self.rt.watch.saw_clock(max(self.clock_k, self.k - 1), time.monotonic())
+        self.store.journal_open(st["journal_gen"])
+        self.rt.log.warning("resumed from the checkpoint of tick %d and %d journalled inputs and %d steps after it "
+                            "(%.1f ms): next tick %d", st["k"], n_in, n_steps, 1e3 * (time.perf_counter() - t0),
+                            self.k)
+        return True
+
+    def _journal(self, *record) -> None:
+        if self.store is not None and not self._replaying:
+            self.store.append(record)
+
+    def _accept(self, key: str, kind: str, obj) -> bool:
+        """Take a decoded, plausible message into the state; False if it changes nothing (dropped)."""
         if kind == "clock":
             self.clock_t, self.clock_k = max(self.clock_t, obj.t), max(self.clock_k, obj.k)
             self.over = self.over or obj.done
-            return
+            return True
         if kind == "pose":
             if obj.k <= self.pose_k[obj.agent]:
                 self.rt.dropped += 1
-                return
+                return False
             # A pose further from the last one than the robot can drive is refused (a forged
             # pose jumping across the domain would otherwise "cover" everything it passes).
             why = self.motion.judge(obj.agent, obj.k, (obj.p[0], obj.p[1]))
             if why is not None:
-                self.rt.refuse(m.key, why)
-                return
+                self.rt.refuse(key, why)
+                return False
             self.motion.accept(obj.agent, obj.k, (obj.p[0], obj.p[1]))
             self.pose_k[obj.agent] = obj.k
         elif kind in ("coverage", "claims"):
             cov, cl = self.peer_k[obj.team]
-            self.peer_k[obj.team] = (max(cov, obj.k), cl) if kind == "coverage" else (cov, max(cl, obj.k))
-        self.handlers[m.key](obj)
+            if obj.k <= (cov if kind == "coverage" else cl):
+                self.rt.dropped += 1  # one already merged (a peer's repeat): merging it twice would count it twice
+                return False
+            self.peer_k[obj.team] = (obj.k, cl) if kind == "coverage" else (cov, obj.k)
+        self.handlers[key](obj)
+        return True
 
     def _check_liveliness(self, t: float) -> None:
         gone = self.alive.update()
@@ -95,6 +177,7 @@ class SupervisorNode:
         for name in gone:
             for i in range(self.core.n):
                 if name == agent_name(self.team, i):
+                    self._journal("lost", i, t)
                     self.core.mark_lost(i, t)
                     self.rt.log.warning("agent %s/%d is gone at t=%.2f s: target released, replanning",
                                         self.team, i, t)
@@ -102,6 +185,7 @@ class SupervisorNode:
         for name in returned:
             for i in range(self.core.n):
                 if name == agent_name(self.team, i) and self.core.tracks[i].lost:
+                    self._journal("readmit", i, t)
                     self.core.readmit(i, t)
                     self.rt.log.warning("agent %s/%d is back at t=%.2f s: re-admitted in coverage mode",
                                         self.team, i, t)
@@ -113,7 +197,8 @@ class SupervisorNode:
         return [i for i, tr in enumerate(self.core.tracks) if not tr.lost]
 
     def _live_peers(self) -> list[str]:
-        return [p for p in self.peers if supervisor_name(p) in self.alive.present]
+        # A peer killed and being restarted (absent, within --rejoin-grace) is still waited for.
+        return [p for p in self.peers if self.alive.waited_for(supervisor_name(p))]
 
     def _ready(self, k: int) -> bool:
         agents = all(self.pose_k[i] >= k for i in self._live_agents())
@@ -125,9 +210,22 @@ class SupervisorNode:
         names = {agent_name(self.team, i) for i in range(self.core.n)} | {supervisor_name(p) for p in self.peers}
         if cfg.expect_recorder:
             names.add("recorder")
-        if not await self.alive.wait_for(names, cfg.startup_timeout, stop):
-            return 0 if stop.is_set() else 3
-        self.core.initial().publish(self._send, self.rt.keys)
+        if self.store is not None and self._restore():
+            # Whoever is not back within a few seconds is judged as silent from now on.
+            await self.alive.wait_for(names - {"recorder"}, min(5.0, cfg.startup_timeout), stop)
+            self.alive.expect(names - {"recorder"})
+            for i, tr in enumerate(self.core.tracks):
+                if tr.lost and agent_name(self.team, i) in self.alive.present:
+                    self._journal("readmit", i, self.clock_t)
+                    self.core.readmit(i, self.clock_t)
+            self.z.republish()  # the restored tick's outputs (receivers drop those they already have)
+            self.rt.resumed_at(self.k)
+        else:
+            if not await self.alive.wait_for(names, cfg.startup_timeout, stop):
+                return 0 if stop.is_set() else 3
+            self.core.initial().publish(self._send, self.rt.keys)
+            if self.store is not None:
+                self._snapshot()
         if cfg.mode == "lockstep":
             await self._lockstep(stop)
         else:
@@ -136,22 +234,30 @@ class SupervisorNode:
 
     def _step(self, t: float, k: int) -> None:
         self.rt.t, self.rt.k = t, k
+        self._journal("step", t, k)  # before the outputs leave: a restore re-derives them
         out = self.core.step(t, k)
-        for e in out.events:
-            self.rt.log.info("%s", e)
+        if not self._replaying:
+            for e in out.events:
+                self.rt.log.info("%s", e)
         out.publish(self._send, self.rt.keys)
+        if self.store is not None and not self._replaying:
+            self._since_snapshot += 1
+            if self._since_snapshot >= self.SNAPSHOT_TICKS or self.store.journal_bytes > self.SNAPSHOT_BYTES:
+                self.k = k + 1
+                self._snapshot()
 
     async def _lockstep(self, stop: asyncio.Event) -> None:
-        dt, k = self.rt.sc.run.dt, 0
+        dt = self.rt.sc.run.dt
         waiting_since = time.monotonic()
         while not stop.is_set() and not self.over:
+            k = self.k
             if await self.inbox.wait(timeout=0.25):
                 for m in self.inbox.drain():
                     self.handle(m)
             self._check_liveliness(k * dt)
             if self._ready(k):
                 self._step(k * dt, k)
-                k += 1
+                self.k = k = k + 1
                 waiting_since = time.monotonic()
             elif time.monotonic() - waiting_since > self.rt.cfg.stall_warning:
                 self.rt.misses += 1
@@ -164,7 +270,7 @@ class SupervisorNode:
         period = self.rt.sc.run.dt / self.rt.cfg.speed
         loop = asyncio.get_running_loop()
         deadline = loop.time()
-        last_k = -1
+        last_k = self.k - 1
         while not stop.is_set() and not self.over:
             deadline += period
             while (left := deadline - loop.time()) > 0:
@@ -175,6 +281,7 @@ class SupervisorNode:
             if self.clock_k > last_k:
                 self._step(self.clock_t, self.clock_k)
                 last_k = self.clock_k
+                self.k = last_k + 1
             if (behind := loop.time() - deadline) > period:
                 self.rt.misses += int(behind // period)  # every period it overran
                 deadline = loop.time()

@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import time
 
+from supcov.checkpoint import CheckpointError
 from supcov.messages import AgentCmd, Clock, Status
 from supcov.node import (Alive, NodeConfig, Out, Runtime, add_node_arguments, agent_name, node_config_from_namespace,
                          run_role, supervisor_name)
@@ -38,7 +39,9 @@ class WorldNode:
         self.z = z
         lockstep = rt.cfg.mode == "lockstep"
         self.alive = Alive(z, keys, set(rt.alive_names()) - {"world"},
-                           lost_timeout=rt.cfg.lost_timeout if lockstep else 0.0)
+                           lost_timeout=rt.cfg.lost_timeout if lockstep else 0.0,
+                           closed_grace=rt.cfg.rejoin_grace)
+        self.store = rt.state_dir()
         # The world is the clock: a status may acknowledge only a tick it has published.
         rt.watch.ahead, rt.watch.rate = 0, 0.0
         self.status: dict[str, Status] = {}
@@ -93,6 +96,36 @@ class WorldNode:
     def _cmd_k(self, aid) -> int:
         return self.core.cmd_k[self.core.index[aid]]
 
+    # --- checkpoint -------------------------------------------------------------
+    def _save(self) -> None:
+        """The whole world state at the start of tick k, before anything of tick k is published."""
+        c = self.core
+        self.store.save({"k": c.k, "state": c.state.copy(), "cmd": c.cmd.copy(), "cmd_k": list(c.cmd_k),
+                         "lost": c.lost.copy(), "braked": c.braked, "status": dict(self.status),
+                         "misses_by": dict(self.misses_by), "counters": self.rt.counters(),
+                         "outs": {"clock": self.clock_out.snapshot(),
+                                  **{aid: o.snapshot() for aid, o in self.state_out.items()}}})
+
+    def _restore(self) -> bool:
+        try:
+            st = self.store.load()
+        except CheckpointError as exc:
+            raise SystemExit(f"supcov world: {exc}") from None
+        if st is None:
+            return False
+        c = self.core
+        c.k, c.state, c.cmd, c.cmd_k = st["k"], st["state"], st["cmd"], st["cmd_k"]
+        c.lost, c.braked = st["lost"], st["braked"]
+        self.status, self.misses_by = st["status"], st["misses_by"]
+        self.rt.restore_counters(st["counters"])
+        self.clock_out.restore(st["outs"]["clock"])
+        for aid, o in self.state_out.items():
+            o.restore(st["outs"][aid])
+        self.sent_clocks = {(j, False) for j in range(c.k)}
+        self.rt.watch.saw_clock(c.k, time.monotonic())
+        self.rt.t, self.rt.k = c.t, c.k
+        return True
+
     def _check_liveliness(self) -> None:
         names = {agent_name(*aid): aid for aid in self.core.ids}
         for name in self.alive.update():
@@ -128,9 +161,15 @@ class WorldNode:
     async def run(self, stop: asyncio.Event) -> int:
         cfg = self.rt.cfg
         expected = set(self.rt.alive_names()) - {"world"} | ({"recorder"} if cfg.expect_recorder else set())
-        if not await self.alive.wait_for(expected, cfg.startup_timeout, stop):
-            return 0 if stop.is_set() else 3
-        self.rt.log.info("all %d processes are up; starting %s run", len(expected), cfg.mode)
+        if self.store is not None and self._restore():
+            # A restart: the others are mid-run and wait for this tick; they re-send what this world lost
+            # (a node that makes no progress for a second puts its outputs again).
+            self.rt.log.warning("resumed from the checkpoint at tick %d (t=%.2f s)", self.core.k, self.core.t)
+            self.rt.resumed_at(self.core.k)
+        else:
+            if not await self.alive.wait_for(expected, cfg.startup_timeout, stop):
+                return 0 if stop.is_set() else 3
+            self.rt.log.info("all %d processes are up; starting %s run", len(expected), cfg.mode)
         runner = self._lockstep if cfg.mode == "lockstep" else self._realtime
         ended = await runner(stop)
         if ended:
@@ -138,6 +177,8 @@ class WorldNode:
             self.clock_out.send(Clock(t=self.core.t, k=self.core.k, dt=self.core.dt, done=True))
             self.rt.log.info("run over at t=%.2f s (%s)", self.core.t,
                              "every supervisor done" if self.finished else "t_max reached")
+            if self.store is not None:
+                self.rt.log.info("checkpoints: %s", self.store.cost())
             if cfg.mode == "realtime":
                 self.rt.log.info("deadline misses per agent: %s",
                                  " ".join(f"{t}/{a}={n}" for (t, a), n in self.misses_by.items()))
@@ -145,6 +186,8 @@ class WorldNode:
 
     def _publish_tick(self) -> None:
         core = self.core
+        if self.store is not None:
+            self._save()
         self.rt.t, self.rt.k = core.t, core.k
         self.rt.watch.saw_clock(core.k, time.monotonic())
         self.sent_clocks.add((core.k, False))
@@ -198,6 +241,7 @@ class WorldNode:
             n = self.core.index[aid]
             if self._cmd_k(aid) != self.core.k and not self.core.lost[n]:
                 self.core.mark_lost(*aid)
+                self.alive.declare_gone(agent_name(*aid))  # a stats report from it from now on is a return
                 self.rt.log.error("agent %s/%d silent for %.0f s at tick %d: declared lost", aid[0], aid[1],
                                   self.rt.cfg.lost_timeout, self.core.k)
 

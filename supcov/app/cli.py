@@ -84,7 +84,8 @@ def _cmd_run(ns: argparse.Namespace) -> int:
     return run_distributed(ns.scenario, mode=ns.mode, speed=ns.speed, seed=ns.seed, strategy=ns.strategy,
                            planner=ns.planner, out=ns.out, figures=not ns.no_figures, quiet=ns.quiet,
                            timeout=ns.timeout, secure=ns.secure, stall_timeout=ns.stall_timeout,
-                           lost_timeout=ns.lost_timeout, view_port=ns.view)
+                           lost_timeout=ns.lost_timeout, view_port=ns.view, restart=ns.restart,
+                           max_restarts=ns.max_restarts)
 
 
 def _cmd_certs(ns: argparse.Namespace) -> int:
@@ -211,6 +212,12 @@ def build_parser() -> argparse.ArgumentParser:
                    "in <run folder>/certs/, the router on tls/ only with an ACL generated from the scenario")
     p.add_argument("--view", type=int, default=None, metavar="PORT",
                    help="also serve the run live to Foxglove on ws://127.0.0.1:PORT (`supcov view` as a child)")
+    p.add_argument("--restart", action=argparse.BooleanOptionalAction, default=True,
+                   help="restart a dead agent, supervisor, world or recorder after a short backoff; it resumes "
+                   "from its checkpoint in <run folder>/state/ (default: on; --no-restart: a dead required "
+                   "process stops the run, a dead agent stays lost)")
+    p.add_argument("--max-restarts", type=int, default=5,
+                   help="restarts allowed per process; one more death is handled as with --no-restart (default 5)")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("certs", help="write a private CA and one certificate per process of a scenario's run",

@@ -7,11 +7,15 @@ shows progress from the supervisors' status, and stops everything
 
 * on completion (the world's last clock): children exit by themselves;
 * on Ctrl-C / SIGTERM: SIGINT to every child, then SIGTERM after 5 s, SIGKILL after 5 s more;
-* when a required child (router, world, supervisor, recorder) dies: it says which
-  and why, shows the end of its log, stops the rest and exits non-zero.
+* when a required child (router, world, supervisor, recorder) dies and may not be
+  restarted (``--no-restart``, or its restarts used up): it says which and why, shows the
+  end of its log, stops the rest and exits non-zero.
 
-An agent that dies is not fatal: the run goes on without it and the summary
-names it (architecture §9).  Afterwards the recording is read back for ``summary.json``
+With ``--restart`` (the default) a dead child is started again with its own arguments
+after a short backoff, at most ``--max-restarts`` times; it resumes from its checkpoint
+in ``<run folder>/state/`` and every restart is listed in ``summary.json`` and
+``run.json``.  An agent that dies for good is not fatal: the run goes on without it and
+the summary names it.  Afterwards the recording is read back for ``summary.json``
 and the figures, as ``supcov sim`` writes them.
 """
 
@@ -43,6 +47,26 @@ from supcov.zenoh_io import Inbox, ZenohArgs, ZenohNode, install_stop_signals, m
 SILENT_AFTER = 2.5     # s without a stats report (sent every second) that the stall report flags
 GRACE = 5.0            # s between SIGINT, SIGTERM and SIGKILL
 COMPLETION_WAIT = 20.0  # s for children to exit by themselves after the run is over
+# A token's disappearance is reported up to ~0.3 s after the fact (GONE_GRACE), and under load later:
+# one reported within this long of a restart is the previous process's, not the new one's.
+REINCARNATION_GRACE = 10.0  # s
+BACKOFF = (0.5, 5.0)   # s before the n-th restart of a process: 0.5 · 2^(n−1), at most 5
+
+
+def restart_delay(n: int) -> float:
+    """Seconds to wait before the ``n``-th restart (n ≥ 1) of one process: short, growing, bounded."""
+    return min(BACKOFF[0] * 2 ** (n - 1), BACKOFF[1])
+
+
+def recorder_continues() -> bool:
+    """Whether this recorder can append the next segment to an existing recording (``--continue``)."""
+    import argparse
+
+    from supcov import recorder
+
+    p = argparse.ArgumentParser(add_help=False)
+    recorder.add_arguments(p)
+    return any("--continue" in a.option_strings for a in p._actions)
 
 
 @dataclass
@@ -53,6 +77,9 @@ class Child:
     log_path: Path
     proc: asyncio.subprocess.Process | None = None
     reported: bool = False
+    restarts: int = 0
+    restart_at: float | None = None   # monotonic time a pending restart is due
+    started: float = 0.0              # monotonic time the current process was started
 
     @property
     def running(self) -> bool:
@@ -85,11 +112,17 @@ class LaunchResult:
     lost: list[str] = field(default_factory=list)
     wall_time: float = 0.0
     pgid: int | None = None
+    restarts: list[dict] = field(default_factory=list)
+
+
+def _public(restarts: list[dict]) -> list[dict]:
+    """The restarts as summary.json and run.json list them (without the launcher's own bookkeeping)."""
+    return [{k: v for k, v in r.items() if k != "started"} for r in restarts]
 
 
 def build_children(scenario_path: Path, run_dir: Path, *, run_id: str, endpoint: str, mode: str, speed: float,
                    seed: int, strategy: str, planner: str | None, sc, certs: Path | None = None,
-                   lost_timeout: float = 30.0, view_port: int | None = None) -> list[Child]:
+                   lost_timeout: float = 30.0, view_port: int | None = None, restart: bool = False) -> list[Child]:
     # Starting a process costs ~0.4 s of CPU: the wait for everyone grows with their number.
     startup = 60.0 + 2.0 * (sc.n_agents + len(sc.teams))
     common = [str(scenario_path), "--run-id", run_id, "--seed", str(seed), "--strategy", strategy,
@@ -100,6 +133,9 @@ def build_children(scenario_path: Path, run_dir: Path, *, run_id: str, endpoint:
         common += ["--planner", planner]
     if certs is not None:
         common += ["--certs", str(certs)]  # each child presents the certificate of its own role
+    if restart:
+        # Checkpoints to resume from; a killed process is waited for (lockstep) while it is restarted.
+        common += ["--state-dir", str(run_dir / "state"), "--rejoin-grace", repr(lost_timeout)]
     logs = run_dir / "logs"
     logs.mkdir(exist_ok=True)
     cli = [sys.executable, "-m", "supcov.app.cli"]
@@ -120,17 +156,35 @@ def build_children(scenario_path: Path, run_dir: Path, *, run_id: str, endpoint:
     return children
 
 
+async def _spawn(c: Child, pgid: int, argv: list[str] | None = None, mode: str = "wb") -> None:
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    with open(c.log_path, mode) as fh:
+        c.proc = await asyncio.create_subprocess_exec(*(argv or c.argv), stdin=asyncio.subprocess.DEVNULL, stdout=fh,
+                                                      stderr=asyncio.subprocess.STDOUT, env=env, process_group=pgid)
+    c.started = time.monotonic()
+
+
 async def _start(children: list[Child]) -> int:
     """Start every child in one new process group; returns its id."""
     pgid = 0
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
     for c in children:
-        with open(c.log_path, "wb") as fh:
-            c.proc = await asyncio.create_subprocess_exec(*c.argv, stdin=asyncio.subprocess.DEVNULL, stdout=fh,
-                                                          stderr=asyncio.subprocess.STDOUT, env=env,
-                                                          process_group=pgid)
+        await _spawn(c, pgid)
         pgid = pgid or c.proc.pid
     return pgid
+
+
+def _restart_argv(c: Child, n: int) -> list[str]:
+    """A restarted child's arguments: its own, and for the recorder the next segment of the same recording."""
+    if c.name != "recorder":
+        return c.argv
+    if recorder_continues():
+        return [*c.argv, "--continue"]
+    # This recorder would replace the file: keep what it wrote so far beside it (readable with
+    # `supcov recover`), and let the new one start the file again.
+    out = Path(c.argv[c.argv.index("--out") + 1])
+    if out.exists():
+        out.rename(out.with_name(f"{out.stem}-part{n}{out.suffix}"))
+    return c.argv
 
 
 async def stop_children(children: list[Child], grace: float = GRACE) -> None:
@@ -161,7 +215,10 @@ def write_run_info(run_dir: Path, keys: Keys, endpoint: str, pgid: int, children
     """run.json: where the run's processes and router are, for tools and for joining from elsewhere."""
     data = {"run_id": keys.run, "root": keys.root, "router": endpoint, "launcher_pid": os.getpid(),
             "process_group": pgid, "children": {c.name: c.proc.pid for c in children if c.proc}, **info}
-    (run_dir / "run.json").write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    # Replaced atomically: it is rewritten on every restart while tools may be reading it.
+    tmp = run_dir / "run.json.tmp"
+    tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    os.replace(tmp, run_dir / "run.json")
 
 
 @dataclass
@@ -202,7 +259,7 @@ def _world_waits(children: list[Child]) -> str:
 async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoint: str, progress: Progress,
                     stop: asyncio.Event, timeout: float | None, run_dir: Path, info: dict,
                     certs: Path | None = None, stall_timeout: float | None = None,
-                    lost_timeout: float = 30.0) -> LaunchResult:
+                    lost_timeout: float = 30.0, max_restarts: int = 0) -> LaunchResult:
     """Watch the run until it completes, fails, stalls, times out or is interrupted; leaves every child stopped.
 
     Stall detector: once the run has started, a tick must complete every ``stall_timeout``
@@ -210,6 +267,10 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
     silence (the processes behind are those the others wait for).  A required process
     (world, supervisor, recorder) whose session closed, or that stayed silent past
     ``lost_timeout``, fails the run at once, even while its process still exists.
+
+    With ``max_restarts`` > 0 a child that exits before the run is over (or a required one
+    judged gone while its process lingers, which is then killed) is started again after
+    :func:`restart_delay`, up to that many times each; :attr:`LaunchResult.restarts` lists them.
     """
     result = LaunchResult()
     start = time.monotonic()
@@ -230,6 +291,20 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
         alive = Alive(z, keys, required, lost_timeout=lost_timeout)
         result.pgid = await _start(children)
         write_run_info(run_dir, keys, endpoint, result.pgid, children, **info)
+        by_name = {c.name: c for c in children}
+
+        def may_restart(c: Child) -> bool:
+            return c.restarts < max_restarts and c.name != "view" and not result.completed and not stop.is_set()
+
+        def schedule_restart(c: Child, reason: str) -> None:
+            c.restarts += 1
+            delay = restart_delay(c.restarts)
+            c.restart_at = time.monotonic() + delay
+            result.restarts.append({"process": c.name, "time": round(time.monotonic() - start, 3), "t": t_sim,
+                                    "reason": reason, "old_pid": c.proc.pid if c.proc else None, "pid": None,
+                                    "tick_resumed": None})
+            print(f"\nsupcov run: {c.name} {reason} at t={t_sim:.2f} s; restarting it in {delay:.1f} s "
+                  f"(restart {c.restarts} of {max_restarts})", file=sys.stderr)
         t_sim, k_sim = 0.0, -1
         last_tick = None  # wall time of the newest tick (None: not started)
         while True:
@@ -255,8 +330,26 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
                     elif kind == "stats" and m.key in stats_names:
                         name = stats_names[m.key]
                         watch.stats[name], watch.heard[name] = obj, m.t
+                        for r in result.restarts:
+                            # The first report of the new process says the tick it resumed at.
+                            if r["process"] == name and r["pid"] is not None and r["tick_resumed"] is None \
+                                    and m.t > r["started"]:
+                                r["tick_resumed"] = obj.k
+                                write_run_info(run_dir, keys, endpoint, result.pgid, children,
+                                               restarts=_public(result.restarts), **info)
                 progress(t_sim, statuses)
             for name in alive.update():
+                c = by_name.get(name) if name in required else None
+                if c is not None and c.running and c.restart_at is None and may_restart(c) and not result.failed \
+                        and time.monotonic() - c.started > REINCARNATION_GRACE:
+                    # Gone but its process lingers (frozen, starved past --lost-timeout, or cut off): end it
+                    # for good, and the exit below restarts it.
+                    print(f"\nsupcov run: {name} is gone at t={t_sim:.2f} s (its session closed or it was silent "
+                          f"for {lost_timeout:g} s); killing it to restart it", file=sys.stderr)
+                    c.proc.send_signal(signal.SIGKILL)
+                    continue
+                if c is not None and (not c.running or c.restart_at is not None) and may_restart(c):
+                    continue  # its exit is handled (and it restarted) below
                 if name in required and not result.completed and not result.failed:
                     result.failed.append(name)
                     print(f"\nsupcov run: {name} is gone at t={t_sim:.2f} s (its session closed or it was silent "
@@ -267,6 +360,9 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
                     c.reported = True
                     if result.completed and c.proc.returncode == 0:
                         continue
+                    if may_restart(c) and not result.failed:
+                        schedule_restart(c, c.describe_exit())
+                        continue
                     if c.required:
                         result.failed.append(c.name)
                         print(f"\nsupcov run: {c.name} {c.describe_exit()}; stopping the run. "
@@ -276,6 +372,17 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
                         print(f"\nsupcov run: {c.name} {c.describe_exit()} at t={t_sim:.2f} s; "
                               "the run goes on without it", file=sys.stderr)
             now = time.monotonic()
+            for c in children:
+                if c.restart_at is not None and now >= c.restart_at and not result.completed and not result.failed \
+                        and not stop.is_set():
+                    c.restart_at, c.reported = None, False
+                    await _spawn(c, result.pgid, _restart_argv(c, c.restarts), mode="ab")
+                    r = next(r for r in reversed(result.restarts) if r["process"] == c.name)
+                    r["pid"], r["started"] = c.proc.pid, time.monotonic()
+                    write_run_info(run_dir, keys, endpoint, result.pgid, children, restarts=_public(result.restarts),
+                                   **info)
+                    if last_tick is not None:
+                        last_tick = max(last_tick, now)  # the stall clock counts from the restart
             if (stall_timeout is not None and last_tick is not None and not result.completed and not result.failed
                     and now - last_tick > stall_timeout):
                 print(f"\nsupcov run: no tick completed for {now - last_tick:.0f} s (--stall-timeout "
@@ -301,7 +408,7 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
 async def _launch(sc, scenario_path: Path, run_dir: Path, *, mode: str, speed: float, seed: int, strategy: str,
                   planner: str | None, quiet: bool, timeout: float | None, secure: bool = False,
                   stall_timeout: float | None = None, lost_timeout: float = 30.0,
-                  view_port: int | None = None) -> LaunchResult:
+                  view_port: int | None = None, restart: bool = True, max_restarts: int = 5) -> LaunchResult:
     run_id = f"{sc.name}-{secrets.token_hex(3)}"
     keys = Keys(run=run_id)
     # The router announces the nodes' lease: with a shorter one, a starved client gives up on its
@@ -321,13 +428,13 @@ async def _launch(sc, scenario_path: Path, run_dir: Path, *, mode: str, speed: f
         with open_router(args=router_args) as router:
             children = build_children(scenario_path, run_dir, run_id=run_id, endpoint=router.endpoint, mode=mode,
                                       speed=speed, seed=seed, strategy=strategy, planner=planner, sc=sc, certs=certs,
-                                      lost_timeout=lost_timeout, view_port=view_port)
+                                      lost_timeout=lost_timeout, view_port=view_port, restart=restart)
             try:
                 info = {"scenario": sc.name, "mode": mode, "speed": speed, "seed": seed, "strategy": strategy,
                         "dt": sc.run.dt, "secure": secure, **({"certs": str(certs)} if certs else {})}
                 return await supervise(children, keys, WireContext.from_scenario(sc), router.endpoint, progress,
                                        stop, timeout, run_dir, info, certs=certs, stall_timeout=stall_timeout,
-                                       lost_timeout=lost_timeout)
+                                       lost_timeout=lost_timeout, max_restarts=max_restarts if restart else 0)
             finally:
                 await stop_children(children)
     finally:
@@ -339,7 +446,7 @@ def run_distributed(scenario: str, *, mode: str = "lockstep", speed: float = 1.0
                     strategy: str = "supervised", planner: str | None = None, out: str | None = None,
                     figures: bool = True, quiet: bool = False, timeout: float | None = None,
                     secure: bool = False, stall_timeout: float | None = None, lost_timeout: float = 30.0,
-                    view_port: int | None = None) -> int:
+                    view_port: int | None = None, restart: bool = True, max_restarts: int = 5) -> int:
     if not (speed > 0):
         raise SystemExit(f"supcov run: --speed must be > 0, got {speed}")
     if not (lost_timeout > 0):
@@ -348,6 +455,8 @@ def run_distributed(scenario: str, *, mode: str = "lockstep", speed: float = 1.0
         stall_timeout = lost_timeout + 30.0  # a lost agent is declared before the run counts as stuck
     if not (stall_timeout > 0):
         raise SystemExit(f"supcov run: --stall-timeout must be > 0, got {stall_timeout}")
+    if not max_restarts >= 0:
+        raise SystemExit(f"supcov run: --max-restarts must be >= 0, got {max_restarts}")
     if view_port is not None and not 0 < view_port <= 65535:
         raise SystemExit(f"supcov run: --view must be a port 1…65535, got {view_port}")
     if view_port is not None and secure:
@@ -359,14 +468,15 @@ def run_distributed(scenario: str, *, mode: str = "lockstep", speed: float = 1.0
     scenario_path.write_text(sc.source, encoding="utf-8")  # every process reads this very file
     result = asyncio.run(_launch(sc, scenario_path, run_dir, mode=mode, speed=speed, seed=seed, strategy=strategy,
                                  planner=planner, quiet=quiet, timeout=timeout, secure=secure,
-                                 stall_timeout=stall_timeout, lost_timeout=lost_timeout, view_port=view_port))
+                                 stall_timeout=stall_timeout, lost_timeout=lost_timeout, view_port=view_port,
+                                 restart=restart, max_restarts=max_restarts))
     mcap = run_dir / "run.mcap"
     if not mcap.exists():
         print(f"supcov run: no recording was written ({run_dir / 'logs'} has the processes' logs)", file=sys.stderr)
         return 1
     summary = write_run_outputs(mcap, run_dir, wall_time=result.wall_time, figures=figures,
                                 extra={"launcher_lost": result.lost, "failed": result.failed,
-                                       "interrupted": result.interrupted})
+                                       "interrupted": result.interrupted, "restarts": _public(result.restarts)})
     print(summary_table(summary))
     print(f"  run folder                     {run_dir}")
     warn_on_misses(summary, sc, mode, speed)

@@ -208,7 +208,7 @@ def test_realtime_forged_commands_never_move_a_robot_faster_than_v_max(tmp_path)
 def test_realtime_frozen_agent_robot_stops_within_cmd_timeout(tmp_path):
     """A SIGSTOPped agent: the world's watchdog brakes its robot once its last command is cmd_timeout old,
     long before its liveliness lease runs out; asserted on the world's recorded states."""
-    run = Attacker(tmp_path, "--mode", "realtime", "--speed", "1", "--timeout", "150")
+    run = Attacker(tmp_path, "--mode", "realtime", "--speed", "1", "--timeout", "150", "--no-restart")
     victim = run.info["children"]["agent/t0/1"]
     run.wait_tick(40)
     # Freeze it while it drives: right after a command of at least half the speed limit.

@@ -162,7 +162,7 @@ def test_realtime_default_reaches_the_goal(tmp_path):
 
 @pytest.mark.timeout(600)  # startup (60) + 5 s of simulation (120) + the rest of tiny (300)
 def test_sigkilled_agent_is_detected_and_the_run_completes(tmp_path):
-    run = LiveRun(tmp_path, TINY)
+    run = LiveRun(tmp_path, TINY, "--no-restart")
     run.wait_sim_time(5.0)
     victim = run.info["children"]["agent/t0/1"]
     killed_at = time.time_ns()
@@ -260,7 +260,7 @@ def test_ctrl_c_stops_every_child_within_10_s(tmp_path):
 
 
 def test_a_required_child_dying_stops_the_run(tmp_path):
-    run = LiveRun(tmp_path, TINY)
+    run = LiveRun(tmp_path, TINY, "--no-restart")
     run.wait_sim_time(1.0)
     pids = list(run.info["children"].values())
     os.kill(run.info["children"]["world"], signal.SIGKILL)
@@ -287,7 +287,7 @@ def test_sigkilled_recorder_loses_at_most_one_flush_interval(tmp_path):
     """
     from supcov.mcap_io import is_finished, read_records
 
-    run = LiveRun(tmp_path, TINY)
+    run = LiveRun(tmp_path, TINY, "--no-restart")
     run.wait_sim_time(5.0)
     os.kill(run.info["children"]["recorder"], signal.SIGKILL)
     killed_at = time.time_ns()

@@ -86,9 +86,6 @@ def test_agent_stopped_past_its_lease_is_waited_for_and_lockstep_still_equals_th
     _equals_engine(run.dir)
 
 
-@pytest.mark.xfail(strict=False, reason="known bug: an agent the world declared lost by silence (--lost-timeout) "
-                   "before its token expired is not re-admitted when it comes back (seen on a quiet CI machine); "
-                   "re-admission works when the token expires first")
 @pytest.mark.timeout(300)
 def test_agent_declared_lost_then_continued_is_readmitted(tmp_path):
     run = LiveRun(tmp_path, TINY, "--timeout", "240", "--lost-timeout", "3")
@@ -149,7 +146,7 @@ def test_stall_detector_fails_the_run_and_names_who_is_behind(tmp_path):
 
 @pytest.mark.timeout(180)
 def test_required_process_declared_gone_fails_the_run_at_once(tmp_path):
-    run = LiveRun(tmp_path, TINY, "--timeout", "150", "--lost-timeout", "3", "--stall-timeout", "100")
+    run = LiveRun(tmp_path, TINY, "--timeout", "150", "--lost-timeout", "3", "--stall-timeout", "100", "--no-restart")
     code, err, stopped = _freeze_supervisor_until_the_run_ends(run)
     assert code == 1, err[-3000:]
     assert "supervisor/t0 is gone" in err, err[-3000:]
