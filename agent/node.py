@@ -94,7 +94,7 @@ class AgentNode:
         c = self.core
         self.store.save({"last_k": self.last_k, "guidance": c.guidance, "supervisor": c.supervisor,
                          "patch": self.last_patch, "patch_k": c.patch_k, "last": c._last,
-                         "history": list(c._history), "t": self.rt.t, "k": self.rt.k,
+                         "history": list(c._history), "t": self.rt.t, "k": self.rt.k, "wall": time.time(),
                          "counters": self.rt.counters(),
                          "outs": {"pose": self.pose_out.snapshot(), "cmd": self.cmd_out.snapshot()}})
 
@@ -115,9 +115,7 @@ class AgentNode:
         c.patch_k = st["patch_k"]
         self.last_k, self.rt.t, self.rt.k = st["last_k"], st["t"], st["k"]
         self.rt.restore_counters(st["counters"])
-        # Its own record of the clock is the yardstick for the ticks it hears now (a fresh watch would
-        # refuse the run's real clock as far ahead).
-        self.rt.watch.saw_clock(max(self.last_k, st["k"]), time.monotonic())
+        self.rt.resume_watch(max(self.last_k, st["k"]), st["wall"])
         self.pose_out.restore(st["outs"]["pose"])
         self.cmd_out.restore(st["outs"]["cmd"])
         self.rt.log.warning("resumed from the checkpoint after tick %d", self.last_k)
@@ -238,6 +236,8 @@ class AgentNode:
                     self.rt.log.warning("tick %d: still no guidance for tick %d from the supervisor",
                                         self.pending.k, self.pending.k - 1)
                     waiting_since = now
+        if self.store is not None:
+            self.rt.log.info("checkpoints: %s", self.store.cost(self.last_k + 1))
         return 0
 
 

@@ -72,6 +72,9 @@ class StateDir:
         self.write_s = 0.0       # s of wall time spent writing them
         self.last_size = 0       # bytes of the newest checkpoint
         self.journal_bytes = 0   # bytes appended to the journal since the newest checkpoint
+        self.appends = 0         # journal records appended (all journals of this process)
+        self.append_bytes = 0
+        self.append_s = 0.0      # s of wall time spent appending them
 
     # --- checkpoint -------------------------------------------------------
     def save(self, state: dict[str, Any]) -> None:
@@ -154,9 +157,13 @@ class StateDir:
 
     def append(self, record: Any) -> None:
         """One record, one ``write``: in the page cache at once (a killed process loses nothing written)."""
+        t0 = time.perf_counter()
         body = pickle.dumps(record, protocol=pickle.HIGHEST_PROTOCOL)
         os.write(self._fd, _LEN.pack(len(body)) + body)
         self.journal_bytes += len(body) + _LEN.size
+        self.appends += 1
+        self.append_bytes += len(body) + _LEN.size
+        self.append_s += time.perf_counter() - t0
 
     def records(self, gen: int) -> Iterator[Any]:
         """Every complete record of journal ``gen``, in order (a torn last record ends the iteration)."""
@@ -187,9 +194,18 @@ class StateDir:
                 os.close(fd)
                 self._slot_fd[i] = None
 
-    def cost(self) -> str:
-        """One line for the log: how many checkpoints, their size and time per write."""
+    def cost(self, ticks: int | None = None) -> str:
+        """One line for the log: checkpoints (count, size, time per write) and journal records, per tick if given.
+
+        ``supcov bench restart`` reads these lines.
+        """
         if not self.writes:
             return "no checkpoint written"
-        return (f"{self.writes} checkpoints, last {self.last_size} bytes, {1e3 * self.write_s / self.writes:.3f} ms "
-                "per write")
+        out = (f"{self.writes} checkpoints, last {self.last_size} bytes, {1e3 * self.write_s / self.writes:.3f} ms "
+               f"per write, {1e3 * self.write_s:.1f} ms in all")
+        if self.appends:
+            out += (f"; journal {self.appends} records, {self.append_bytes} bytes, {1e3 * self.append_s:.1f} ms "
+                    "in all")
+        if ticks:
+            out += f"; {1e3 * (self.write_s + self.append_s) / ticks:.4f} ms per tick over {ticks} ticks"
+        return out

@@ -342,10 +342,18 @@ class Runtime:
         self.t, self.k = 0.0, 0  # latest simulation time this process knows
         self.report_now: Callable[[], None] = lambda: None  # a stats report at once (set by serve)
 
+    def resume_watch(self, k: int, saved_wall: float) -> None:
+        """Judge ticks from the checkpoint's clock on: tick ``k`` as seen at wall time ``saved_wall`` (time.time()).
+
+        A fresh watch would refuse the run's real clock as far ahead; one seeded with the checkpoint's
+        tick as if seen now would refuse a realtime clock that moved on while this process was away.
+        """
+        away = max(0.0, time.time() - saved_wall)
+        self.watch.saw_clock(k, time.monotonic() - away)
+
     def resumed_at(self, k: int) -> None:
         """A restored process says at once, in a stats report, the tick it resumes at (the launcher lists it)."""
         self.t, self.k = k * self.sc.run.dt, k
-        self.watch.saw_clock(k, time.monotonic())
         self.report_now()
 
     def decode(self, key: str, payload: bytes) -> tuple[str, Any] | None:

@@ -120,6 +120,7 @@ class SupervisorCore:
         if msg.team in self._claims:
             lst = self._claims[msg.team]
             lst.append(msg)
+            lst.sort(key=lambda c: c.t)  # in time order even if they came out of order (a restarted peer)
             if len(lst) > 4:
                 del lst[0]
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import time
+from collections import deque
 
 from supcov import wire
 from supcov.checkpoint import CheckpointError
@@ -30,6 +31,27 @@ def motion_gate(sc: Scenario, seed: int, team: str) -> MotionGate:
     start = {i: tuple(cps[n]) for n, (tm, i) in enumerate(sc.agent_ids()) if tm == team}
     rb = sc.robot
     return MotionGate(start, max_control_point_speed(rb.v_max, rb.omega_max, rb.look_ahead), sc.run.dt)
+
+
+class PeerTicks:
+    """Which ticks of one peer's increments (or claims) arrived; ``mark`` is the newest with none missing before it.
+
+    A lockstep step k needs every increment up to k − 1, and after a restart they may come out of
+    order (a peer republishes its last few): a tick seen twice is refused, so nothing is merged twice.
+    """
+
+    def __init__(self):
+        self.mark = -1
+        self.ahead: set[int] = set()
+
+    def add(self, k: int) -> bool:
+        if k <= self.mark or k in self.ahead:
+            return False
+        self.ahead.add(k)
+        while self.mark + 1 in self.ahead:
+            self.mark += 1
+            self.ahead.discard(self.mark)
+        return True
 
 
 class SupervisorNode:
@@ -51,10 +73,13 @@ class SupervisorNode:
                            + [supervisor_name(p) for p in self.peers],
                            lost_timeout=rt.cfg.lost_timeout if lockstep else 0.0, closed_grace=rt.cfg.rejoin_grace)
         self.pose_k = {i: -1 for i in range(self.core.n)}    # newest pose tick per agent
-        self.peer_k = {p: (-2, -2) for p in self.peers}        # newest (coverage, claims) tick per peer
+        # Per peer: the ticks of its increments and claims that arrived (contiguous marks, see PeerTicks).
+        self.peer_k = {p: {"coverage": PeerTicks(), "claims": PeerTicks()} for p in self.peers}
+        self.recent: dict[str, deque[bytes]] = {}   # own coverage/claims payloads, republished to a returning peer
         self.clock_t, self.clock_k, self.over = 0.0, 0, False
         self.motion = motion_gate(sc, rt.seed, team)
         self.k = 0                 # lockstep: the next tick to step
+        self._exchange_keys = {keys.coverage(team), keys.claims(team)}
         self.store = rt.state_dir()
         self._replaying = False
         self._since_snapshot = 0
@@ -67,10 +92,22 @@ class SupervisorNode:
         return out
 
     def _send(self, key: str, msg) -> None:
+        out = self._out(key)
         if self._replaying:
-            self._out(key).replay(msg)  # re-deriving the outputs of a journalled step: nothing is put
+            out.replay(msg)  # re-deriving the outputs of a journalled step: nothing is put
         else:
-            self._out(key).send(msg)
+            out.send(msg)
+        if key in self._exchange_keys:
+            self.recent.setdefault(key, deque(maxlen=self.RECENT)).append(out.pub.last)
+
+    RECENT = 4  # own increments and claims kept for a peer that comes back (it needs those after its checkpoint)
+
+    def _republish_exchange(self) -> None:
+        """Put the last few increments and claims again, oldest first: a restarted peer may have lost some
+        that were in flight when it died (its journal has only those it had handled)."""
+        for key, payloads in self.recent.items():
+            for payload in payloads:
+                self.out[key].pub.put(payload)  # ends with the newest, which stays the one to republish
 
     def handle(self, m: Message) -> None:
         got = self.rt.decode(m.key, m.payload)
@@ -94,7 +131,8 @@ class SupervisorNode:
         self.store.save_with_journal({
             "core": self.core, "pose_k": self.pose_k, "peer_k": self.peer_k, "clock": (self.clock_t, self.clock_k),
             "over": self.over, "motion": self.motion, "k": self.k, "counters": self.rt.counters(),
-            "t": self.rt.t, "outs": {key: o.snapshot() for key, o in self.out.items()}})
+            "t": self.rt.t, "wall": time.time(), "outs": {key: o.snapshot() for key, o in self.out.items()},
+            "recent": {key: list(d) for key, d in self.recent.items()}})
 
     def _restore(self) -> bool:
         try:
@@ -108,6 +146,8 @@ class SupervisorNode:
         self.handlers = self.core.inputs(self.rt.keys)
         (self.clock_t, self.clock_k), self.over, self.motion = st["clock"], st["over"], st["motion"]
         self.k, self.rt.t = st["k"], st["t"]
+        self._wall = st["wall"]
+        self.recent = {key: deque(d, maxlen=self.RECENT) for key, d in st["recent"].items()}
         self.rt.restore_counters(st["counters"])
         for key, snap in st["outs"].items():
             self._out(key).restore(snap)
@@ -120,6 +160,7 @@ class SupervisorNode:
                     self._accept(rec[1], kind, obj)
                     n_in += 1
                 elif rec[0] == "step":
+                    self._wall = rec[3]
                     self._step(rec[1], rec[2])
                     self.k = rec[2] + 1
                     n_steps += 1
@@ -130,9 +171,7 @@ class SupervisorNode:
         finally:
             self._replaying = False
         self.rt.k = self.k - 1
-        # Its own record of the clock is the yardstick for the ticks it hears now (a fresh watch would
-        # refuse the run's real clock as far ahead).
-        self.rt.watch.saw_clock(max(self.clock_k, self.k - 1), time.monotonic())
+        self.rt.resume_watch(max(self.clock_k, self.k - 1), self._wall)
         self.store.journal_open(st["journal_gen"])
         self.rt.log.warning("resumed from the checkpoint of tick %d and %d journalled inputs and %d steps after it "
                             "(%.1f ms): next tick %d", st["k"], n_in, n_steps, 1e3 * (time.perf_counter() - t0),
@@ -162,11 +201,9 @@ class SupervisorNode:
             self.motion.accept(obj.agent, obj.k, (obj.p[0], obj.p[1]))
             self.pose_k[obj.agent] = obj.k
         elif kind in ("coverage", "claims"):
-            cov, cl = self.peer_k[obj.team]
-            if obj.k <= (cov if kind == "coverage" else cl):
+            if not self.peer_k[obj.team][kind].add(obj.k):
                 self.rt.dropped += 1  # one already merged (a peer's repeat): merging it twice would count it twice
                 return False
-            self.peer_k[obj.team] = (obj.k, cl) if kind == "coverage" else (cov, obj.k)
         self.handlers[key](obj)
         return True
 
@@ -192,9 +229,14 @@ class SupervisorNode:
         if returned:
             # What it (or a peer) missed while away: every latest output again (receivers drop exact repeats).
             self.z.republish()
+            if any(n.startswith("supervisor/") for n in returned):
+                self._republish_exchange()
 
     def _live_agents(self) -> list[int]:
         return [i for i, tr in enumerate(self.core.tracks) if not tr.lost]
+
+    def _peer_mark(self, p: str) -> int:
+        return min(t.mark for t in self.peer_k[p].values())
 
     def _live_peers(self) -> list[str]:
         # A peer killed and being restarted (absent, within --rejoin-grace) is still waited for.
@@ -202,7 +244,7 @@ class SupervisorNode:
 
     def _ready(self, k: int) -> bool:
         agents = all(self.pose_k[i] >= k for i in self._live_agents())
-        peers = all(min(self.peer_k[p]) >= k - 1 for p in self._live_peers()) if k > 0 else True
+        peers = all(self._peer_mark(p) >= k - 1 for p in self._live_peers()) if k > 0 else True
         return agents and peers
 
     async def run(self, stop: asyncio.Event) -> int:
@@ -230,11 +272,13 @@ class SupervisorNode:
             await self._lockstep(stop)
         else:
             await self._realtime(stop)
+        if self.store is not None:
+            self.rt.log.info("checkpoints: %s", self.store.cost(self.k))
         return 0
 
     def _step(self, t: float, k: int) -> None:
         self.rt.t, self.rt.k = t, k
-        self._journal("step", t, k)  # before the outputs leave: a restore re-derives them
+        self._journal("step", t, k, time.time())  # before the outputs leave: a restore re-derives them
         out = self.core.step(t, k)
         if not self._replaying:
             for e in out.events:
@@ -262,7 +306,7 @@ class SupervisorNode:
             elif time.monotonic() - waiting_since > self.rt.cfg.stall_warning:
                 self.rt.misses += 1
                 late = [agent_name(self.team, i) for i in self._live_agents() if self.pose_k[i] < k]
-                late += [supervisor_name(p) for p in self._live_peers() if min(self.peer_k[p]) < k - 1]
+                late += [supervisor_name(p) for p in self._live_peers() if self._peer_mark(p) < k - 1]
                 self.rt.log.warning("tick %d stalled, waiting for: %s", k, ", ".join(late) or "nothing?")
                 waiting_since = time.monotonic()
 

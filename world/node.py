@@ -102,7 +102,7 @@ class WorldNode:
         c = self.core
         self.store.save({"k": c.k, "state": c.state.copy(), "cmd": c.cmd.copy(), "cmd_k": list(c.cmd_k),
                          "lost": c.lost.copy(), "braked": c.braked, "status": dict(self.status),
-                         "misses_by": dict(self.misses_by), "counters": self.rt.counters(),
+                         "misses_by": dict(self.misses_by), "counters": self.rt.counters(), "wall": time.time(),
                          "outs": {"clock": self.clock_out.snapshot(),
                                   **{aid: o.snapshot() for aid, o in self.state_out.items()}}})
 
@@ -122,7 +122,7 @@ class WorldNode:
         for aid, o in self.state_out.items():
             o.restore(st["outs"][aid])
         self.sent_clocks = {(j, False) for j in range(c.k)}
-        self.rt.watch.saw_clock(c.k, time.monotonic())
+        self.rt.resume_watch(c.k, st["wall"])
         self.rt.t, self.rt.k = c.t, c.k
         return True
 
@@ -178,7 +178,7 @@ class WorldNode:
             self.rt.log.info("run over at t=%.2f s (%s)", self.core.t,
                              "every supervisor done" if self.finished else "t_max reached")
             if self.store is not None:
-                self.rt.log.info("checkpoints: %s", self.store.cost())
+                self.rt.log.info("checkpoints: %s", self.store.cost(self.core.k + 1))
             if cfg.mode == "realtime":
                 self.rt.log.info("deadline misses per agent: %s",
                                  " ".join(f"{t}/{a}={n}" for (t, a), n in self.misses_by.items()))

@@ -75,6 +75,13 @@ def _cmd_bench(ns: argparse.Namespace) -> int:
         from supcov.app.bench_distributed import run_from_args
 
         return run_from_args(ns)
+    if ns.what == "restart":
+        from supcov.app.bench_restart import run_restart_bench
+
+        if ns.repeat < 1 or (ns.ticks is not None and ns.ticks < 10):
+            print("supcov bench restart: --repeat must be >= 1 and --ticks >= 10", file=sys.stderr)
+            return 2
+        return run_restart_bench(scenario=(ns.scenarios or ["default"])[0], ticks=ns.ticks or 600, repeat=ns.repeat)
     raise AssertionError(ns.what)
 
 
@@ -189,8 +196,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="run a scenario as separate processes over Zenoh, recorded to MCAP",
                        description="Start a local Zenoh router, the recorder, one supervisor per team, one process "
-                       "per agent and the world; show progress; stop everything on completion, Ctrl-C or when a "
-                       "required process dies; write the MCAP file, summary.json and figures to a run folder. "
+                       "per agent and the world; show progress; restart a process that dies (--restart, the default); stop "
+                       "everything on completion, Ctrl-C or when a required process dies for good; write the MCAP "
+                       "file, summary.json and figures to a run folder. "
                        "Exit status 1 on failure or when the goal was not reached, 130 when interrupted.")
     add_scenario_arguments(p)
     p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep",
@@ -271,10 +279,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_scenarios)
 
     p = sub.add_parser("bench", help="benchmarks (printed side by side, medians over seeds)")
-    p.add_argument("what", choices=["coverage", "speed", "distributed", "view"],
+    p.add_argument("what", choices=["coverage", "speed", "distributed", "view", "restart"],
                    help="coverage: strategies × scenarios × seeds; speed: in-process speed and grid-size scaling; "
                    "distributed: processes over Zenoh against in-process, and realtime deadline misses; view: the "
-                   "same lockstep run with and without `--view` and a subscribed Foxglove client")
+                   "same lockstep run with and without `--view` and a subscribed Foxglove client; restart: the same "
+                   "lockstep run with and without --restart, and each role's checkpoint size and time per tick "
+                   "(the first of --scenarios, default `default`, cut to --ticks, default 600)")
     p.add_argument("--repeat", type=int, default=3, help="speed, distributed: runs per measurement (default 3)")
     p.add_argument("--scenarios", nargs="+", default=None, help="scenario names (default: all shipped)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds (default: 0 1 2)")

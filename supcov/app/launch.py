@@ -330,10 +330,11 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
                     elif kind == "stats" and m.key in stats_names:
                         name = stats_names[m.key]
                         watch.stats[name], watch.heard[name] = obj, m.t
-                        for r in result.restarts:
-                            # The first report of the new process says the tick it resumed at.
-                            if r["process"] == name and r["pid"] is not None and r["tick_resumed"] is None \
-                                    and m.t > r["started"]:
+                        mine = [r for r in result.restarts if r["process"] == name]
+                        for r in mine[-1:]:
+                            # The first report of the newest process says the tick it resumed at (an
+                            # earlier one killed before it ever reported keeps null).
+                            if r["pid"] is not None and r["tick_resumed"] is None and m.t > r["started"]:
                                 r["tick_resumed"] = obj.k
                                 write_run_info(run_dir, keys, endpoint, result.pgid, children,
                                                restarts=_public(result.restarts), **info)

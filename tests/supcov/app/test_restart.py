@@ -92,7 +92,13 @@ def test_chaos_realtime_random_sigkills_the_goal_is_reached_and_every_restart_is
     run = LiveRun(tmp_path, _quick_scenario(tmp_path, goal=0.8), "--mode", "realtime", "--speed", "2",
                   "--timeout", "500")
     rng = random.Random(9)
-    victims = ["world", "supervisor/t0", "recorder", "agent/t0/0", "agent/t0/1", "agent/t0/2"]
+    from supcov.app.launch import recorder_continues
+
+    victims = ["world", "supervisor/t0", "agent/t0/0", "agent/t0/1", "agent/t0/2"]
+    if recorder_continues():
+        # Only a recorder that continues the recording: a segment started afresh mid-run is not read
+        # as part of the run, and the summary would judge an empty run.
+        victims.append("recorder")
     killed: list[str] = []
     with _stopped_on_failure(run):
         run.wait_sim_time(2.0)
@@ -126,3 +132,123 @@ def test_chaos_realtime_random_sigkills_the_goal_is_reached_and_every_restart_is
         assert seg["collision_free"] and seg["proximity_kept"], (path.name, seg["min_pair_distance"],
                                                                  seg["max_supervisor_distance"])
         assert seg["impossible"] == [], (path.name, seg["impossible"])
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("role", [["agent", "--team", "t0", "--agent", "0"], ["supervisor", "--team", "t0"],
+                                  ["world"]])
+def test_a_role_refuses_another_runs_checkpoint_with_one_line(tmp_path, role):
+    import subprocess
+
+    from supcov.checkpoint import Identity, StateDir, scenario_sha
+    from supcov.scenario import load_scenario
+    from supcov.zenoh_io import open_router
+
+    from test_launch import CLI
+
+    sc = load_scenario(TINY)
+    name = {"agent": "t0/0", "supervisor": "t0", "world": ""}[role[0]]
+    theirs = Identity(run_id="another", role=role[0], name=name, scenario_sha=scenario_sha(sc.source), seed=0,
+                      strategy="supervised", mode="lockstep")
+    StateDir(tmp_path / "state", theirs).save({"k": 5})
+    with open_router() as router:
+        res = subprocess.run([*CLI, *role[:1], TINY, *role[1:], "--run-id", "mine", "--connect", router.endpoint,
+                              "--state-dir", str(tmp_path / "state"), "--startup-timeout", "30"],
+                             capture_output=True, text=True, timeout=100, stdin=subprocess.DEVNULL)
+    assert res.returncode == 1, res.stderr[-2000:]
+    assert "Traceback" not in res.stderr, res.stderr[-2000:]
+    refusals = [ln for ln in res.stderr.splitlines() if "another run" in ln]
+    assert len(refusals) == 1 and "run_id" in refusals[0], res.stderr[-2000:]
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_roles_restarted_by_hand_with_the_same_arguments_resume_and_equal_the_engine(tmp_path):
+    """No launcher (a multi-host layout, a service manager): the supervisor and an agent are SIGKILLed at the
+    same moment and started again with exactly their own arguments; the lockstep run equals the engine."""
+    import subprocess
+
+    from supcov import wire
+    from supcov.analysis.recording import load_recording
+    from supcov.app.engine import Engine
+    from supcov.keys import Keys
+    from supcov.scenario import load_scenario
+    from supcov.zenoh_io import Inbox, ZenohArgs, ZenohNode, make_config, open_router
+
+    from test_launch import CLI
+
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(Path(TINY).read_text().replace("t_max = 600.0", "t_max = 12.0"))
+    sc = load_scenario(str(scenario))
+    ctx = wire.WireContext.from_scenario(sc)
+    keys = Keys(run="by-hand")
+    with open_router() as router:
+        common = [str(scenario), "--run-id", "by-hand", "--connect", router.endpoint, "--startup-timeout", "90",
+                  "--expect-recorder", "--state-dir", str(tmp_path / "state"), "--rejoin-grace", "60"]
+        roles = {"world": ["world"], "recorder": ["record", "--out", str(tmp_path / "run.mcap")],
+                 "supervisor": ["supervisor", "--team", "t0"],
+                 **{f"agent{i}": ["agent", "--team", "t0", "--agent", str(i)] for i in range(3)}}
+
+        def start(name: str) -> subprocess.Popen:
+            argv = roles[name]
+            with open(tmp_path / f"{name}.log", "ab") as log:
+                return subprocess.Popen([*CLI, argv[0], *common, *argv[1:]], stdin=subprocess.DEVNULL, stdout=log,
+                                        stderr=subprocess.STDOUT)
+
+        procs = {name: start(name) for name in roles}
+        inbox = Inbox()
+        z = ZenohNode(make_config(ZenohArgs(mode="client", connect=[router.endpoint]))).start()
+        try:
+            z.subscribe(keys.clock(), inbox.on_sample)
+            newest = [-1.0]
+
+            def sim_time() -> float:
+                for m in inbox.drain():
+                    newest[0] = max(newest[0], wire.decode("clock", m.payload, ctx)[0].t)
+                return newest[0]
+
+            wait_for(lambda: sim_time() >= 3.0, 150, "3 s of simulated time")
+            for name in ("supervisor", "agent2"):
+                procs[name].send_signal(signal.SIGKILL)
+            for name in ("supervisor", "agent2"):
+                procs[name].wait(timeout=30)
+                procs[name] = start(name)   # exactly the same arguments, as a service manager would
+            codes = {name: p.wait(timeout=200) for name, p in procs.items()}
+        finally:
+            z.close()
+            for p in procs.values():
+                if p.poll() is None:
+                    p.send_signal(signal.SIGINT)
+            for p in procs.values():
+                try:
+                    p.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+    logs = {name: (tmp_path / f"{name}.log").read_text() for name in procs}
+    assert codes == {name: 0 for name in procs}, logs
+    assert not any("Traceback" in t for t in logs.values()), logs
+    assert "resumed from the checkpoint" in logs["supervisor"] and "resumed from the checkpoint" in logs["agent2"]
+    rec = load_recording(tmp_path / "run.mcap")
+    dist, ref = rec.log.arrays(), Engine(rec.scenario, seed=rec.seed).run().log.arrays()
+    assert dist.p.shape == ref.p.shape and float(np.max(np.abs(dist.p - ref.p))) <= 1e-9
+    assert (dist.mode == ref.mode).all()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_lockstep_two_teams_a_restarted_supervisor_takes_up_the_team_exchange_exactly(tmp_path):
+    """The team exchange survives: peers wait for a supervisor being restarted and republish their last
+    increments and claims to it; the restarted one merges each exactly once.  Equal to the engine."""
+    two = Path(TINY).parent / "tiny-two-teams.toml"
+    scenario = tmp_path / "two.toml"
+    scenario.write_text(two.read_text().replace("goal = 0.999", "goal = 0.6"))
+    run = LiveRun(tmp_path, str(scenario), "--timeout", "500")
+    with _stopped_on_failure(run):
+        run.wait_sim_time(3.0)
+        _kill_and_wait_for_restart(run, "supervisor/t0")
+        code, out, err = run.finish(timeout=560)
+    assert code == 0, err[-3000:]
+    s = run.summary()
+    assert [r["process"] for r in s["restarts"]] == ["supervisor/t0"], s["restarts"]
+    assert s["lost_agents"] == [] and s["failed"] == []
+    _equals_engine(run.dir)
