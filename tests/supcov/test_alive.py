@@ -109,3 +109,52 @@ def test_deletes_seen_while_our_own_link_dropped_are_ignored():
     z.generation += 1                                     # ...because our session was replaced
     clock.t += GONE_GRACE + 0.01
     assert alive.update() == [] and not alive.absent
+
+
+def test_with_a_rejoin_grace_a_closed_session_is_waited_for_then_lost():
+    keys, clock, z = Keys(run="r"), Clock(), FakeNode()
+    alive = Alive(z, keys, ["agent/t0/0"], lost_timeout=30.0, clock=clock, closed_grace=8.0)
+    alive.inbox.on_appeared(keys.alive("agent", "t0", 0))
+    beat(alive, keys, "agent/t0/0")
+    alive.update()
+    clock.t += 0.2
+    alive.inbox.on_gone(keys.alive("agent", "t0", 0))   # killed: its session closed at once
+    clock.t += GONE_GRACE + 0.01
+    assert alive.update() == [] and alive.waited_for("agent/t0/0")
+    clock.t += 7.0
+    assert alive.update() == []
+    alive.inbox.on_appeared(keys.alive("agent", "t0", 0))  # restarted within the grace
+    assert alive.update() == [] and alive.take_returned() == ["agent/t0/0"]
+    clock.t += 0.5
+    alive.inbox.on_gone(keys.alive("agent", "t0", 0))   # killed again, and this time not back
+    clock.t += GONE_GRACE + 0.01
+    assert alive.update() == []
+    clock.t += 8.0                                      # the grace counts from when the loss was seen
+    assert alive.update() == ["agent/t0/0"]
+
+
+def test_realtime_ignores_the_rejoin_grace():
+    keys, clock, z = Keys(run="r"), Clock(), FakeNode()
+    alive = Alive(z, keys, ["agent/t0/0"], lost_timeout=0.0, clock=clock, closed_grace=8.0)
+    alive.inbox.on_appeared(keys.alive("agent", "t0", 0))
+    alive.update()
+    alive.inbox.on_gone(keys.alive("agent", "t0", 0))
+    clock.t += GONE_GRACE + 0.01
+    assert alive.update() == ["agent/t0/0"]
+
+
+def test_declared_gone_then_a_fresh_report_is_a_return_but_an_older_one_is_not():
+    alive, keys, clock, _ = make()
+    alive.inbox.on_appeared(keys.alive("agent", "t0", 0))
+    beat(alive, keys, "agent/t0/0")
+    alive.update()
+    clock.t += 1.0
+    beat(alive, keys, "agent/t0/0")          # a report already on its way...
+    clock.t += 0.1
+    alive.declare_gone("agent/t0/0")         # ... when the role judged it lost (silent at a barrier)
+    alive.update()                           # the report arrived before the declaration: no return
+    assert alive.take_returned() == [] and "agent/t0/0" in alive.gone_names
+    clock.t += 5.0
+    beat(alive, keys, "agent/t0/0")          # it reports again: it is back
+    alive.update()
+    assert alive.take_returned() == ["agent/t0/0"] and "agent/t0/0" not in alive.gone_names
