@@ -19,7 +19,7 @@ from agent.core import AgentCore
 from supcov.checkpoint import CheckpointError
 from supcov.messages import AgentState
 from supcov.node import (NodeConfig, Out, Runtime, add_node_arguments, agent_name, node_config_from_namespace,
-                         run_role)
+                         refuse_checkpoint, run_role)
 from supcov.zenoh_io import Inbox, Message, ZenohNode
 
 
@@ -102,7 +102,7 @@ class AgentNode:
         try:
             st = self.store.load()
         except CheckpointError as exc:
-            raise SystemExit(f"supcov agent: {exc}") from None
+            refuse_checkpoint("agent", exc)
         if st is None:
             return
         c = self.core

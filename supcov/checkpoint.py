@@ -124,8 +124,8 @@ class StateDir:
         if ident != self.ident:
             diff = [f for f in ("run_id", "scenario_sha", "seed", "strategy", "mode")
                     if getattr(ident, f, None) != getattr(self.ident, f)]
-            raise CheckpointError(f"{self.root}/{self.stem}.ckpt: a checkpoint of another run (differs in {', '.join(diff) or 'role'}); "
-                                  "remove it or use another --state-dir")
+            raise CheckpointError(f"{self.root}/{self.stem}.ckpt: a checkpoint of another run (differs in "
+                                  f"{', '.join(diff) or 'role'}); remove it or use another --state-dir")
         return state
 
     # --- journal ----------------------------------------------------------

@@ -122,6 +122,12 @@ def node_config_from_namespace(ns: argparse.Namespace) -> NodeConfig:
                       rejoin_grace=ns.rejoin_grace)
 
 
+def refuse_checkpoint(role: str, exc: Exception) -> None:
+    """A checkpoint this process must not resume from (another run's, damaged): one line, exit status 2."""
+    print(f"supcov {role}: {exc}", file=sys.stderr, flush=True)
+    raise SystemExit(2)
+
+
 def load_run_scenario(cfg: NodeConfig) -> Scenario:
     sc = load_scenario(cfg.scenario)
     return sc.with_policy(planner=cfg.planner) if cfg.planner else sc

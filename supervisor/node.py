@@ -17,7 +17,7 @@ from collections import deque
 from supcov import wire
 from supcov.checkpoint import CheckpointError
 from supcov.node import (Alive, NodeConfig, Out, Runtime, add_node_arguments, agent_name, node_config_from_namespace,
-                         run_role, supervisor_name)
+                         refuse_checkpoint, run_role, supervisor_name)
 from supcov.plausible import MotionGate, max_control_point_speed
 from supcov.scenario import Scenario, initial_poses
 from supcov.unicycle import control_point
@@ -138,7 +138,7 @@ class SupervisorNode:
         try:
             st = self.store.load()
         except CheckpointError as exc:
-            raise SystemExit(f"supcov supervisor: {exc}") from None
+            refuse_checkpoint("supervisor", exc)
         if st is None:
             return False
         t0 = time.perf_counter()

@@ -16,7 +16,7 @@ import time
 from supcov.checkpoint import CheckpointError
 from supcov.messages import AgentCmd, Clock, Status
 from supcov.node import (Alive, NodeConfig, Out, Runtime, add_node_arguments, agent_name, node_config_from_namespace,
-                         run_role, supervisor_name)
+                         refuse_checkpoint, run_role, supervisor_name)
 from supcov.scenario import initial_poses
 from supcov.plausible import time_matches_tick
 from supcov.zenoh_io import Inbox, Message, ZenohNode
@@ -110,7 +110,7 @@ class WorldNode:
         try:
             st = self.store.load()
         except CheckpointError as exc:
-            raise SystemExit(f"supcov world: {exc}") from None
+            refuse_checkpoint("world", exc)
         if st is None:
             return False
         c = self.core

@@ -196,9 +196,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="run a scenario as separate processes over Zenoh, recorded to MCAP",
                        description="Start a local Zenoh router, the recorder, one supervisor per team, one process "
-                       "per agent and the world; show progress; restart a process that dies (--restart, the default); stop "
-                       "everything on completion, Ctrl-C or when a required process dies for good; write the MCAP "
-                       "file, summary.json and figures to a run folder. "
+                       "per agent and the world; show progress; restart a process that dies (--restart, the "
+                       "default); stop everything on completion, Ctrl-C or when a required process dies for good; "
+                       "write the MCAP file, summary.json and figures to a run folder. "
                        "Exit status 1 on failure or when the goal was not reached, 130 when interrupted.")
     add_scenario_arguments(p)
     p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep",

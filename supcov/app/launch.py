@@ -361,7 +361,8 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
                     c.reported = True
                     if result.completed and c.proc.returncode == 0:
                         continue
-                    if may_restart(c) and not result.failed:
+                    # Status 2 is bad input (a foreign checkpoint, a bad argument): it would only fail again.
+                    if may_restart(c) and not result.failed and c.proc.returncode != 2:
                         schedule_restart(c, c.describe_exit())
                         continue
                     if c.required:

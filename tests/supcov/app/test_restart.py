@@ -15,7 +15,6 @@ import os
 import random
 import signal
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -102,9 +101,10 @@ def test_chaos_realtime_random_sigkills_the_goal_is_reached_and_every_restart_is
     killed: list[str] = []
     with _stopped_on_failure(run):
         run.wait_sim_time(2.0)
-        # Every few seconds of the run, one random process; each at most twice (the limit is 5).
-        while run.proc.poll() is None and len(killed) < 6:
-            name = rng.choice([v for v in victims if killed.count(v) < 2])
+        # Every few seconds of the run one process: each once in a random order, then one more at random.
+        order = rng.sample(victims, len(victims)) + [rng.choice(victims)]
+        while run.proc.poll() is None and len(killed) < len(order):
+            name = order[len(killed)]
             old = _pid(run, name)
             try:
                 os.kill(old, signal.SIGKILL)
@@ -118,7 +118,7 @@ def test_chaos_realtime_random_sigkills_the_goal_is_reached_and_every_restart_is
             except (OSError, ValueError):
                 break  # run.json gone with the run's end
         code, out, err = run.finish(timeout=560)
-    assert len(killed) >= 3, f"the run ended after only {killed}: the test proves little"
+    assert len(killed) >= 4, f"the run ended after only {killed}: the test proves little"
     assert code == 0, err[-3000:]
     s = run.summary()
     assert s["goal_reached"] and s["failed"] == [] and s["impossible"] == []
@@ -155,7 +155,7 @@ def test_a_role_refuses_another_runs_checkpoint_with_one_line(tmp_path, role):
         res = subprocess.run([*CLI, *role[:1], TINY, *role[1:], "--run-id", "mine", "--connect", router.endpoint,
                               "--state-dir", str(tmp_path / "state"), "--startup-timeout", "30"],
                              capture_output=True, text=True, timeout=100, stdin=subprocess.DEVNULL)
-    assert res.returncode == 1, res.stderr[-2000:]
+    assert res.returncode == 2, res.stderr[-2000:]
     assert "Traceback" not in res.stderr, res.stderr[-2000:]
     refusals = [ln for ln in res.stderr.splitlines() if "another run" in ln]
     assert len(refusals) == 1 and "run_id" in refusals[0], res.stderr[-2000:]
