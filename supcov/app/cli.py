@@ -75,6 +75,13 @@ def _cmd_bench(ns: argparse.Namespace) -> int:
         from supcov.app.bench_distributed import run_from_args
 
         return run_from_args(ns)
+    if ns.what == "restart":
+        from supcov.app.bench_restart import run_restart_bench
+
+        if ns.repeat < 1 or (ns.ticks is not None and ns.ticks < 10):
+            print("supcov bench restart: --repeat must be >= 1 and --ticks >= 10", file=sys.stderr)
+            return 2
+        return run_restart_bench(scenario=(ns.scenarios or ["default"])[0], ticks=ns.ticks or 600, repeat=ns.repeat)
     raise AssertionError(ns.what)
 
 
@@ -84,7 +91,8 @@ def _cmd_run(ns: argparse.Namespace) -> int:
     return run_distributed(ns.scenario, mode=ns.mode, speed=ns.speed, seed=ns.seed, strategy=ns.strategy,
                            planner=ns.planner, out=ns.out, figures=not ns.no_figures, quiet=ns.quiet,
                            timeout=ns.timeout, secure=ns.secure, stall_timeout=ns.stall_timeout,
-                           lost_timeout=ns.lost_timeout, view_port=ns.view)
+                           lost_timeout=ns.lost_timeout, view_port=ns.view, restart=ns.restart,
+                           max_restarts=ns.max_restarts)
 
 
 def _cmd_certs(ns: argparse.Namespace) -> int:
@@ -188,8 +196,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="run a scenario as separate processes over Zenoh, recorded to MCAP",
                        description="Start a local Zenoh router, the recorder, one supervisor per team, one process "
-                       "per agent and the world; show progress; stop everything on completion, Ctrl-C or when a "
-                       "required process dies; write the MCAP file, summary.json and figures to a run folder. "
+                       "per agent and the world; show progress; restart a process that dies (--restart, the "
+                       "default); stop everything on completion, Ctrl-C or when a required process dies for good; "
+                       "write the MCAP file, summary.json and figures to a run folder. "
                        "Exit status 1 on failure or when the goal was not reached, 130 when interrupted.")
     add_scenario_arguments(p)
     p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep",
@@ -211,6 +220,12 @@ def build_parser() -> argparse.ArgumentParser:
                    "in <run folder>/certs/, the router on tls/ only with an ACL generated from the scenario")
     p.add_argument("--view", type=int, default=None, metavar="PORT",
                    help="also serve the run live to Foxglove on ws://127.0.0.1:PORT (`supcov view` as a child)")
+    p.add_argument("--restart", action=argparse.BooleanOptionalAction, default=True,
+                   help="restart a dead agent, supervisor, world or recorder after a short backoff; it resumes "
+                   "from its checkpoint in <run folder>/state/ (default: on; --no-restart: a dead required "
+                   "process stops the run, a dead agent stays lost)")
+    p.add_argument("--max-restarts", type=int, default=5,
+                   help="restarts allowed per process; one more death is handled as with --no-restart (default 5)")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("certs", help="write a private CA and one certificate per process of a scenario's run",
@@ -264,10 +279,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_scenarios)
 
     p = sub.add_parser("bench", help="benchmarks (printed side by side, medians over seeds)")
-    p.add_argument("what", choices=["coverage", "speed", "distributed", "view"],
+    p.add_argument("what", choices=["coverage", "speed", "distributed", "view", "restart"],
                    help="coverage: strategies × scenarios × seeds; speed: in-process speed and grid-size scaling; "
                    "distributed: processes over Zenoh against in-process, and realtime deadline misses; view: the "
-                   "same lockstep run with and without `--view` and a subscribed Foxglove client")
+                   "same lockstep run with and without `--view` and a subscribed Foxglove client; restart: the same "
+                   "lockstep run with and without --restart, and each role's checkpoint size and time per tick "
+                   "(the first of --scenarios, default `default`, cut to --ticks, default 600)")
     p.add_argument("--repeat", type=int, default=3, help="speed, distributed: runs per measurement (default 3)")
     p.add_argument("--scenarios", nargs="+", default=None, help="scenario names (default: all shipped)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds (default: 0 1 2)")
