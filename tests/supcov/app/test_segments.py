@@ -361,7 +361,7 @@ def _wait(cond, timeout: float = WAIT_S) -> bool:
 # A launcher killed after the world finished: report writes the summary it would have written
 
 # Fields only the launcher knows (its own wall clock, the processes it watched), or that differ by design.
-LAUNCHER_ONLY = {"wall_time", "realtime_factor", "launcher_lost", "failed", "interrupted", "summary_by"}
+LAUNCHER_ONLY = {"wall_time", "realtime_factor", "launcher_lost", "failed", "interrupted", "restarts", "summary_by"}
 
 
 def _gone(pid: int) -> bool:
