@@ -1,6 +1,6 @@
 """Scenarios: every parameter of a run, with its unit, in frozen dataclasses.
 
-A scenario is a TOML file (``deploy/scenarios/*.toml``); :func:`load_scenario`
+A scenario is a TOML file (shipped ones in ``supcov/scenarios/*.toml``); :func:`load_scenario`
 reads and validates it and raises :class:`ScenarioError` naming the first bad
 key and the reason.  The dataclass defaults below are the one place where the
 project's default constants live (method §12 values, tuned where noted in
@@ -211,9 +211,48 @@ def sensing_masses(sc: Scenario) -> list[float]:
     return [sensing_mass(sc.sensor.M, sc.sensor.R)] * sc.n_agents
 
 
+def run_seed(sc: Scenario, seed: int | None = None) -> int:
+    """The seed of a run: ``seed`` if given, else the scenario's ``run.seed`` (the one place this is decided)."""
+    return sc.run.seed if seed is None else int(seed)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """What a run is made of once every override is applied: the same in sim, run, bench and every role."""
+
+    scenario: Scenario   # with the planner override applied
+    seed: int            # resolved: never None
+    strategy: str
+
+    @property
+    def planner(self) -> str:
+        return self.scenario.policy.planner
+
+
+def resolve_run(scenario: "str | Scenario", *, seed: int | None = None, strategy: str = "supervised",
+                planner: str | None = None) -> RunSpec:
+    """Load ``scenario`` (a name, a .toml path or a Scenario) and apply the run's overrides.
+
+    ``planner`` (None: the scenario's ``policy.planner``) replaces the policy's planner; ``seed``
+    (None: the scenario's ``run.seed``) seeds the drawn start poses.  Raises ScenarioError naming
+    the bad value.
+    """
+    sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
+    if strategy not in STRATEGIES:
+        raise ScenarioError(f"strategy must be one of {', '.join(STRATEGIES)}, got {strategy!r}")
+    if planner is not None:
+        if planner not in PLANNERS:
+            raise ScenarioError(f"planner must be one of {', '.join(PLANNERS)}, got {planner!r}")
+        if planner != sc.policy.planner:
+            sc = sc.with_policy(planner=planner)
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+        raise ScenarioError(f"seed must be an integer ≥ 0, got {seed!r}")
+    return RunSpec(scenario=sc, seed=run_seed(sc, seed), strategy=strategy)
+
+
 def initial_poses(sc: Scenario, seed: int | None = None) -> np.ndarray:
     """(N, 3) body states in the global agent order; drawn poses use ``seed`` (default run.seed)."""
-    rng = np.random.default_rng(sc.run.seed if seed is None else seed)
+    rng = np.random.default_rng(run_seed(sc, seed))
     out = []
     for t in sc.teams:
         if t.start.poses:
@@ -250,35 +289,92 @@ def _draw_poses(team: Team, sc: Scenario, rng: np.random.Generator, placed: list
 # ---------------------------------------------------------------------------
 # Loading and validation.
 
+# The shipped scenarios are package data (supcov/scenarios/*.toml; deploy/scenarios in a checkout
+# links to them), found through importlib.resources so an installed wheel has them wherever it runs.
+SCENARIO_ENV = "SUPCOV_SCENARIOS"
+
+
+@dataclass(frozen=True)
+class ScenarioFile:
+    """One scenario a name can stand for: its name, where it is, and whether a name finds it."""
+
+    name: str
+    location: str          # a file system path (or the resource's description inside an archive)
+    origin: str            # "$SUPCOV_SCENARIOS" or "shipped"
+    resource: Any          # an importlib.resources Traversable or a Path: has read_text()
+    shadowed: bool = False  # an earlier directory has a file of the same name: the name does not find this one
+
+    def read_text(self) -> str:
+        return self.resource.read_text(encoding="utf-8")
+
+
 def scenario_dirs() -> list[Path]:
-    """Where scenario names are looked up: $SUPCOV_SCENARIOS, ./deploy/scenarios, the checkout's."""
-    dirs = []
-    if os.environ.get("SUPCOV_SCENARIOS"):
-        dirs.append(Path(os.environ["SUPCOV_SCENARIOS"]))
-    dirs.append(Path.cwd() / "deploy" / "scenarios")
-    dirs.append(Path(__file__).resolve().parent.parent / "deploy" / "scenarios")
-    return dirs
+    """The directories of $SUPCOV_SCENARIOS (os.pathsep-separated), looked up before the shipped ones."""
+    value = os.environ.get(SCENARIO_ENV, "")
+    return [Path(d) for d in value.split(os.pathsep) if d]
+
+
+def _shipped() -> list[Any]:
+    from importlib.resources import files
+
+    root = files("supcov") / "scenarios"
+    return sorted((r for r in root.iterdir() if r.name.endswith(".toml")), key=lambda r: r.name)
+
+
+def scenario_files() -> list[ScenarioFile]:
+    """Every scenario file a name can find, in lookup order; later ones of a name are ``shadowed``."""
+    found: list[ScenarioFile] = []
+    seen: set[str] = set()
+
+    def add(resource: Any, origin: str) -> None:
+        name = resource.name[: -len(".toml")]
+        found.append(ScenarioFile(name, str(resource), origin, resource, shadowed=name in seen))
+        seen.add(name)
+
+    for d in scenario_dirs():
+        for path in sorted(d.glob("*.toml")) if d.is_dir() else []:
+            add(path, f"${SCENARIO_ENV}")
+    for resource in _shipped():
+        add(resource, "shipped")
+    return found
+
+
+def scenario_names() -> list[str]:
+    """The names ``load_scenario`` knows, in lookup order (each once)."""
+    return [f.name for f in scenario_files() if not f.shadowed]
+
+
+def find_scenario(name: str) -> ScenarioFile:
+    """The file a scenario name stands for (the first in lookup order); ScenarioError if none."""
+    for f in scenario_files():
+        if f.name == name:
+            return f
+    known = scenario_names()
+    raise ScenarioError(f"no scenario named {name!r}; known: {', '.join(known) or 'none found'} "
+                        "(`supcov scenarios` lists them; a path to a .toml file works too)")
+
+
+def _is_path(name_or_path: str) -> bool:
+    return name_or_path.endswith(".toml") or os.sep in name_or_path or (os.altsep or os.sep) in name_or_path
 
 
 def resolve_scenario_path(name_or_path: str) -> Path:
-    """A path to a .toml file, or a shipped scenario name such as ``default``."""
-    p = Path(name_or_path)
-    if p.suffix == ".toml" or os.sep in name_or_path:
+    """A path to a .toml file, or a scenario name such as ``default``, as a file system path."""
+    if _is_path(name_or_path):
+        p = Path(name_or_path)
         if not p.is_file():
             raise ScenarioError(f"scenario file {name_or_path} does not exist")
         return p
-    for d in scenario_dirs():
-        cand = d / f"{name_or_path}.toml"
-        if cand.is_file():
-            return cand
-    known = sorted({q.stem for d in scenario_dirs() if d.is_dir() for q in d.glob("*.toml")})
-    raise ScenarioError(f"no scenario named {name_or_path!r}; shipped: {', '.join(known) or 'none found'}")
+    return Path(find_scenario(name_or_path).location)
 
 
 def load_scenario(name_or_path: str = "default") -> Scenario:
-    path = resolve_scenario_path(name_or_path)
-    text = path.read_text(encoding="utf-8")
-    return parse_scenario(text, origin=str(path))
+    """A scenario by name (see :func:`scenario_files`) or by path to a .toml file."""
+    if _is_path(name_or_path):
+        path = resolve_scenario_path(name_or_path)
+        return parse_scenario(path.read_text(encoding="utf-8"), origin=str(path))
+    f = find_scenario(name_or_path)
+    return parse_scenario(f.read_text(), origin=f.location)
 
 
 def parse_scenario(text: str, origin: str = "<string>") -> Scenario:
@@ -452,6 +548,7 @@ def validate(sc: Scenario) -> None:
     _check(r.t_max > r.dt, "run", "t_max must exceed dt")
     _check(0 < r.goal <= 1, "run", f"goal must be in (0, 1], got {r.goal}")
     _check(r.e_goal >= 0, "run", "e_goal must be ≥ 0")
+    _check(r.seed >= 0, "run", f"seed must be an integer ≥ 0, got {r.seed}")
     d = sc.domain
     x0, y0, x1, y1 = d.bounds
     _check(x1 > x0 and y1 > y0, "domain", "bounds must be [xmin, ymin, xmax, ymax] with xmax > xmin, ymax > ymin")

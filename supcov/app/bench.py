@@ -16,7 +16,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from supcov.scenario import PLANNERS, STRATEGIES, ScenarioError, load_scenario, scenario_dirs
+from supcov.scenario import PLANNERS, STRATEGIES, ScenarioError, load_scenario, scenario_names
 
 DEFAULT_ROWS = ("supervised/nearest", "supervised/dwell", "switching/nearest", "lawnmower")
 
@@ -32,20 +32,15 @@ def parse_row(row: str) -> tuple[str, str | None]:
 
 
 def shipped_scenarios() -> list[str]:
-    names: list[str] = []
-    for d in scenario_dirs():
-        for p in sorted(d.glob("*.toml")) if d.is_dir() else []:
-            if p.stem not in names:
-                names.append(p.stem)
-    return names
+    return scenario_names()
 
 
 def _one(job: tuple[str, str, str | None, int]) -> dict:
     scenario, strategy, planner, seed = job
-    from supcov.app.sim import prepare, simulate
+    from supcov.app.sim import simulate
+    from supcov.scenario import resolve_run
 
-    sc = prepare(scenario, planner)
-    _, s = simulate(sc, seed=seed, strategy=strategy)
+    _, s = simulate(resolve_run(scenario, seed=seed, strategy=strategy, planner=planner))
     return {"scenario": scenario, "row": f"{strategy}/{planner}" if planner else strategy, "seed": seed,
             "ratio": s["ratio"], "max_du_dt": s["max_du_dt"], "min_pair_distance": s["min_pair_distance"],
             "collision_free": s["collision_free"], "proximity_kept": s["proximity_kept"],

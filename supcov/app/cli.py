@@ -13,13 +13,15 @@ import os
 import sys
 from typing import Callable
 
+from supcov.flags import add_output_file, add_time_mode, non_negative_int
 from supcov.scenario import PLANNERS, STRATEGIES, ScenarioError
 
 
 def add_scenario_arguments(p: argparse.ArgumentParser, *, strategy: bool = True) -> None:
     p.add_argument("scenario", nargs="?", default="default",
                    help="shipped scenario name (see `supcov scenarios`) or path to a .toml file (default: default)")
-    p.add_argument("--seed", type=int, default=None, help="seed for drawn initial poses (default: the scenario's)")
+    p.add_argument("--seed", type=non_negative_int, default=None,
+                   help="seed (≥ 0) for drawn initial poses (default: the scenario's run.seed)")
     if strategy:
         p.add_argument("--strategy", choices=STRATEGIES, default="supervised",
                        help="supervised (the paper), switching or lawnmower baseline (default: supervised)")
@@ -34,20 +36,39 @@ def _cmd_sim(ns: argparse.Namespace) -> int:
                    figures=not ns.no_figures, quiet=ns.quiet)
 
 
-def _cmd_scenarios(ns: argparse.Namespace) -> int:
-    from supcov.scenario import load_scenario, scenario_dirs
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}{'' if n == 1 else 's'}"
 
-    seen = set()
-    for d in scenario_dirs():
-        for path in sorted(d.glob("*.toml")) if d.is_dir() else []:
-            if path.stem in seen:
-                continue
-            seen.add(path.stem)
-            try:
-                sc = load_scenario(str(path))
-                print(f"{path.stem:<20} {sc.n_agents:>3} agents, {len(sc.teams)} team(s)  {sc.description}")
-            except ScenarioError as exc:
-                print(f"{path.stem:<20} INVALID: {exc}")
+
+def _cmd_scenarios(ns: argparse.Namespace) -> int:
+    from supcov.scenario import SCENARIO_ENV, parse_scenario, scenario_files
+
+    files = scenario_files()
+    if not files:
+        print("no scenarios found (the package's supcov/scenarios is missing: reinstall supcov)", file=sys.stderr)
+        return 1
+    width = max(len(f.name) for f in files) + 2
+    for f in files:
+        try:
+            sc = parse_scenario(f.read_text(), origin=f.location)
+            what = f"{_plural(sc.n_agents, 'agent')}, {_plural(len(sc.teams), 'team')}: {sc.description}"
+        except ScenarioError as exc:
+            what = f"INVALID: {exc}"
+        note = "   (not used: an earlier file has this name)" if f.shadowed else ""
+        print(f"{f.name:<{width}}{what}\n{'':<{width}}{f.location}{note}")
+    print(f"\nA name finds the first file of that name listed (folders in ${SCENARIO_ENV}, separated by {os.pathsep!r}, "
+          "before the shipped ones); a path to a .toml file works too. To start your own: "
+          "`supcov scenarios show default > mine.toml`, edit it, `supcov sim mine.toml`.")
+    return 0
+
+
+def _cmd_scenario_show(ns: argparse.Namespace) -> int:
+    from supcov.scenario import find_scenario, resolve_scenario_path
+
+    if ns.path_only:
+        print(resolve_scenario_path(ns.name))
+        return 0
+    sys.stdout.write(find_scenario(ns.name).read_text())
     return 0
 
 
@@ -55,14 +76,14 @@ def _cmd_bench(ns: argparse.Namespace) -> int:
     from supcov.app.bench import run_coverage_bench
     from supcov.paths import check_writable
 
-    problem = ns.out and check_writable(ns.out)
+    problem = ns.output and check_writable(ns.output)
     if problem:  # before minutes of benchmarking, not after
-        print(f"supcov bench: --out: {problem}", file=sys.stderr)
+        print(f"supcov bench: --output: {problem}", file=sys.stderr)
         return 2
 
     if ns.what == "coverage":
         return run_coverage_bench(scenarios=ns.scenarios, seeds=ns.seeds, strategies=ns.strategies,
-                                  out=ns.out, jobs=ns.jobs)
+                                  out=ns.output, jobs=ns.jobs)
     if ns.what == "speed":
         from supcov.app.bench_speed import run_speed_bench
 
@@ -81,7 +102,7 @@ def _cmd_bench(ns: argparse.Namespace) -> int:
 def _cmd_run(ns: argparse.Namespace) -> int:
     from supcov.app.launch import run_distributed
 
-    return run_distributed(ns.scenario, mode=ns.mode, speed=ns.speed, seed=ns.seed, strategy=ns.strategy,
+    return run_distributed(ns.scenario, mode=ns.time_mode, speed=ns.speed, seed=ns.seed, strategy=ns.strategy,
                            planner=ns.planner, out=ns.out, figures=not ns.no_figures, quiet=ns.quiet,
                            timeout=ns.timeout, secure=ns.secure, stall_timeout=ns.stall_timeout,
                            lost_timeout=ns.lost_timeout, view_port=ns.view)
@@ -126,14 +147,14 @@ def _cmd_acl(ns: argparse.Namespace) -> int:
         (["--root", ns.root] if ns.root != "supcov" else []) + ["--certs-dir", ns.certs_dir, "--listen", ns.listen]
     text = render_router_config(sc, command="supcov acl " + " ".join(args), run_id=ns.run_id, root=ns.root,
                                 certs_dir=ns.certs_dir, listen=ns.listen)
-    if ns.out is None:
+    if ns.output is None:
         sys.stdout.write(text)
         return 0
     try:
-        with open(ns.out, "w", encoding="utf-8") as fh:
+        with open(ns.output, "w", encoding="utf-8") as fh:
             fh.write(text)
     except OSError as exc:
-        print(f"supcov acl: cannot write {ns.out!r}: {exc.strerror or exc}", file=sys.stderr)
+        print(f"supcov acl: cannot write {ns.output!r}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     return 0
 
@@ -192,9 +213,10 @@ def build_parser() -> argparse.ArgumentParser:
                        "required process dies; write the MCAP file, summary.json and figures to a run folder. "
                        "Exit status 1 on failure or when the goal was not reached, 130 when interrupted.")
     add_scenario_arguments(p)
-    p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep",
-                   help="lockstep: deterministic, as fast as the processes go (equals `supcov sim`); realtime: "
-                   "wall clock × --speed, latest command held, deadline misses counted (default: lockstep)")
+    add_time_mode(p, legacy_mode=True,
+                  help="lockstep: deterministic, as fast as the processes go (equals `supcov sim`); realtime: "
+                  "wall clock × --speed, latest command held, deadline misses counted (default: lockstep; the "
+                  "old spelling --mode still works)")
     p.add_argument("--speed", type=float, default=1.0, help="realtime: simulated seconds per wall second (default 1)")
     p.add_argument("--out", default=None, help="run folder (default: runs/<scenario>-<strategy>-s<seed>-<time>)")
     p.add_argument("--timeout", type=float, default=None, help="stop (and fail) after this many wall seconds")
@@ -237,7 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="where the router finds ca.pem, router.pem, router.key (default: /etc/supcov/tls)")
     p.add_argument("--listen", default="tls/127.0.0.1:7447", help="the router's tls/ endpoint (default: "
                    "tls/127.0.0.1:7447)")
-    p.add_argument("--out", default=None, help="write here instead of standard output")
+    add_output_file(p, help="write the config to FILE instead of standard output")
     p.set_defaults(func=_cmd_acl)
 
     for role, (module, text) in ROLES.items():
@@ -260,8 +282,22 @@ def build_parser() -> argparse.ArgumentParser:
     replay.register(sub)
     report.register(sub)
 
-    p = sub.add_parser("scenarios", help="list the shipped scenarios")
+    p = sub.add_parser("scenarios", help="list the scenarios and where each file is; print one to copy and edit",
+                       description="List every scenario a name can stand for: its name, agents, teams and "
+                       "description, and the file it is read from (the shipped ones are inside the installed "
+                       "package; folders in $SUPCOV_SCENARIOS come first). `supcov scenarios show NAME` prints a "
+                       "file, to copy and edit; every key in it is commented with its unit.")
     p.set_defaults(func=_cmd_scenarios)
+    actions = p.add_subparsers(dest="scenarios_action", metavar="ACTION")
+    q = actions.add_parser("list", help="list them (the default)", description="List the scenarios and their files.")
+    q.set_defaults(func=_cmd_scenarios)
+    q = actions.add_parser("show", help="print one scenario file (to copy and edit)",
+                           description="Print the TOML file a scenario name stands for, e.g. "
+                           "`supcov scenarios show default > mine.toml`, then edit mine.toml and "
+                           "`supcov sim mine.toml`.")
+    q.add_argument("name", help="scenario name (see `supcov scenarios`)")
+    q.add_argument("--path", dest="path_only", action="store_true", help="print only where the file is")
+    q.set_defaults(func=_cmd_scenario_show)
 
     p = sub.add_parser("bench", help="benchmarks (printed side by side, medians over seeds)")
     p.add_argument("what", choices=["coverage", "speed", "distributed", "view"],
@@ -274,10 +310,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strategies", nargs="+", default=None,
                    help="rows as strategy[/planner], e.g. supervised/nearest switching (default: all)")
     p.add_argument("--jobs", type=int, default=2, help="parallel runs (default: 2, one per core)")
-    p.add_argument("--out", default=None, help="also write the results as JSON here")
+    add_output_file(p, help="also write the results as JSON to FILE")
     from supcov.app.bench_distributed import add_arguments as add_distributed_arguments
 
-    add_distributed_arguments(p, skip=("--out", "--repeat"))
+    add_distributed_arguments(p, skip=("--output", "--repeat"))
     p.set_defaults(func=_cmd_bench)
     return parser
 
