@@ -18,7 +18,7 @@ from supcov.keys import DEFAULT_ROOT, Keys
 from supcov.mcap_io import FileOrderReader, read_metadata
 from supcov.messages import NodeStats, Status
 from supcov.plausible import Clockwatch, tick_rate
-from supcov.scenario import Scenario, parse_scenario
+from supcov.scenario import Scenario, parse_scenario, resolve_run, run_seed
 
 
 # Message kinds load_recording decodes: what RunLog and the health counters read, the world's
@@ -52,7 +52,7 @@ class Recording:
     @property
     def seed(self) -> int:
         s = self.meta.get("supcov", {}).get("seed", "")
-        return int(s) if s.lstrip("-").isdigit() else self.scenario.run.seed
+        return run_seed(self.scenario, int(s) if s.isdigit() else None)
 
     @property
     def wall_time(self) -> float:
@@ -84,9 +84,7 @@ def scenario_from_metadata(path: Path, meta: dict[str, dict[str, str]]) -> tuple
         raise ValueError(f"{path}: no scenario metadata; not a supcov recording")
     sc = parse_scenario(meta["scenario"]["toml"], origin=f"{path} (metadata)")
     info = meta.get("supcov", {})
-    planner = info.get("planner")
-    if planner and planner != sc.policy.planner:
-        sc = sc.with_policy(planner=planner)
+    sc = resolve_run(sc, planner=info.get("planner") or None).scenario
     return sc, Keys(run=info.get("run_id", "run"), root=info.get("root", DEFAULT_ROOT))
 
 

@@ -25,7 +25,7 @@ from supcov.analysis.log import RunLog
 from supcov.bus import Bus
 from supcov.keys import Keys
 from supcov.messages import Status
-from supcov.scenario import Scenario, initial_poses, make_grid, make_importance
+from supcov.scenario import Scenario, initial_poses, make_grid, make_importance, run_seed
 from supervisor.core import SupervisorCore
 from world.core import WorldCore
 
@@ -47,7 +47,7 @@ class EngineResult:
 class Engine:
     def __init__(self, sc: Scenario, *, seed: int | None = None, strategy: str = "supervised", run_id: str = "sim"):
         self.sc, self.strategy = sc, strategy
-        self.seed = sc.run.seed if seed is None else seed
+        self.seed = run_seed(sc, seed)
         self.keys = Keys(run=run_id)
         grid = make_grid(sc)
         phi = make_importance(sc, grid)

@@ -8,32 +8,27 @@ from supcov.analysis.summary import summarise, summary_table
 from supcov.app.engine import Engine
 from supcov.app.progress import Progress
 from supcov.app.rundir import make_run_dir, write_summary
-from supcov.scenario import Scenario, load_scenario
+from supcov.scenario import RunSpec, resolve_run
 
 
-def prepare(scenario: str | Scenario, planner: str | None) -> Scenario:
-    """Load a scenario by name or path and apply a planner override."""
-    sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
-    return sc.with_policy(planner=planner) if planner else sc
-
-
-def simulate(sc: Scenario, *, seed: int | None, strategy: str, progress=None):
-    """Run the engine; returns (engine result, summary dict)."""
-    engine = Engine(sc, seed=seed, strategy=strategy)
+def simulate(spec: RunSpec, *, progress=None):
+    """Run the engine on a resolved run; returns (engine result, summary dict)."""
+    sc = spec.scenario
+    engine = Engine(sc, seed=spec.seed, strategy=spec.strategy)
     result = engine.run(progress=progress)
-    summary = summarise(sc, result.log.arrays(), strategy=strategy, seed=engine.seed, wall_time=result.wall_time)
+    summary = summarise(sc, result.log.arrays(), strategy=spec.strategy, seed=spec.seed, wall_time=result.wall_time)
     summary["timeouts"] = sum(1 for e in result.events if "timed out" in e)
     return result, summary
 
 
 def run_sim(scenario: str, *, seed: int | None, strategy: str, planner: str | None, out: str | None,
             figures: bool = True, quiet: bool = False) -> int:
-    sc = prepare(scenario, planner)
-    seed = sc.run.seed if seed is None else seed
-    run_dir = make_run_dir(out, sc.name, strategy, seed)
+    spec = resolve_run(scenario, seed=seed, strategy=strategy, planner=planner)
+    sc = spec.scenario
+    run_dir = make_run_dir(out, sc.name, strategy, spec.seed)
     progress = Progress(sc.run.t_max, sc.run.goal, enabled=not quiet)
     try:
-        result, summary = simulate(sc, seed=seed, strategy=strategy, progress=progress)
+        result, summary = simulate(spec, progress=progress)
     finally:
         progress.close()
     write_summary(run_dir, summary)
