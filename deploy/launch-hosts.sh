@@ -47,7 +47,7 @@ for role in "${roles[@]}"; do
   case "$kind:${a:+1}:${b:+1}:${extra:+1}" in
     router:::) cmd=("${supcov[@]}" router --config "$router_conf" ${router:+--listen "$router"} "${router_opts[@]}") ;;
     world:::) cmd=("${supcov[@]}" world "${common[@]}" --expect-recorder "${node_opts[@]}") ;;
-    record:1::) cmd=("${supcov[@]}" record "${common[@]}" --out "$a" "${node_opts[@]}") ;;
+    record:1::) cmd=("${supcov[@]}" record "${common[@]}" --output "$a" "${node_opts[@]}") ;;
     supervisor:1::) cmd=("${supcov[@]}" supervisor "${common[@]}" --team "$a" --expect-recorder "${node_opts[@]}") ;;
     agent:1:1:) cmd=("${supcov[@]}" agent "${common[@]}" --team "$a" --agent "$b" "${node_opts[@]}") ;;
     *) echo "$0: unknown role '$role' (router | world | record:FILE | supervisor:TEAM | agent:TEAM:INDEX)" >&2

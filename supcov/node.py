@@ -26,17 +26,19 @@ import msgpack
 import numpy as np
 
 from supcov import wire
+from supcov.flags import TIME_MODES, add_time_mode, non_negative_int
 from supcov.keys import DEFAULT_ROOT, Keys
 from supcov.plausible import Clockwatch, tick_rate
 from supcov.messages import NodeStats
 from supcov.security.certs import identity_of_node
-from supcov.scenario import PLANNERS, STRATEGIES, Scenario, load_scenario, make_grid, make_importance
+from supcov.scenario import (PLANNERS, STRATEGIES, RunSpec, Scenario, make_grid, make_importance,
+                             resolve_run)
 from supcov.wire import WireContext, WireError
 from supcov.zenoh_io import (Inbox, LivelinessInbox, RouterUnreachable, ZenohArgs, ZenohConfigError, ZenohNode,
                              add_zenoh_arguments,
                              install_stop_signals, make_config, zenoh_args_from_namespace)
 
-MODES = ("lockstep", "realtime")
+MODES = TIME_MODES
 # Exit status of a role that found no router within --startup-timeout (3: the router was there but
 # the other processes of the run were not; 2: bad input; 1: any other failure).
 EXIT_NO_ROUTER = 5
@@ -72,11 +74,11 @@ def add_node_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="scenario name or .toml path (every process of a run must use the same one)")
     p.add_argument("--run-id", default="run", help="run id: the key prefix <root>/<run-id>/ (default: run)")
     p.add_argument("--root", default=DEFAULT_ROOT, help=f"key expression root (default: {DEFAULT_ROOT})")
-    p.add_argument("--seed", type=int, default=None, help="seed for drawn initial poses (default: the scenario's)")
+    p.add_argument("--seed", type=non_negative_int, default=None,
+                   help="seed (≥ 0) for drawn initial poses (default: the scenario's run.seed)")
     p.add_argument("--strategy", choices=STRATEGIES, default="supervised", help="control strategy (default: supervised)")
     p.add_argument("--planner", choices=PLANNERS, default=None, help="override the scenario's policy.planner")
-    p.add_argument("--time-mode", dest="time_mode", choices=MODES, default="lockstep",
-                   help="lockstep (deterministic barriers) or realtime (wall clock × --speed); default lockstep")
+    add_time_mode(p)
     p.add_argument("--speed", type=float, default=1.0, help="realtime: simulated seconds per wall second (default 1)")
     p.add_argument("--startup-timeout", type=float, default=60.0,
                    help="s to wait for the router (retrying; exit status 5 when none answers), then again for "
@@ -111,9 +113,10 @@ def node_config_from_namespace(ns: argparse.Namespace) -> NodeConfig:
                       expect_recorder=ns.expect_recorder, parent_pid=ns.parent_pid)
 
 
-def load_run_scenario(cfg: NodeConfig) -> Scenario:
-    sc = load_scenario(cfg.scenario)
-    return sc.with_policy(planner=cfg.planner) if cfg.planner else sc
+def resolve_node_run(cfg: NodeConfig) -> RunSpec:
+    """The run this process joins: the scenario with the launcher's overrides, and its seed."""
+    return resolve_run(cfg.scenario, seed=cfg.seed, strategy=cfg.strategy, planner=cfg.planner)
+
 
 
 class Out:
@@ -267,8 +270,8 @@ class Runtime:
 
     def __init__(self, cfg: NodeConfig, role: str, name: str = ""):
         self.cfg, self.role, self.name = cfg, role, name
-        self.sc = load_run_scenario(cfg)
-        self.seed = self.sc.run.seed if cfg.seed is None else cfg.seed
+        spec = resolve_node_run(cfg)
+        self.sc, self.seed = spec.scenario, spec.seed
         self.keys = Keys(run=cfg.run_id, root=cfg.root)
         self.grid = make_grid(self.sc)
         self.phi = make_importance(self.sc, self.grid)

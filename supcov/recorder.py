@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from supcov import __version__
+from supcov.flags import add_output_file
 from supcov.mcap_io import McapRecorder, run_metadata
 from supcov.security.acl import plan, recorded_keys, team_sizes
 from supcov.node import (Alive, NodeConfig, Runtime, add_node_arguments, node_config_from_namespace, run_role)
@@ -107,7 +108,7 @@ def main(cfg: NodeConfig, path: Path, flush_interval: float = 0.5, compression: 
 
 def add_arguments(p) -> None:
     add_node_arguments(p)
-    p.add_argument("--out", required=True, help="MCAP file to write (replaced if it exists)")
+    add_output_file(p, required=True, help="MCAP file to write (replaced if it exists)")
     p.add_argument("--flush-interval", type=float, default=0.5,
                    help="s between flushes to disk: at most this much is lost if the recorder is killed (default 0.5)")
     p.add_argument("--compression", choices=["zstd", "lz4", "none"], default="zstd", help="chunk compression")
@@ -116,9 +117,12 @@ def add_arguments(p) -> None:
 def run_from_args(ns) -> int:
     if not ns.flush_interval > 0:
         raise SystemExit("supcov record: --flush-interval must be > 0")
-    cfg = node_config_from_namespace(ns)
-    problem = check_writable(Path(ns.out))
-    if problem:
-        print(f"supcov record: --out: {problem}", file=sys.stderr)
+    if ns.output is None:
+        print("supcov record: -o/--output FILE is required (the MCAP file to write)", file=sys.stderr)
         return 2
-    return main(cfg, Path(ns.out), ns.flush_interval, ns.compression)
+    cfg = node_config_from_namespace(ns)
+    problem = check_writable(Path(ns.output))
+    if problem:
+        print(f"supcov record: --output: {problem}", file=sys.stderr)
+        return 2
+    return main(cfg, Path(ns.output), ns.flush_interval, ns.compression)

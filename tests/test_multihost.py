@@ -245,7 +245,7 @@ def test_three_secure_hosts_in_lockstep_equal_the_reference_engine(net, tmp_path
     subprocess.run([*cli, "certs", str(certs), str(TINY), "--router-host", BASE_ADDR], check=True, timeout=60,
                    capture_output=True)
     subprocess.run([*cli, "acl", str(TINY), "--run-id", run_id, "--certs-dir", str(certs), "--listen", router,
-                    "--out", str(conf)], check=True, timeout=60, capture_output=True)
+                    "--output", str(conf)], check=True, timeout=60, capture_output=True)
     wall = run_three_hosts_and_compare(net, tmp_path, run_id, router=router, router_config=conf,
                                        node_opts=("--certs", str(certs)))
     print(f"three hosts, lockstep, mutual TLS + ACL: {wall:.1f} s wall")

@@ -157,7 +157,7 @@ def test_roles_started_before_their_router_join_the_run_and_equal_the_engine(tmp
     port = free_tcp_port()
     common = [str(scenario), "--run-id", "late-router", "--connect", f"tcp/127.0.0.1:{port}",
               "--startup-timeout", "90", "--expect-recorder"]
-    roles = {"world": ["world"], "recorder": ["record", "--out", str(tmp_path / "run.mcap")],
+    roles = {"world": ["world"], "recorder": ["record", "--output", str(tmp_path / "run.mcap")],
              "supervisor": ["supervisor", "--team", "t0"],
              **{f"agent{i}": ["agent", "--team", "t0", "--agent", str(i)] for i in range(3)}}
     procs = {name: spawn(argv[0], *common, *argv[1:], log=tmp_path / f"{name}.log") for name, argv in roles.items()}
@@ -190,7 +190,7 @@ def test_roles_started_before_their_router_join_the_run_and_equal_the_engine(tmp
 def test_an_unwritable_recording_is_one_line_before_any_wait(tmp_path, out):
     ep = f"tcp/127.0.0.1:{free_tcp_port()}"  # nobody there: the check must come first
     res, took = run("record", str(TINY), "--connect", ep, "--startup-timeout", "60",
-                    "--out", out.format(tmp=tmp_path), timeout=40)
+                    "--output", out.format(tmp=tmp_path), timeout=40)
     assert res.returncode == 2, res.stderr
     assert len(lines(res.stderr)) == 1 and "cannot write" in res.stderr, res.stderr
     assert took < 30  # did not wait for the router
@@ -211,7 +211,7 @@ def test_a_bad_zenoh_config_file_is_one_line(tmp_path):
 
 @pytest.mark.timeout(60)
 def test_an_unwritable_benchmark_output_is_one_line_before_the_benchmark():
-    res, took = run("bench", "coverage", "--scenarios", "default", "--seeds", "0", "--out", "/proc/x/bench.json",
+    res, took = run("bench", "coverage", "--scenarios", "default", "--seeds", "0", "--output", "/proc/x/bench.json",
                     timeout=40)
     assert res.returncode == 2 and len(lines(res.stderr)) == 1 and "cannot write /proc/x/bench.json" in res.stderr
     assert res.stdout == "" and took < 30  # nothing was benchmarked (that takes minutes)

@@ -5,7 +5,7 @@ agents (the square domain grows with N so the density stays default's: side
 40·√(N/4) m, cell 0.25 m, supervisor at the centre, r_p/R_p grown with it so the
 feasibility rule holds, agents drawn in a disk of radius 2·√N m):
 
-* **lockstep throughput** — ``supcov run --mode lockstep`` end to end, as a
+* **lockstep throughput** — ``supcov run --time-mode lockstep`` end to end, as a
   child process.  Ticks per second are taken from the recording: the recorder's
   log times of the world's clock messages, (k_last − k_first) / (t_last −
   t_first), so that process startup and shutdown are excluded; they are shown
@@ -14,7 +14,7 @@ feasibility rule holds, agents drawn in a disk of radius 2·√N m):
   ticks (0 … round(t_max/dt)).  Also the median tick duration of each, which
   a few slow ticks (deployment planning) do not dominate.  Medians over
   ``--repeat`` repetitions.
-* **realtime deadline misses** — ``supcov run --mode realtime --speed 1`` for
+* **realtime deadline misses** — ``supcov run --time-mode realtime --speed 1`` for
   ``--realtime-seconds`` simulated (= wall) seconds at dt = 0.05 s (20 Hz).
   The misses are the summary's ``deadline_misses`` (every process's counter,
   summed): the world counts, per tick, each live agent whose command for that
@@ -47,6 +47,7 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from supcov.flags import add_output_file
 from supcov.scenario import ScenarioError, load_scenario, parse_scenario, resolve_scenario_path
 
 DEFAULT_AGENTS = (4, 16, 64)
@@ -173,7 +174,7 @@ def _children_cpu() -> float:
 
 def run_distributed_once(scenario: Path, n: int, mode: str, out: Path, timeout: float,
                          secure: bool = False) -> RunResult:
-    argv = [sys.executable, "-m", "supcov.app.cli", "run", str(scenario), "--mode", mode, "--speed", "1",
+    argv = [sys.executable, "-m", "supcov.app.cli", "run", str(scenario), "--time-mode", mode, "--speed", "1",
             "--quiet", "--no-figures", "--out", str(out), "--timeout", f"{timeout:g}"] + (["--secure"] if secure else [])
     load = os.getloadavg()
     cpu0 = _children_cpu()
@@ -450,7 +451,7 @@ def add_arguments(p, *, skip: tuple[str, ...] = ()) -> None:
     """Options of ``supcov bench distributed``.
 
     ``skip``: options the parser already has and that mean the same here (cli.py's ``bench`` parser has
-    ``--out`` and ``--repeat``); they are then shared with the other benchmarks.
+    ``--output`` and ``--repeat``); they are then shared with the other benchmarks.
     """
     def add(flag: str, **kw) -> None:
         if flag not in skip:
@@ -475,12 +476,13 @@ def add_arguments(p, *, skip: tuple[str, ...] = ()) -> None:
         help="distributed: keep scenarios and run folders here (default: a temp folder, removed unless a run failed)")
     add("--run-timeout", type=float, default=1800.0,
         help="distributed: --timeout of each `supcov run`, s (default 1800)")
-    add("--out", default=None, help="also write the results as JSON here")
+    if "--output" not in skip:
+        add_output_file(p, help="also write the results as JSON to FILE")
 
 
 def run_from_args(ns) -> int:
     return run_distributed_bench(agents=ns.agents, repeat=ns.repeat, realtime_seconds=ns.realtime_seconds,
-                                 realtime_agents=ns.realtime_agents, ticks=ns.ticks, out=ns.out, dense=ns.dense,
+                                 realtime_agents=ns.realtime_agents, ticks=ns.ticks, out=ns.output, dense=ns.dense,
                                  timeout=ns.run_timeout, keep=ns.keep, lockstep=ns.lockstep, realtime=ns.realtime,
                                  secure_agents=ns.secure_agents, secure=ns.secure)
 

@@ -31,10 +31,10 @@ from supcov.analysis.recording import load_recording
 from supcov.analysis.summary import summarise, summary_table
 from supcov.app.progress import Progress
 from supcov.app.rundir import make_run_dir, write_summary
-from supcov.app.sim import prepare
 from supcov.keys import Keys
 from supcov.node import NODE_LEASE_MS, Alive, agent_name, stats_key_of, supervisor_name
 from supcov.plausible import Clockwatch, tick_rate
+from supcov.scenario import resolve_run
 from supcov.security.acl import access_control, run_plan
 from supcov.security.certs import identity, run_identities, write_certs
 from supcov.wire import WireContext, WireError, decode_sample
@@ -103,7 +103,7 @@ def build_children(scenario_path: Path, run_dir: Path, *, run_id: str, endpoint:
     logs = run_dir / "logs"
     logs.mkdir(exist_ok=True)
     cli = [sys.executable, "-m", "supcov.app.cli"]
-    children = [Child("recorder", cli + ["record", *common, "--out", str(run_dir / "run.mcap")], True,
+    children = [Child("recorder", cli + ["record", *common, "--output", str(run_dir / "run.mcap")], True,
                       logs / "recorder.log")]
     for t in sc.teams:
         children.append(Child(supervisor_name(t.name), cli + ["supervisor", *common, "--team", t.name], True,
@@ -352,8 +352,8 @@ def run_distributed(scenario: str, *, mode: str = "lockstep", speed: float = 1.0
         raise SystemExit(f"supcov run: --view must be a port 1…65535, got {view_port}")
     if view_port is not None and secure:
         raise SystemExit("supcov run: --view with --secure is not supported (the generated ACL has no view identity)")
-    sc = prepare(scenario, planner)
-    seed = sc.run.seed if seed is None else seed
+    spec = resolve_run(scenario, seed=seed, strategy=strategy, planner=planner)
+    sc, seed = spec.scenario, spec.seed
     run_dir = make_run_dir(out, sc.name, strategy, seed)
     scenario_path = run_dir / "scenario.toml"
     scenario_path.write_text(sc.source, encoding="utf-8")  # every process reads this very file

@@ -20,6 +20,7 @@ from typing import Any
 
 # The MCAP, codec and export modules are imported on use: `supcov --help` and the other
 # sub-commands do not pay for them (register() runs whenever the parser is built).
+from supcov.flags import add_legacy_positional_output, add_output_file
 from supcov.keys import DEFAULT_ROOT, Keys
 
 __all__ = ["CommandError", "cmd_export", "cmd_info", "cmd_recover", "format_full_info", "format_run_info",
@@ -171,7 +172,7 @@ def format_full_info(info: Mapping[str, Any]) -> str:
     at = next((i for i, ln in enumerate(base) if ln.startswith(("Topic information:", "Metadata:"))), len(base))
     extra = format_run_info(info)
     if not info["finished"]:
-        extra.insert(0, " " * 19 + f"-> rewrite it as a finished file: supcov recover {info['path']} OUT")
+        extra.insert(0, " " * 19 + f"-> rewrite it as a finished file: supcov recover {info['path']} -o OUT")
     return "\n".join(base[:at] + extra + base[at:])
 
 
@@ -243,7 +244,7 @@ def _guard(fn, path: str | os.PathLike[str], *, writing: bool = False):
 def cmd_recover(ns: argparse.Namespace) -> int:
     from supcov.mcap_io import recover
 
-    src, dst = Path(ns.file), Path(ns.out)
+    src, dst = Path(ns.file), Path(_output(ns))
     _check_input(src)
     _check_output(src, dst, ns.force)
     st = _guard(lambda: recover(src, dst, compression=ns.compression, overwrite=ns.force), src, writing=True)
@@ -267,7 +268,7 @@ def cmd_recover(ns: argparse.Namespace) -> int:
 def cmd_export(ns: argparse.Namespace) -> int:
     from supcov.analysis.foxglove import export_foxglove
 
-    src, dst = Path(ns.file), Path(ns.out)
+    src, dst = Path(ns.file), Path(_output(ns))
     _check_input(src)
     _check_output(src, dst, ns.force)
     for name in ("rate", "grid_rate"):
@@ -298,6 +299,16 @@ def cmd_export(ns: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------------------
 # argparse
+
+def _output(ns: argparse.Namespace) -> str:
+    """``-o FILE``, or the old positional OUT (with a deprecation line); CommandError if neither or both."""
+    from supcov.flags import output_from
+
+    try:
+        return output_from(ns, f"supcov {ns.command}")
+    except SystemExit as exc:
+        raise CommandError(str(exc.code).removeprefix(f"supcov {ns.command}: ")) from None
+
 
 def _wrap(fn):
     """Sub-command entry: a CommandError becomes one line on stderr and its exit status."""
@@ -338,26 +349,29 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "torn chunk at the end) as a finished file: every complete chunk's messages, channels and "
                        "metadata, plus a 'recovery' metadata record. A finished input is copied faithfully.")
     p.add_argument("file", help="MCAP file to recover")
-    p.add_argument("out", help="output MCAP file")
-    p.add_argument("--force", action="store_true", help="overwrite OUT if it exists")
+    add_output_file(p, required=True, help="the finished MCAP file to write", legacy_out=False)
+    add_legacy_positional_output(p)
+    p.add_argument("--force", action="store_true", help="overwrite the output file if it exists")
     p.add_argument("--compression", choices=["zstd", "lz4", "none"], default=None,
-                   help="chunk compression of OUT (default: the input's)")
+                   help="chunk compression of the output (default: the input's)")
     p.set_defaults(func=_wrap(cmd_recover), command="recover")
 
-    p = sub.add_parser("export", help="export a recording for other tools (Foxglove)",
-                       description="Write a second MCAP file for another tool. --foxglove: JSON channels with "
-                       "Foxglove's schemas (robots and supervisors as foxglove.SceneUpdate, coverage Q as "
-                       "foxglove.Grid rebuilt from the recorded poses, poses, transforms, and team and agent "
-                       "status for the Plot panel), so the run opens in Foxglove with no extension.")
-    fmt = p.add_mutually_exclusive_group(required=True)
-    fmt.add_argument("--foxglove", dest="format", action="store_const", const="foxglove",
-                     help="Foxglove: JSON-encoded channels with Foxglove's JSON schemas")
+    p = sub.add_parser("export", help="export a recording for Foxglove",
+                       description="Write a second MCAP file for Foxglove: JSON channels with Foxglove's schemas "
+                       "(robots and supervisors as foxglove.SceneUpdate, coverage Q as foxglove.Grid rebuilt from "
+                       "the recorded poses, poses, transforms, and team and agent status for the Plot panel), so "
+                       "the run opens in Foxglove with no extension.")
+    fmt = p.add_mutually_exclusive_group()
+    fmt.add_argument("--foxglove", dest="format", action="store_const", const="foxglove", default="foxglove",
+                     help="Foxglove: JSON-encoded channels with Foxglove's JSON schemas (the default and only "
+                     "format; accepted for scripts that name it)")
     p.add_argument("file", help="supcov MCAP recording (finished or not)")
-    p.add_argument("out", help="output MCAP file")
+    add_output_file(p, required=True, help="the MCAP file to write", legacy_out=False)
+    add_legacy_positional_output(p)
     p.add_argument("--rate", type=_rate, default=10.0,
                    help="scene, pose and agent-status messages per simulated second (0 = every tick; default 10)")
     p.add_argument("--grid-rate", type=_rate, default=2.0,
                    help="coverage grids per simulated second (0 = every tick; default 2)")
     p.add_argument("--no-disks", action="store_true", help="do not draw the sensing disks")
-    p.add_argument("--force", action="store_true", help="overwrite OUT if it exists")
+    p.add_argument("--force", action="store_true", help="overwrite the output file if it exists")
     p.set_defaults(func=_wrap(cmd_export), command="export")

@@ -41,6 +41,7 @@ in the recording and are replayed like any other.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import re
 import signal
@@ -52,6 +53,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import msgpack
+import zenoh
 
 from supcov.keys import DEFAULT_ROOT, Keys, check_segment
 from supcov.mcap_io import McapError, Record, read_metadata, read_records
@@ -422,7 +424,7 @@ def replay(path: str | Path, opts: ReplayOptions, zenoh_args=None, *, quiet: boo
     restore = _install_sigterm()
     player = None
     try:
-        with ZenohNode(zenoh_args) as node:   # a ZenohArgs, a zenoh.Config or None (client of :7447)
+        with _open(zenoh_args) as node:   # a ZenohArgs, a zenoh.Config or None (client of :7447)
             keys = Keys(run=opts.run_id or src.run_id, root=src.root) if names else None
             for name in names:
                 node.declare_token(keys.alive(*name))
@@ -436,6 +438,27 @@ def replay(path: str | Path, opts: ReplayOptions, zenoh_args=None, *, quiet: boo
     finally:
         restore()
     return player.result
+
+
+class NoRouter(ZenohIOError):
+    """A client replay found no router to connect to; the message says how to get one."""
+
+
+def _open(zenoh_args) -> ZenohNode:
+    """The replay's session, opened; a client that finds no router raises :class:`NoRouter`."""
+    conf = zenoh_args if isinstance(zenoh_args, zenoh.Config) else make_config(zenoh_args)
+    node = ZenohNode(conf)
+    if json.loads(conf.get_json("mode")) != "client":
+        return node   # a peer or router opens without anyone else; `with` starts it
+    try:
+        return node.start()
+    except ZenohIOError:
+        eps = json.loads(conf.get_json("connect/endpoints"))
+        eps = [ep for lst in eps.values() for ep in lst or []] if isinstance(eps, dict) else list(eps or [])
+        ep = eps[0] if eps else f"tcp/{LOOPBACK}:{DEFAULT_PORT}"
+        raise NoRouter(f"no Zenoh router answered at {' or '.join(eps) or ep}: start one with `supcov router "
+                       f"--listen {ep}` (or use a running `supcov run`'s, named in its run.json), or let the replay "
+                       f"be the router: `supcov replay FILE --listen {ep}`") from None
 
 
 def flush(node: ZenohNode, key: str, timeout: float = FLUSH_TIMEOUT) -> bool:
@@ -534,7 +557,10 @@ def run_from_args(ns: argparse.Namespace) -> int:
         opts = options_from_namespace(ns)
         opts.validate()
         KeyFilter(opts.topics, opts.exclude, opts.regex)   # pattern errors before anything starts
-        conf = make_config(zenoh_args_from_namespace(ns))
+        zargs = zenoh_args_from_namespace(ns)
+        if zargs.listen and zargs.mode is None and zargs.config_file is None:
+            zargs.mode = "router"   # --listen alone: this replay is the router the others connect to
+        conf = make_config(zargs)
     except (ValueError, ZenohConfigError) as e:
         print(f"supcov replay: {e}", file=sys.stderr)
         return 2
@@ -564,8 +590,10 @@ def register(sub) -> argparse.ArgumentParser:
         "replay", help="re-publish a recording onto Zenoh with its original timing (like ros2 bag play)",
         description="Re-publish the messages of an MCAP recording onto Zenoh, in log-time order, with the recorded "
         "spacing divided by --rate, so a supervisor, recorder or viewer can run against recorded traffic. "
-        f"Connects as a client to tcp/{LOOPBACK}:{DEFAULT_PORT} unless told otherwise (--connect, or --mode "
-        "peer/router with --listen). Exit status 0 when done, 2 on bad input, 1 if Zenoh fails, 130 on Ctrl-C.")
+        f"Connects as a client to a router at tcp/{LOOPBACK}:{DEFAULT_PORT} unless told otherwise (--connect); "
+        "with no router there it says how to start one. With --listen ENDPOINT (and no --mode) the replay is "
+        "the router itself: the others connect to ENDPOINT (give them time with --delay S). Exit status 0 when "
+        "done, 2 on bad input, 1 if Zenoh fails or no router answers, 130 on Ctrl-C.")
     add_arguments(p)
     p.set_defaults(func=run_from_args)
     return p

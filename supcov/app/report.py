@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from supcov import wire
+from supcov.flags import DeprecatedAlias
 from supcov.analysis.log import RunArrays
 from supcov.analysis.rebuild import Rebuild, coverage_stats
 from supcov.analysis.recording import Recording, load_recording
@@ -363,9 +364,11 @@ def report(path: str | Path, out: str | Path | None = None, *, figures: bool = T
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", metavar="FILE", help="MCAP recording of a run (e.g. runs/<...>/run.mcap)")
-    p.add_argument("--out", "-o", default=None, metavar="DIR",
+    p.add_argument("--out", default=None, metavar="DIR",
                    help="folder for summary.json, consistency.json, figures and animation "
                    "(default: next to FILE, <FILE stem>-report/)")
+    # -o names an output file in every other command; here it was the folder.
+    p.add_argument("-o", dest="out", action=DeprecatedAlias, new="--out", help=argparse.SUPPRESS)
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--dpi", type=int, default=None, help="resolution of the PNG figures (default: as `supcov run`)")
     p.add_argument("--no-animation", action="store_true", help="skip the animation")

@@ -86,7 +86,7 @@ def test_supcov_router_with_the_generated_config_serves_tls_only(tmp_path):
     port = free_tcp_port()
     conf_file = tmp_path / "router.json5"
     res = subprocess.run([*CLI, "acl", "default", "--certs-dir", str(certs), "--listen", f"tls/127.0.0.1:{port}",
-                          "--out", str(conf_file)], capture_output=True, text=True, timeout=60)
+                          "-o", str(conf_file)], capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stderr
     router = subprocess.Popen([sys.executable, "-m", "supcov.zenoh_io", "--config", str(conf_file)],
                               stdout=subprocess.PIPE,

@@ -162,7 +162,7 @@ def test_lockstep_with_implausible_forgeries_equals_the_engine(tmp_path):
 def test_realtime_forged_commands_never_move_a_robot_faster_than_v_max(tmp_path):
     """Commands at 20 m/s and 7 rad/s with the current tick and time (as plausible as forgeries get)
     are taken when they arrive first, but clamped: no robot ever moves faster than v_max."""
-    run = Attacker(tmp_path, "--mode", "realtime", "--speed", "2", "--timeout", "150")
+    run = Attacker(tmp_path, "--time-mode", "realtime", "--speed", "2", "--timeout", "150")
     run.wait_tick(10)
     # The real agent t0/0 is frozen meanwhile (well within its 3 s lease), so the forgeries do not race
     # its own commands for each tick: a quiet machine's agent would otherwise always answer first.
@@ -208,7 +208,7 @@ def test_realtime_forged_commands_never_move_a_robot_faster_than_v_max(tmp_path)
 def test_realtime_frozen_agent_robot_stops_within_cmd_timeout(tmp_path):
     """A SIGSTOPped agent: the world's watchdog brakes its robot once its last command is cmd_timeout old,
     long before its liveliness lease runs out; asserted on the world's recorded states."""
-    run = Attacker(tmp_path, "--mode", "realtime", "--speed", "1", "--timeout", "150")
+    run = Attacker(tmp_path, "--time-mode", "realtime", "--speed", "1", "--timeout", "150")
     victim = run.info["children"]["agent/t0/1"]
     run.wait_tick(40)
     # Freeze it while it drives: right after a command of at least half the speed limit.

@@ -144,7 +144,7 @@ def test_lockstep_run_reproduces_the_engine(tmp_path, scenario):
 @pytest.mark.timeout(1000)
 def test_realtime_default_reaches_the_goal(tmp_path):
     out = tmp_path / "run"
-    res = run_cli("run", "default", "--mode", "realtime", "--speed", "8", "--out", str(out), "--quiet",
+    res = run_cli("run", "default", "--time-mode", "realtime", "--speed", "8", "--out", str(out), "--quiet",
                   "--no-figures", "--timeout", "840", timeout=900)
     assert res.returncode == 0, res.stderr[-3000:]
     s = json.loads((out / "summary.json").read_text())

@@ -248,7 +248,7 @@ def test_info_on_a_sigkilled_file(killed, capsys):
     assert info["run"]["run_id"] == "killed"
     rc, out, err = supcov(capsys, "info", killed)
     assert rc == 0 and not err
-    assert "NOT finished" in out and f"supcov recover {killed} OUT" in out
+    assert "NOT finished" in out and f"supcov recover {killed} -o OUT" in out
     assert "no final report" in out
 
 
@@ -259,7 +259,7 @@ def test_info_on_a_sigkilled_file(killed, capsys):
 
 def test_recover_a_sigkilled_file(killed, tmp_path, capsys):
     dst = tmp_path / "recovered.mcap"
-    rc, out, err = supcov(capsys, "recover", killed, dst)
+    rc, out, err = supcov(capsys, "recover", killed, "-o", dst)
     assert rc == 0 and not err
     assert is_finished(dst)
     original = list(read_records(killed))
@@ -272,10 +272,10 @@ def test_recover_a_sigkilled_file(killed, tmp_path, capsys):
 
     # An existing output is refused, and left alone, without --force.
     before = dst.read_bytes()
-    rc, out, err = supcov(capsys, "recover", killed, dst)
+    rc, out, err = supcov(capsys, "recover", killed, "-o", dst)
     assert rc == 2 and "already exists (pass --force" in one_error_line(err, "recover")
     assert dst.read_bytes() == before
-    rc, out, err = supcov(capsys, "recover", killed, dst, "--force", "--compression", "lz4")
+    rc, out, err = supcov(capsys, "recover", killed, "-o", dst, "--force", "--compression", "lz4")
     assert rc == 0 and list(read_records(dst)) == original
     assert set(mcap_info(dst)["compression"]) == {"lz4"}
 
@@ -294,24 +294,27 @@ def test_cli_errors_are_one_line(tiny, tmp_path, capsys):
         (("info", not_mcap), "not an MCAP file"),
         (("info", empty), "empty file"),
         (("info", tmp_path), "is a directory"),
-        (("recover", tmp_path / "missing.mcap", tmp_path / "o.mcap"), "no such file"),
-        (("recover", not_mcap, tmp_path / "o.mcap"), "not an MCAP file"),
-        (("recover", src, src), "is the input file"),
-        (("recover", src, src, "--force"), "is the input file"),
-        (("recover", src, tmp_path), "is a directory"),
-        (("recover", src, tmp_path / "no" / "o.mcap"), "does not exist"),
-        (("export", "--foxglove", not_mcap, tmp_path / "o.mcap"), "not an MCAP file"),
-        (("export", "--foxglove", src, src), "is the input file"),
-        (("export", "--foxglove", foreign, tmp_path / "o.mcap"), "not a supcov recording"),
+        (("recover", tmp_path / "missing.mcap", "-o", tmp_path / "o.mcap"), "no such file"),
+        (("recover", not_mcap, "-o", tmp_path / "o.mcap"), "not an MCAP file"),
+        (("recover", src, "-o", src), "is the input file"),
+        (("recover", src, "-o", src, "--force"), "is the input file"),
+        (("recover", src, "-o", tmp_path), "is a directory"),
+        (("recover", src, "-o", tmp_path / "no" / "o.mcap"), "does not exist"),
+        (("recover", src), "-o/--output FILE is required"),
+        (("recover", src, tmp_path / "o.mcap", "-o", tmp_path / "p.mcap"), "not both"),
+        (("export", not_mcap, "-o", tmp_path / "o.mcap"), "not an MCAP file"),
+        (("export", src, "-o", src), "is the input file"),
+        (("export", foreign, "-o", tmp_path / "o.mcap"), "not a supcov recording"),
+        (("export", "--foxglove", src), "-o/--output FILE is required"),
     ]
     for argv, needle in cases:
         rc, out, err = supcov(capsys, *argv)
         assert rc == 2, (argv, rc, err)
         assert needle in one_error_line(err, argv[0]), (argv, err)
     assert not (tmp_path / "o.mcap").exists() and not list(tmp_path.glob("*.partial"))
-    # argparse refuses a negative rate and a missing format flag itself (exit status 2).
-    for argv in (("export", "--foxglove", src, tmp_path / "o.mcap", "--rate", "-1"),
-                 ("export", src, tmp_path / "o.mcap")):
+    # argparse refuses a negative rate and an unknown format flag itself (exit status 2).
+    for argv in (("export", src, "-o", tmp_path / "o.mcap", "--rate", "-1"),
+                 ("export", "--json", src, "-o", tmp_path / "o.mcap")):
         with pytest.raises(SystemExit) as exc:
             supcov(capsys, *argv)
         assert exc.value.code == 2
@@ -498,15 +501,28 @@ def test_export_two_teams_and_a_lost_agent(two_teams, two_export):
 
 def test_export_cli_and_export_of_an_unfinished_file(killed, tmp_path, capsys):
     dst = tmp_path / "killed.foxglove.mcap"
-    rc, out, err = supcov(capsys, "export", "--foxglove", killed, dst, "--rate", "5", "--grid-rate", "1")
+    rc, out, err = supcov(capsys, "export", killed, "-o", dst, "--rate", "5", "--grid-rate", "1")
     assert rc == 0 and not err and is_finished(dst)
     assert out.startswith(f"exported {killed} -> {dst}: ") and "/status/t0.covered_fraction" in out
     topics = read_export(dst)
     # Every status of a tick the recorder got to disk (the first one, before tick 0, has no tick: k = -1).
     n_status = sum(r.key.endswith("/status") for r in read_records(killed))
     assert len(topics["/status/t0"]) == n_status - 1 > 0 and "/coverage" in topics
-    rc, out, err = supcov(capsys, "export", "--foxglove", killed, dst)
+    rc, out, err = supcov(capsys, "export", killed, "-o", dst)
     assert rc == 2 and "--force" in one_error_line(err, "export")
+
+
+def test_the_old_spellings_of_export_and_recover_still_work_and_say_so(killed, tmp_path, capsys):
+    """`export --foxglove IN OUT` and `recover IN OUT` (the spellings before -o) write the same files."""
+    for argv, dst in ((("export", "--foxglove", killed), tmp_path / "old.foxglove.mcap"),
+                      (("recover", killed), tmp_path / "old.mcap")):
+        rc, out, err = supcov(capsys, *argv, dst)
+        assert rc == 0 and is_finished(dst), (argv, err)
+        assert err.strip() == f"supcov: the output file as a second argument ({dst}) is deprecated; use -o {dst}"
+        new = tmp_path / f"new-{dst.name}"
+        rc, _, err = supcov(capsys, *argv, "-o", new)
+        assert rc == 0 and not err
+        assert list(read_records(new)) == list(read_records(dst))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -298,7 +298,7 @@ def _in_order(got: list, want: list) -> bool:
 
 def _recorder_cmd(scenario_toml: Path, run_id: str, endpoint: str, out: Path) -> list[str]:
     return [sys.executable, "-m", "supcov.app.cli", "record", str(scenario_toml), "--run-id", run_id,
-            "--connect", endpoint, "--out", str(out)]
+            "--connect", endpoint, "--output", str(out)]
 
 
 def test_real_recorder_records_the_replay_at_a_quarter_of_the_duration(recording, router, tmp_path):

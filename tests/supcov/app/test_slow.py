@@ -175,7 +175,7 @@ def test_lockstep_under_cpu_hogs_equals_the_engine(tmp_path, cpu_hogs):
 @pytest.mark.timeout(400)
 def test_realtime_under_cpu_hogs_completes_safely_and_reports_misses(tmp_path, cpu_hogs):
     out = tmp_path / "run"
-    res = run_cli("run", _quick_scenario(tmp_path), "--mode", "realtime", "--speed", "2", "--out", str(out),
+    res = run_cli("run", _quick_scenario(tmp_path), "--time-mode", "realtime", "--speed", "2", "--out", str(out),
                   "--quiet", "--no-figures", "--timeout", "300", timeout=360)
     assert res.returncode == 0, res.stderr[-3000:]
     s = json.loads((out / "summary.json").read_text())
@@ -192,7 +192,7 @@ def test_realtime_under_cpu_hogs_completes_safely_and_reports_misses(tmp_path, c
 
 @pytest.mark.timeout(300)
 def test_realtime_late_agent_zero_order_hold_drops_and_misses(tmp_path):
-    run = LiveRun(tmp_path, _quick_scenario(tmp_path), "--mode", "realtime", "--speed", "1", "--timeout", "240")
+    run = LiveRun(tmp_path, _quick_scenario(tmp_path), "--time-mode", "realtime", "--speed", "1", "--timeout", "240")
     run.wait_sim_time(4.0)
     victim = run.info["children"]["agent/t0/1"]
     os.kill(victim, signal.SIGSTOP)
