@@ -548,7 +548,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "node which waits for its peers, such as a new supervisor, starts against the replay; with "
                    "--delay S to give it time to start first")
     p.add_argument("--quiet", action="store_true", help="no progress lines, only the final count")
-    add_zenoh_arguments(p, default_mode="client")
+    # No default mode: --listen without --mode makes the replay the router (run_from_args).
+    add_zenoh_arguments(p)
 
 
 def run_from_args(ns: argparse.Namespace) -> int:

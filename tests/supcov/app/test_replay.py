@@ -397,9 +397,59 @@ def test_bad_input_is_one_clear_error(recording, tmp_path, capsys):
         with pytest.raises(SystemExit) as exc:
             parser.parse_args(argv)
         assert exc.value.code == 2
-    nobody = zio.ZenohArgs(mode="client", connect=[f"tcp/127.0.0.1:{zio.free_tcp_port()}"], connect_timeout_ms=100)
-    with pytest.raises(zio.ZenohIOError, match="cannot open zenoh"):   # run_from_args: exit status 1
+    port = zio.free_tcp_port()
+    nobody = zio.ZenohArgs(mode="client", connect=[f"tcp/127.0.0.1:{port}"], connect_timeout_ms=100)
+    with pytest.raises(rp.NoRouter, match=f"no Zenoh router answered at tcp/127.0.0.1:{port}"):   # exit status 1
         rp.replay(path, rp.ReplayOptions(), nobody, quiet=True)
+
+
+@pytest.mark.timeout(60)
+def test_without_a_router_the_cli_says_in_one_line_how_to_get_one(recording, tmp_path, capsys):
+    path, _ = recording
+    ep = f"tcp/127.0.0.1:{zio.free_tcp_port()}"   # nobody listens there
+    short = tmp_path / "short.json5"
+    short.write_text("{ connect: { timeout_ms: 300 } }\n")   # give up on the router after 0.3 s, not 5 s
+    from supcov.app.cli import main as cli_main
+
+    rc = cli_main(["replay", str(path), "--connect", ep, "--config", str(short)])
+    err = capsys.readouterr().err
+    assert rc == 1 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert err.startswith(f"supcov replay: no Zenoh router answered at {ep}: ")
+    assert f"`supcov router --listen {ep}`" in err and f"`supcov replay FILE --listen {ep}`" in err
+
+
+@pytest.mark.timeout(120)
+def test_replay_with_listen_is_the_router_the_others_connect_to(recording):
+    """`replay --listen EP` with no router anywhere: a client of EP receives the replay, every key of it."""
+    path, records = recording
+    ep = f"tcp/127.0.0.1:{zio.free_tcp_port()}"
+    proc = subprocess.Popen([sys.executable, "-m", "supcov.app.cli", "replay", str(path), "--listen", ep, "--loop",
+                             "--rate", "20", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    got: dict[str, bytes] = {}
+    cond = threading.Condition()
+
+    def on_sample(key: str, payload: bytes) -> None:   # Zenoh thread: store and notify only
+        with cond:
+            got[key] = payload
+            cond.notify_all()
+
+    want = {r.key for r in records}
+    try:
+        # The client retries until the replay's router is up (bounded by the connect timeout).
+        with zio.ZenohNode(zio.ZenohArgs(mode="client", connect=[ep], connect_timeout_ms=60_000)) as node:
+            node.subscribe("supcov/**", on_sample)
+            with cond:   # looping: every key comes round again however late the client joined
+                assert cond.wait_for(lambda: want <= set(got), 60), sorted(want - set(got))[:5]
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "interrupted after" in out
+    # What arrived is what was recorded, byte for byte (the newest message of each key is one of its records).
+    by_key: dict[str, set[bytes]] = defaultdict(set)
+    for r in records:
+        by_key[r.key].add(r.payload)
+    assert all(got[k] in by_key[k] for k in want)
 
 
 def _parser():
