@@ -202,7 +202,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "and write summary.json and figures to a run folder. Exit status 1 if the goal was not "
                        "reached within run.t_max.")
     add_scenario_arguments(p)
-    p.add_argument("--out", default=None, help="run folder (default: runs/<scenario>-<strategy>-s<seed>-<time>)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="run folder (default: runs/<scenario>-<strategy>-s<seed>-<time>)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=_cmd_sim)
@@ -218,7 +219,8 @@ def build_parser() -> argparse.ArgumentParser:
                   "wall clock × --speed, latest command held, deadline misses counted (default: lockstep; the "
                   "old spelling --mode still works)")
     p.add_argument("--speed", type=float, default=1.0, help="realtime: simulated seconds per wall second (default 1)")
-    p.add_argument("--out", default=None, help="run folder (default: runs/<scenario>-<strategy>-s<seed>-<time>)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="run folder (default: runs/<scenario>-<strategy>-s<seed>-<time>)")
     p.add_argument("--timeout", type=float, default=None, help="stop (and fail) after this many wall seconds")
     p.add_argument("--lost-timeout", type=float, default=30.0,
                    help="lockstep: s of silence after which a starved process (its lease expired, its connection "

@@ -1,7 +1,7 @@
 """After the run: ``supcov info``, ``supcov recover`` and ``supcov export`` on a recording.
 
 ``info`` summarises a file like ``ros2 bag info`` (finished or not); ``recover``
-rewrites an unfinished file (recorder killed) as a finished one; ``export --foxglove``
+rewrites an unfinished file (recorder killed) as a finished one; ``export``
 writes a JSON MCAP file that Foxglove opens without extensions
 (:mod:`supcov.analysis.foxglove`).  :func:`register` adds the three sub-commands to
 the ``supcov`` parser.  Every failure is one line on stderr naming the file and the
