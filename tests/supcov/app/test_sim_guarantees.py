@@ -7,7 +7,7 @@ import pytest
 
 from supcov.app.engine import Engine
 from supcov.app.sim import simulate
-from supcov.scenario import load_scenario
+from supcov.scenario import load_scenario, resolve_run
 
 SCENARIOS = ["default", "moving-supervisor", "two-teams", "irregular"]
 
@@ -15,8 +15,9 @@ SCENARIOS = ["default", "moving-supervisor", "two-teams", "irregular"]
 @pytest.mark.slow
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_scenario_reaches_its_goal_safely(name):
-    sc = load_scenario(name)
-    result, summary = simulate(sc, seed=None, strategy="supervised")
+    spec = resolve_run(name, strategy="supervised")
+    sc = spec.scenario
+    result, summary = simulate(spec)
     assert summary["goal_reached"], summary
     assert summary["collision_free"] and summary["proximity_kept"], summary
     assert summary["covered_fraction"] >= sc.run.goal
