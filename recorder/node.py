@@ -7,7 +7,7 @@ when the world has sent its last clock and every other live process its final
 stats (or has gone).  On SIGINT/SIGTERM it waits at most ``drain_timeout`` for
 those final reports, then finishes the file; ``finish()`` runs on every path.
 
-``--continue`` (a restarted recorder): an existing recording at ``--out`` is kept, and
+``--continue`` (a restarted recorder): an existing recording at ``--output`` is kept, and
 this recorder writes the next segment beside it (``run.seg1.mcap``, ... see
 :mod:`supcov.mcap_io.segments`), created exclusively, never over an existing file; the
 readers read the segments in order as one recording.  The first segment must be of the
@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 from supcov import __version__
+from supcov.flags import add_output_file
 from supcov.mcap_io import McapError, McapRecorder, read_metadata, run_metadata
 from supcov.mcap_io.segments import later_segments, next_segment
 from supcov.security.acl import plan, recorded_keys, team_sizes
@@ -34,7 +35,7 @@ DRAIN_TIMEOUT = 5.0
 
 
 class SegmentProblem(Exception):
-    """--out and --continue do not fit what is on disk (one line for the user)."""
+    """--output and --continue do not fit what is on disk (one line for the user)."""
 
 
 def plan_output(path: Path, run_id: str, cont: bool) -> tuple[Path, dict[str, dict[str, str]]]:
@@ -69,7 +70,7 @@ def plan_output(path: Path, run_id: str, cont: bool) -> tuple[Path, dict[str, di
         raise SegmentProblem(f"--continue: {path} is not a readable recording ({exc})") from None
     if first_run != run_id:
         raise SegmentProblem(f"--continue: {path} is a recording of run {first_run!r}, not of {run_id!r}: "
-                             "give the same --run-id, or another --out")
+                             "give the same --run-id, or another --output")
     previous = (later[-1] if later else path).name
     return target, {"segment": {"index": str(index), "first": path.name, "previous": previous}}
 
@@ -162,11 +163,11 @@ def main(cfg: NodeConfig, path: Path, flush_interval: float = 0.5, compression: 
 
 def add_arguments(p) -> None:
     add_node_arguments(p)
-    p.add_argument("--out", required=True, help="MCAP file to write (replaced if it exists, unless --continue)")
+    add_output_file(p, required=True, help="MCAP file to write (replaced if it exists, unless --continue)")
     p.add_argument("--continue", dest="cont", action="store_true",
-                   help="keep an existing recording at --out (same run id) and write the next segment beside it: "
-                   "OUT.seg1.mcap, OUT.seg2.mcap, ... (stem.segN.suffix), never overwriting; info, report, replay, "
-                   "export and recover given OUT read every segment in order. For a restarted recorder")
+                   help="keep an existing recording at --output (same run id) and write the next segment beside "
+                   "it: OUT.seg1.mcap, OUT.seg2.mcap, ... (stem.segN.suffix), never overwriting; info, report, "
+                   "replay, export and recover given OUT read every segment in order. For a restarted recorder")
     p.add_argument("--flush-interval", type=float, default=0.5,
                    help="s between flushes to disk: at most this much is lost if the recorder is killed (default 0.5)")
     p.add_argument("--compression", choices=["zstd", "lz4", "none"], default="zstd", help="chunk compression")
@@ -175,14 +176,17 @@ def add_arguments(p) -> None:
 def run_from_args(ns) -> int:
     if not ns.flush_interval > 0:
         raise SystemExit("supcov record: --flush-interval must be > 0")
+    if ns.output is None:
+        print("supcov record: -o/--output FILE is required (the MCAP file to write)", file=sys.stderr)
+        return 2
     cfg = node_config_from_namespace(ns)
     try:
-        target, _ = plan_output(Path(ns.out), cfg.run_id, ns.cont)   # refuse before connecting anywhere
+        target, _ = plan_output(Path(ns.output), cfg.run_id, ns.cont)   # refuse before connecting anywhere
     except SegmentProblem as exc:
         print(f"supcov record: {exc}", file=sys.stderr)
         return 2
     problem = check_writable(target)
     if problem:
-        print(f"supcov record: --out: {problem}", file=sys.stderr)
+        print(f"supcov record: --output: {problem}", file=sys.stderr)
         return 2
-    return main(cfg, Path(ns.out), ns.flush_interval, ns.compression, ns.cont)
+    return main(cfg, Path(ns.output), ns.flush_interval, ns.compression, ns.cont)

@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from supcov import wire
+from supcov.flags import DeprecatedAlias
 from supcov.analysis.log import RunArrays
 from supcov.analysis.rebuild import Rebuild, coverage_stats
 from supcov.analysis.recording import Recording, load_recording
@@ -415,9 +416,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "segments run.seg1.mcap, ... are read with it) or a run folder (its run.mcap; if the folder has "
                    "no summary.json, because its launcher died, that and the run's figures are written there as "
                    "the launcher would have)")
-    p.add_argument("--out", "-o", default=None, metavar="DIR",
+    p.add_argument("--out", default=None, metavar="DIR",
                    help="folder for summary.json, consistency.json, figures and animation "
                    "(default: next to FILE, <FILE stem>-report/; for a run folder, run-report/ in it)")
+    # -o names an output file in every other command; here it was the folder.
+    p.add_argument("-o", dest="out", action=DeprecatedAlias, new="--out", help=argparse.SUPPRESS)
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--dpi", type=int, default=None, help="resolution of the PNG figures (default: as `supcov run`)")
     p.add_argument("--no-animation", action="store_true", help="skip the animation")

@@ -80,7 +80,7 @@ def test_lockstep_supervisor_agent_and_world_killed_and_restarted_equals_the_eng
 @pytest.mark.slow
 @pytest.mark.timeout(600)
 def test_chaos_realtime_random_sigkills_the_goal_is_reached_and_every_restart_is_listed(tmp_path):
-    run = LiveRun(tmp_path, _quick_scenario(tmp_path, goal=0.8), "--mode", "realtime", "--speed", "2",
+    run = LiveRun(tmp_path, _quick_scenario(tmp_path, goal=0.8), "--time-mode", "realtime", "--speed", "2",
                   "--timeout", "500")
     rng = random.Random(9)
     victims = ["world", "supervisor/t0", "agent/t0/0", "agent/t0/1", "agent/t0/2", "recorder"]
@@ -168,7 +168,7 @@ def test_roles_restarted_by_hand_with_the_same_arguments_resume_and_equal_the_en
     with open_router() as router:
         common = [str(scenario), "--run-id", "by-hand", "--connect", router.endpoint, "--startup-timeout", "90",
                   "--expect-recorder", "--state-dir", str(tmp_path / "state"), "--rejoin-grace", "60"]
-        roles = {"world": ["world"], "recorder": ["record", "--out", str(tmp_path / "run.mcap")],
+        roles = {"world": ["world"], "recorder": ["record", "--output", str(tmp_path / "run.mcap")],
                  "supervisor": ["supervisor", "--team", "t0"],
                  **{f"agent{i}": ["agent", "--team", "t0", "--agent", str(i)] for i in range(3)}}
 

@@ -238,7 +238,7 @@ def test_record_refuses_what_would_mix_or_lose_recordings(run_msgs, tmp_path, ca
     meta, recs = run_msgs
     first = tmp_path / "run.mcap"
     write(first, meta, recs[:50])
-    base = ["record", str(TINY), "--out", str(first), "--startup-timeout", "1"]
+    base = ["record", str(TINY), "--output", str(first), "--startup-timeout", "1"]
     assert cli_main(base + ["--run-id", "another", "--continue"]) == 2
     assert "recording of run 'seg', not of 'another'" in capsys.readouterr().err
     (tmp_path / "run.seg1.mcap").write_bytes((tmp_path / "run.mcap").read_bytes())
@@ -299,7 +299,7 @@ def test_a_restarted_recorder_continues_the_recording_and_the_gap_is_counted(tmp
     with open_router() as router:
         def recorder() -> subprocess.Popen:
             return subprocess.Popen([*CLI, "record", str(TINY), "--run-id", run_id, "--connect", router.endpoint,
-                                     "--out", str(out), "--continue", "--flush-interval", "0.1"],
+                                     "--output", str(out), "--continue", "--flush-interval", "0.1"],
                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
         tokens = Tokens()
