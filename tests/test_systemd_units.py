@@ -121,7 +121,7 @@ def test_exec_start_is_a_valid_supcov_command_line(unit, tls, tmp_path):
     if tls:
         assert ns.seed == 3 and ns.time_mode == "realtime" and ns.speed == 2.0
     if role == "record":
-        assert ns.cont and ns.out == env["SUPCOV_OUT"], "a restarted recorder must continue, never replace"
+        assert ns.cont and ns.output == env["SUPCOV_OUT"], "a restarted recorder must continue, never replace"
     if role == "world":
         assert ns.expect_recorder
     if role == "supervisor":

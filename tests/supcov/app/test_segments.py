@@ -201,7 +201,7 @@ def test_recover_joins_the_segments_into_one_finished_file(run_msgs, tmp_path, c
     meta, recs = run_msgs
     paths = split(tmp_path / "run", meta, recs, [(0.3, 0.4)], kill_first=0.7)
     out = tmp_path / "joined.mcap"
-    assert cli_main(["recover", str(paths[0]), str(out)]) == 0
+    assert cli_main(["recover", str(paths[0]), "-o", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "2 segments joined" in printed and "gap run.mcap -> run.seg1.mcap" in printed
     assert is_finished(out)
@@ -209,7 +209,7 @@ def test_recover_joins_the_segments_into_one_finished_file(run_msgs, tmp_path, c
     md = read_metadata(out)
     assert md["recovery"]["segments"] == "run.mcap, run.seg1.mcap" and md["supcov"]["run_id"] == "seg"
     # recover would otherwise write a file the readers then take for a segment of the input
-    assert cli_main(["recover", str(paths[0]), str(tmp_path / "run" / "run.seg5.mcap")]) == 2
+    assert cli_main(["recover", str(paths[0]), "-o", str(tmp_path / "run" / "run.seg5.mcap")]) == 2
     assert "is named as a later segment" in capsys.readouterr().err
 
 
@@ -220,10 +220,10 @@ def test_a_segment_of_another_run_is_refused_by_name(run_msgs, tmp_path, capsys,
     other = tmp_path / "other.mcap"
     write(other, run_metadata(scenario_name="tiny", run_id="another", mode="lockstep"), recs[:10])
     os.replace(other, tmp_path / "run" / "run.seg1.mcap")
-    argv = {"info": ["info"], "report": ["report", "--quiet"], "export": ["export", "--foxglove"],
+    argv = {"info": ["info"], "report": ["report", "--quiet"], "export": ["export"],
             "recover": ["recover"], "replay": ["replay"]}[command] + [str(tmp_path / "run")]
     if command in ("export", "recover"):
-        argv.append(str(tmp_path / "out.mcap"))
+        argv += ["-o", str(tmp_path / "out.mcap")]
     assert cli_main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "run.seg1.mcap: segment of run 'another'" in err[0], err
