@@ -3,7 +3,7 @@
 Independent of what the supervisors published (no patches, fields or increments are
 read): each agent's sensing between consecutive valid samples with the field core's
 :func:`supcov.field.segment_increment`, a NaN gap bridged from the last sample
-before it; each team merges the other teams' increments of earlier ticks first,
+before it, but none across ticks its team's status lists it as lost; each team merges the other teams' increments of earlier ticks first,
 sorted by (time, team), then its own agents in order — as ``SupervisorCore`` does.
 """
 
@@ -26,7 +26,7 @@ class Rebuild:
     Call :meth:`step` to integrate the next tick; :attr:`i` is the tick index done (−1: none).
     """
 
-    def __init__(self, sc: Scenario, arr: RunArrays):
+    def __init__(self, sc: Scenario, arr: RunArrays, lost: np.ndarray | None = None):
         self.sc, self.arr = sc, arr
         self.grid = make_grid(sc)
         self.teams = [t.name for t in sc.teams]
@@ -34,6 +34,10 @@ class Rebuild:
         self.total = np.zeros(self.grid.shape)
         self.members = [np.flatnonzero(arr.team_of == ti) for ti in range(len(self.teams))]  # agent order
         self.ok = np.isfinite(arr.p).all(axis=2) & np.isfinite(arr.sense)
+        # (K, N) agent listed lost in its team's status: not integrated, and no segment across the loss
+        # (a re-admitted agent's sensing restarts from its first pose back, as SupervisorCore.readmit).
+        self.lost = np.zeros(self.ok.shape, dtype=bool) if lost is None else lost
+        self.ok &= ~self.lost
         self.last: list[tuple[float, np.ndarray, float] | None] = [None] * arr.p.shape[1]
         # Per receiving team: other teams' increments (t, team name, windows) not merged yet.
         self.pending: list[list[tuple[float, str, list]]] = [[] for _ in self.teams]
@@ -49,6 +53,8 @@ class Rebuild:
         sc, arr, i = self.sc, self.arr, self.i
         out = []
         for n in self.members[ti]:
+            if self.lost[i, n]:
+                self.last[n] = None
             if not self.ok[i, n]:
                 continue
             p, s = arr.p[i, n], float(arr.sense[i, n])

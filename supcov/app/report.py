@@ -23,6 +23,15 @@ and only reported.  With several teams each team is compared with its own rebuil
 the union of all teams' sensing (drawn in the figures) differs from any one supervisor's
 field by the peers' increments of the current tick, merged one tick later.
 
+Beside that rebuild, which shares the supervisors' integration code and so catches transport
+and ordering faults but not an error in the integration itself, the report runs an
+**independent** one (:mod:`supcov.analysis.quadrature`, method §13): each segment's sensing
+integrated in closed form per cell, with its own sensing function, its own merge of the teams,
+and a per-cell bound on how far the supervisors' sub-stepped midpoint rule may be from it.  In
+a lockstep recording every patch, covered fraction and e must lie within that bound (plus 1e-12
+relative rounding); measured on whole default, tiny and two-team runs with ramps, tracking, a
+gap in the poses and a lost and re-admitted agent: at most 0.5 of the bound.
+
 Outputs (in ``out``): ``summary.json`` with the fields ``supcov run`` derives from its
 recording (``launch.write_run_outputs``; the launcher's own extras are not in the file),
 ``consistency.json`` (the numbers above), the PNG figures and an animation of the agents
@@ -46,6 +55,7 @@ import numpy as np
 
 from supcov import wire
 from supcov.analysis.log import RunArrays
+from supcov.analysis.quadrature import IndependentRebuild, coverage_numbers
 from supcov.analysis.rebuild import Rebuild, coverage_stats
 from supcov.analysis.recording import Recording, load_recording
 from supcov.analysis.summary import summarise, summary_table
@@ -87,6 +97,13 @@ class TeamConsistency:
     e_max_rel: float = 0.0              # max |Δe| / e0: the supervisor tracks e by subtracting decreases
                                         # from e0, so its rounding error scales with e0, not with e
     final: dict | None = None           # {"k", "t", "frac_status", "frac_rebuilt", "e_status", "e_rebuilt"}
+    # Against the independent quadrature (method §13): differences and their ratio to the per-cell
+    # (patches) or per-status (fraction, e) bound; a ratio above 1 is an integration error.
+    exact_patch_max_abs: float = 0.0    # max |A_patch − A_exact| (s)
+    exact_frac_max_abs: float = 0.0     # max |Δ covered fraction|
+    exact_e_max_abs: float = 0.0        # max |Δe| (m²)
+    exact_ratio: float = 0.0            # max difference / bound over every patch cell and status
+    exact_worst: dict | None = None     # {"what", "k", ...} of the largest ratio
 
     @property
     def max_difference(self) -> float:
@@ -114,12 +131,22 @@ class Consistency:
     def frac_excess(self) -> float:
         return max((t.frac_excess for t in self.teams), default=0.0)
 
+    @property
+    def exact_ratio(self) -> float:
+        """Largest difference from the independent quadrature as a share of its bound (≤ 1: consistent)."""
+        return max((t.exact_ratio for t in self.teams), default=0.0)
+
     def problems(self, slack: float = COVERAGE_SLACK) -> list[str]:
         """One line per way the published coverage is not explained by the recorded poses, in any mode."""
         out = []
         if self.mode == "lockstep" and not self.ok:
             out.append(f"the recorded coverage does not follow from the recorded poses: largest difference "
                        f"{self.max_difference:.3g}, above the lockstep tolerance {self.tolerance:g}")
+        if self.mode == "lockstep" and self.exact_ratio > 1.0:
+            worst = max(self.teams, key=lambda t: t.exact_ratio)
+            out.append(f"team {worst.team}'s published coverage is {self.exact_ratio:.3g} times farther from an "
+                       f"independent quadrature of the recorded poses than the integration rule allows "
+                       f"(worst: {worst.exact_worst})")
         excess = self.frac_excess
         if excess > (self.tolerance if self.mode == "lockstep" else slack):
             worst = max(self.teams, key=lambda t: t.frac_excess)
@@ -129,7 +156,7 @@ class Consistency:
 
     def as_dict(self) -> dict:
         return {"mode": self.mode, "tolerance": self.tolerance, "coverage_slack": COVERAGE_SLACK,
-                "frac_excess": self.frac_excess, "problems": self.problems(), "ticks": self.ticks,
+                "frac_excess": self.frac_excess, "exact_ratio": self.exact_ratio, "problems": self.problems(), "ticks": self.ticks,
                 "undecodable_patches": self.undecodable_patches,
                 "max_difference": self.max_difference, "within_tolerance": self.ok,
                 "teams": {t.team: {k: v for k, v in asdict(t).items() if k != "team"} for t in self.teams}}
@@ -186,8 +213,11 @@ def check(rec: Recording, *, n_frames: int = N_FRAMES, status_checks: int = STAT
           tolerance: float = TOLERANCE) -> ReportResult:
     """Rebuild coverage from ``rec``'s poses and compare it with its patches and statuses (one forward pass)."""
     sc, arr = rec.scenario, rec.log.arrays()
-    rb = Rebuild(sc, arr)
+    lost = lost_array(rec, arr)
+    rb = Rebuild(sc, arr, lost)
     grid, phi = rb.grid, make_importance(sc, rb.grid)
+    ex = IndependentRebuild(grid.xc, grid.yc, sc.sensor.M, sc.sensor.R, arr.t, arr.p, arr.sense, arr.team_of,
+                            lost, len(sc.teams))
     teams = {name: ti for ti, name in enumerate(rb.teams)}
     cons = Consistency(mode=rec.mode, tolerance=tolerance, ticks=len(arr.k),
                        teams=[TeamConsistency(name) for name in rb.teams])
@@ -202,11 +232,13 @@ def check(rec: Recording, *, n_frames: int = N_FRAMES, status_checks: int = STAT
     def advance_to(index: int) -> None:
         while rb.i < index:
             rb.step()
+            ex.step()
             k = rb.k
             for name, ti in teams.items():
                 st = statuses.get(name, {}).get(k)
                 if st is not None:
                     _check_status(cons.teams[ti], st, sc, rb.team_a[ti], phi, grid.cell_area)
+                    _check_status_exact(cons.teams[ti], st, sc, ex, ti, phi, grid.cell_area)
                 if last_status_k.get(name) == k:
                     res.final_team_a[name] = rb.team_a[ti].copy()
             if rb.i in want_frames:
@@ -221,6 +253,7 @@ def check(rec: Recording, *, n_frames: int = N_FRAMES, status_checks: int = STAT
             return
         advance_to(index)
         _check_patch(tc, p, rb.team_a[teams[p.team]])
+        _check_patch_exact(tc, p, ex, teams[p.team])
 
     heap: list[tuple[int, int, Patch]] = []   # (tick, arrival, patch): reordered within PATCH_LAG ticks
     newest = -1
@@ -251,6 +284,62 @@ def _check_patch(tc: TeamConsistency, p: Patch, a: np.ndarray) -> None:
         tc.patch_max_abs = worst
         tc.patch_worst = {"k": p.k, "t": p.t, "agent": p.agent}
     tc.patch_max_rel = max(tc.patch_max_rel, float((d / np.maximum(1.0, np.abs(p.a))).max()))
+
+
+def lost_array(rec: Recording, arr: RunArrays) -> np.ndarray:
+    """(K, N) bool: agent n is listed lost in its team's status of tick arr.k[i]."""
+    sc = rec.scenario
+    lost = np.zeros(arr.sense.shape, dtype=bool)
+    index = {aid: n for n, aid in enumerate(sc.agent_ids())}
+    row = {int(k): i for i, k in enumerate(arr.k)}
+    for team, sts in rec.log.statuses.items():
+        for st in sts:
+            i = row.get(st.k)
+            if i is None:
+                continue
+            for agent in st.lost:
+                n = index.get((team, int(agent)))
+                if n is not None:
+                    lost[i, n] = True
+    return lost
+
+
+def _worse(tc: TeamConsistency, ratio: float, worst: dict) -> None:
+    if ratio > tc.exact_ratio or tc.exact_worst is None:
+        tc.exact_ratio, tc.exact_worst = max(tc.exact_ratio, ratio), worst
+
+
+def _check_patch_exact(tc: TeamConsistency, p: Patch, ex: IndependentRebuild, ti: int) -> None:
+    rows, cols = p.a.shape
+    win = (slice(p.i0, p.i0 + rows), slice(p.j0, p.j0 + cols))
+    exact = ex.view(ti, win)
+    if exact.shape != p.a.shape or not p.a.size:
+        return
+    d = np.abs(exact - p.a)
+    ratio = d / ex.tolerance(exact, win)
+    tc.exact_patch_max_abs = max(tc.exact_patch_max_abs, float(d.max()))
+    r = float(ratio.max())
+    _worse(tc, r, {"what": "patch", "k": p.k, "agent": p.agent, "abs": float(d.flat[int(ratio.argmax())])})
+
+
+def _check_status_exact(tc: TeamConsistency, st, sc: Scenario, ex: IndependentRebuild, ti: int, phi: np.ndarray,
+                        cell_area: float) -> None:
+    """Covered fraction and e against the quadrature's, each within what the per-cell bound allows."""
+    cp = sc.coverage
+    a = ex.view(ti)
+    tol = ex.tolerance(a)
+    frac, e = coverage_numbers(a, phi, cell_area, cp.c_star, cp.c_max, cp.k_star)
+    # A cell may be counted covered on one side only if its A is within the bound of A*.
+    total = float(phi.sum())
+    frac_tol = (float(phi[np.abs(a - cp.a_star) <= tol].sum()) / total if total > 0 else 0.0) + 1e-12
+    # |d h(C* − Q(A)) / dA| ≤ 3 C*² k* C**, so e may differ by that times the bound, summed (plus rounding of e0).
+    e0 = cp.c_star ** 3 * total * cell_area
+    e_tol = 3.0 * cp.c_star ** 2 * cp.k_star * cp.c_max * float((tol * phi).sum()) * cell_area + 1e-12 * e0
+    df, de = abs(frac - st.covered_fraction), abs(e - st.e)
+    tc.exact_frac_max_abs = max(tc.exact_frac_max_abs, df)
+    tc.exact_e_max_abs = max(tc.exact_e_max_abs, de)
+    _worse(tc, df / frac_tol, {"what": "covered fraction", "k": st.k, "abs": df})
+    _worse(tc, de / e_tol, {"what": "e", "k": st.k, "abs": de})
 
 
 def _check_status(tc: TeamConsistency, st, sc: Scenario, a: np.ndarray, phi: np.ndarray, cell_area: float) -> None:
@@ -313,6 +402,9 @@ def format_consistency(c: Consistency) -> str:
             lines.append(f"  team {t.team}: final status (k={f['k']}, t={f['t']:.2f} s): frac {f['frac_status']:.6f} "
                          f"published vs {f['frac_rebuilt']:.6f} rebuilt, e {f['e_status']:.6g} vs "
                          f"{f['e_rebuilt']:.6g} m²")
+        lines.append(f"  team {t.team}: independent quadrature: max |ΔA| {g(t.exact_patch_max_abs)} s, |Δfrac| "
+                     f"{g(t.exact_frac_max_abs)}, |Δe| {g(t.exact_e_max_abs)} m²: {g(t.exact_ratio)} of the "
+                     f"integration rule's bound")
     if c.undecodable_patches:
         lines.append(f"  {c.undecodable_patches} patches could not be decoded (not compared)")
     verdict = "within" if c.ok else "EXCEEDS"
