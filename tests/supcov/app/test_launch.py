@@ -115,6 +115,40 @@ def _pgid(pid: int) -> int | None:
 # ---------------------------------------------------------------------------
 # Lockstep reproduces the engine exactly.
 
+# Every per-tick array of a run log: what the README's "bit-identical" covers.
+BIT_FOR_BIT = ("k", "t", "p", "theta", "gamma", "sense", "mode", "u", "lhat", "cmd", "ps", "wk", "wstate", "wfresh",
+               "wps")
+
+
+def _status_rows(statuses: list) -> list[tuple]:
+    return sorted((s.k, s.t, s.covered_fraction, s.e, sorted(s.modes.items()), s.done, list(s.lost))
+                  for s in statuses)
+
+
+def assert_bit_for_bit(mcap: Path) -> None:
+    """A lockstep recording equals `supcov sim` of its scenario and seed exactly: every pose (control point,
+    θ, γ, sensing, u, ℓ̂, mode), command, world state, supervisor pose and status, as float64 bits.
+
+    The engine's log holds its messages as computed (never encoded), the recording's went through the
+    wire codec: equality also shows the codec loses nothing.
+    """
+    rec = load_recording(mcap)
+    dist = rec.log.arrays()
+    ref = Engine(rec.scenario, seed=rec.seed).run().log
+    arr = ref.arrays()
+    assert dist.p.shape == arr.p.shape, f"different number of ticks: {dist.p.shape} vs {arr.p.shape}"
+    assert np.isfinite(dist.p).all() and np.isfinite(dist.cmd).all()
+    for name in BIT_FOR_BIT:
+        a, b = getattr(dist, name), getattr(arr, name)
+        assert a.dtype == b.dtype and a.shape == b.shape, name
+        floats = a.dtype.kind == "f"
+        if not np.array_equal(a, b, equal_nan=floats):
+            same = (a == b) | (np.isnan(a) & np.isnan(b)) if floats else a == b
+            at = tuple(np.argwhere(~same)[0])
+            raise AssertionError(f"{name} differs, first at {at}: {a[at]!r} vs {b[at]!r}")
+    for team in (t.name for t in rec.scenario.teams):
+        assert _status_rows(rec.log.statuses[team]) == _status_rows(ref.statuses[team]), f"statuses of {team}"
+
 # Timeouts: the launcher's own --timeout ends a run cleanly first; the subprocess timeout and the
 # per-test timeout are each a minute longer, so a failure shows the launcher's message, never a
 # bare pytest-timeout (the 300 s global default is too short for the full scenarios on a loaded machine).
@@ -125,13 +159,7 @@ def test_lockstep_run_reproduces_the_engine(tmp_path, scenario):
     out = tmp_path / "run"
     res = run_cli("run", scenario, "--out", str(out), "--quiet", "--no-figures", "--timeout", "840", timeout=900)
     assert res.returncode == 0, res.stderr[-3000:]
-    rec = load_recording(out / "run.mcap")
-    dist = rec.log.arrays()
-    ref = Engine(rec.scenario, seed=rec.seed).run().log.arrays()
-    assert dist.p.shape == ref.p.shape, "different number of ticks"
-    assert np.isfinite(dist.p).all()
-    assert float(np.max(np.abs(dist.p - ref.p))) <= 1e-9
-    assert (dist.mode == ref.mode).all()
+    assert_bit_for_bit(out / "run.mcap")
     s = json.loads((out / "summary.json").read_text())
     assert s["mode"] == "lockstep" and s["goal_reached"] and s["collision_free"] and s["proximity_kept"]
     assert s["invalid_messages"] == 0 and s["lost_agents"] == []
