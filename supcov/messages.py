@@ -161,6 +161,8 @@ class NodeStats:
     deadline_misses: int   # loop periods overrun (realtime) or ticks that stalled past the warning (lockstep)
     final: bool
     implausible: int = 0   # well-formed messages refused for an implausible tick/time or an impossible motion
+    # ``invalid`` by the key's message kind and why (supcov.invalid): {"pose/field": 3, ...}
+    invalid_by: dict[str, int] = field(default_factory=dict)
 
 
 ROLES = ("world", "agent", "supervisor", "recorder")

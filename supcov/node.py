@@ -26,6 +26,7 @@ import msgpack
 import numpy as np
 
 from supcov import wire
+from supcov.invalid import counter_key, reason_of
 from supcov.keys import DEFAULT_ROOT, Keys
 from supcov.plausible import Clockwatch, tick_rate
 from supcov.messages import NodeStats
@@ -274,6 +275,7 @@ class Runtime:
         self.phi = make_importance(self.sc, self.grid)
         self.ctx = WireContext.from_scenario(self.sc)
         self.invalid = 0
+        self.invalid_by: dict[str, int] = {}   # invalid by "kind/reason" (supcov.invalid)
         self.dropped = 0
         self.misses = 0
         self.implausible = 0   # well-formed messages refused for their tick/time or an impossible motion
@@ -302,6 +304,8 @@ class Runtime:
             self.invalid += 1
             other = payload_kind(payload)
             info = wire.kind_of_key(self.keys, key)
+            name = counter_key(info and info.kind, reason_of(info.kind, payload) if info else "field")
+            self.invalid_by[name] = self.invalid_by.get(name, 0) + 1
             if other is not None and info is not None and other != info.kind:
                 self.misdelivered += 1
                 self.log.error("cross-key delivery #%d: a %r message arrived on the %r key %s (transport fault)",
@@ -347,7 +351,7 @@ class Runtime:
     def stats(self, final: bool) -> NodeStats:
         return NodeStats(t=self.t, k=self.k, role=self.role, name=self.name, invalid=self.invalid,
                          dropped=self.dropped, deadline_misses=self.misses, final=final,
-                         implausible=self.implausible)
+                         implausible=self.implausible, invalid_by=dict(self.invalid_by))
 
     def alive_names(self) -> dict[str, str]:
         """Liveliness name of every process the run expects: world, supervisors, agents."""

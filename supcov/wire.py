@@ -324,6 +324,23 @@ def _name(name: str) -> _Field:
     return _Field(name, name, "str", "-", check, lambda v, where, st: check(v, where))
 
 
+def _counts(name: str) -> _Field:
+    """Counters by name, {"pose/field": 3}: names of two key segments, at most MAX_COUNTERS of them."""
+    def check(v, where):
+        if type(v) is not dict or len(v) > MAX_COUNTERS:
+            raise WireError(f"{where}: must be a map of at most {MAX_COUNTERS} counters, got {_what(v)}")
+        for n, c in v.items():
+            if type(n) is not str or len(n) > 64 or not _COUNTER.fullmatch(n):
+                raise WireError(f"{where}: counter names are like 'pose/field', got {_what(n)}")
+            _get_int(c, f"{where}.{n}", 0, SEQ_MAX)
+        return dict(v)
+    return _Field(name, name, "{str:int}", "-", check, lambda v, where, st: check(v, where))
+
+
+MAX_COUNTERS = 64
+_COUNTER = re.compile(r"[a-z_]{1,24}/[a-z_]{1,24}")
+
+
 def _team() -> _Field:
     def enc(x, where):
         if not isinstance(x, str):
@@ -544,7 +561,8 @@ _SPECS: tuple[_Spec, ...] = (
         _T, _K, _team(), _points("targets", "m", _Dec.team_size), _points("covering", "m", _Dec.team_size))),
     _Spec("stats", NodeStats, (), (
         _T, _K, _choice("role", ROLES), _name("name"), _int("invalid", 0, SEQ_MAX), _int("dropped", 0, SEQ_MAX),
-        _int("misses", 0, SEQ_MAX, attr="deadline_misses"), _int("implausible", 0, SEQ_MAX), _bool("final"))),
+        _int("misses", 0, SEQ_MAX, attr="deadline_misses"), _int("implausible", 0, SEQ_MAX), _bool("final"),
+        _counts("invalid_by"))),
 )
 _BY_KIND = {s.kind: s for s in _SPECS}
 _BY_CLASS = {s.cls: s for s in _SPECS}

@@ -73,9 +73,19 @@ class Recording:
         recorder_drops = int(self.meta.get("recorder", {}).get("dropped", "0") or 0)
         return {"deadline_misses": sum(s.deadline_misses for s in st),
                 "invalid_messages": sum(s.invalid for s in st) + self.undecodable,
+                "invalid_by_kind": invalid_by_kind(st),
                 "implausible_messages": sum(s.implausible for s in st) + self.implausible,
                 "dropped_messages": sum(s.dropped for s in st) + recorder_drops,
                 "processes_reporting": sorted(f"{s.role}/{s.name}" if s.name else s.role for s in st)}
+
+
+def invalid_by_kind(stats) -> dict[str, int]:
+    """Every process's invalid messages by ``kind/reason`` (supcov.invalid), summed, sorted by name."""
+    out: dict[str, int] = {}
+    for s in stats:
+        for name, n in s.invalid_by.items():
+            out[name] = out.get(name, 0) + n
+    return dict(sorted(out.items()))
 
 
 def scenario_from_metadata(path: Path, meta: dict[str, dict[str, str]]) -> tuple[Scenario, Keys]:

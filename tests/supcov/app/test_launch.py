@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import msgpack
@@ -214,29 +215,67 @@ def test_sigkilled_agent_is_detected_and_the_run_completes(tmp_path):
     assert np.isfinite(arr.p[after][:, [0, 2]]).all(), "the others stopped"
 
 
-def hostile_payloads(kind: str, sample) -> list[bytes]:
-    """Bytes that must each be rejected by the codec: junk, wrong types, bad numbers, bad ids, old versions."""
+def hostile_payloads(kind: str, sample) -> list[tuple[str, bytes]]:
+    """(reason, bytes) that must each be rejected by the codec: junk, wrong types, bad numbers, bad ids, old
+    versions; the reason is the class a receiver must count it under (supcov.invalid), stated here by
+    construction of each payload."""
     good = msgpack.unpackb(wire.encode(sample, 0))
-    out = [os.urandom(n) for n in (0, 1, 7, 200)]
-    out += [msgpack.packb(x) for x in ([1, 2, 3], 42, "pose", None, {"v": 1})]
-    out.append(msgpack.packb({**good, "v": 0}))                     # an old schema version
-    out.append(msgpack.packb({**good, "type": "teleport"}))
-    out.append(msgpack.packb({**good, "t": float("nan")}))
-    out.append(msgpack.packb({**good, "k": "seven"}))
+    rng = np.random.default_rng(7)
+    # 0xc1 is the one byte msgpack never uses: junk that cannot start a valid payload, whatever follows.
+    out = [("undecodable", b"\xc1" + rng.bytes(n)) for n in (0, 6, 199)] + [("undecodable", b"")]
+    out += [("undecodable", msgpack.packb(x)) for x in ([1, 2, 3], 42, "pose", None)]
+    out.append(("type", msgpack.packb({"v": 1})))
+    out.append(("version", msgpack.packb({**good, "v": 0})))                     # an old schema version
+    out.append(("type", msgpack.packb({**good, "type": "teleport"})))
+    out.append(("field", msgpack.packb({**good, "t": float("nan")})))
+    out.append(("field", msgpack.packb({**good, "k": "seven"})))
     if "team" in good:
-        out.append(msgpack.packb({**good, "team": "nobody"}))        # an unknown id
+        out.append(("field", msgpack.packb({**good, "team": "nobody"})))        # an unknown id
     if "agent" in good:
-        out.append(msgpack.packb({**good, "agent": 99}))
+        out.append(("field", msgpack.packb({**good, "agent": 99})))
     for name, value in good.items():
         if isinstance(value, dict) and "shape" in value:            # a huge claimed array
-            out.append(msgpack.packb({**good, name: {**value, "shape": [10 ** 7, 2]}}))
+            out.append(("field", msgpack.packb({**good, name: {**value, "shape": [10 ** 7, 2]}})))
         if isinstance(value, float):
-            out.append(msgpack.packb({**good, name: float("inf")}))
+            out.append(("field", msgpack.packb({**good, name: float("inf")})))
     return out
+
+
+def expected_invalid(sc, keys: Keys, sent: dict[str, Counter]) -> dict[str, Counter]:
+    """Per reporting process, the invalid counts by kind/reason that garbage ``sent`` (key → reasons) must give:
+    every process decodes what it subscribes to (the run's access plan, supcov.security.acl), but for other
+    processes' stats, which world and supervisors take as heartbeats on arrival without decoding (so garbage
+    there is a sign of life, not an invalid message: a known gap); the recorder decodes only the clock and
+    the stats it watches (it writes the rest undecoded)."""
+    from supcov.security.acl import plan, team_sizes
+    from supcov.security.certs import identity_of_node
+
+    rights = plan(team_sizes(sc), keys)
+    names = ["world", *(f"supervisor/{t.name}" for t in sc.teams),
+             *(f"agent/{team}/{i}" for team, i in sc.agent_ids())]
+    out: dict[str, Counter] = {}
+    for name in names:
+        role, _, rest = name.partition("/")
+        reads = {k for k in rights[identity_of_node(role, rest)].reads if not k.startswith(f"{keys.prefix}/stats/")}
+        out[name] = _counts(keys, {k: v for k, v in sent.items() if k in reads})
+    watched = {k: v for k, v in sent.items() if k == keys.clock() or k.startswith(f"{keys.prefix}/stats/")}
+    out["recorder"] = _counts(keys, watched)
+    return out
+
+
+def _counts(keys: Keys, sent: dict[str, Counter]) -> Counter:
+    c: Counter = Counter()
+    for key, reasons in sent.items():
+        kind = wire.kind_of_key(keys, key).kind
+        for reason, n in reasons.items():
+            c[f"{kind}/{reason}"] += n
+    return c
 
 
 @pytest.mark.timeout(600)
 def test_garbage_on_every_key_only_changes_counters(tmp_path):
+    """Garbage of every class on every key: each process counts exactly what reached it, by kind and
+    reason, and the lockstep run is still `supcov sim`'s bit for bit."""
     run = LiveRun(tmp_path, TINY)
     run.wait_sim_time(2.0)
     keys, sc = run.keys, run.sc
@@ -253,20 +292,34 @@ def test_garbage_on_every_key_only_changes_counters(tmp_path):
     for i in range(3):
         targets |= {keys.state("t0", i): "state", keys.pose("t0", i): "pose", keys.cmd("t0", i): "cmd",
                     keys.guidance("t0", i): "guidance", keys.patch("t0", i): "patch"}
-    sent = 0
+    sent: dict[str, Counter] = {}
     for key, kind in targets.items():
-        for payload in hostile_payloads(kind, samples[kind]):
+        for reason, payload in hostile_payloads(kind, samples[kind]):
             with pytest.raises(wire.WireError):
                 wire.decode_sample(keys, key, payload, run.ctx)  # really garbage
             run.z.put(key, payload)
-            sent += 1
+            sent.setdefault(key, Counter())[reason] += 1
     code, out, err = run.finish()
     assert code == 0, err[-3000:]
     s = run.summary()
     assert s["goal_reached"] and s["lost_agents"] == [] and s["failed"] == []
-    # Each garbage message was counted at least once (by a subscriber or as undecodable in the file).
-    assert s["invalid_messages"] >= sent
-    assert {"world", "supervisor/t0", "agent/t0/0", "agent/t0/1", "agent/t0/2"} <= set(s["processes_reporting"])
+    rec = load_recording(run.dir / "run.mcap")
+    want = expected_invalid(sc, keys, sent)
+    assert set(want) <= set(s["processes_reporting"])
+    reports = {f"{st.role}/{st.name}" if st.name else st.role: st for st in rec.stats.values()}
+    for name, counts in want.items():
+        st = reports[name]
+        # The recorder's final report comes after its file is closed: its newest periodic one, long after the garbage.
+        assert (st.final or name == "recorder") and st.dropped == 0, (name, st)
+        assert Counter(st.invalid_by) == counts, name      # every kind and reason moved by exactly what was sent
+        assert st.invalid == sum(counts.values()), name
+    assert {k for c in want.values() for k in c} >= {f"{kind}/field" for kind in set(targets.values())}
+    total = Counter()
+    for c in want.values():
+        total.update(c)
+    assert Counter(s["invalid_by_kind"]) == total
+    assert s["invalid_messages"] == sum(total.values()) + rec.undecodable
+    assert_bit_for_bit(run.dir / "run.mcap")
 
 
 def test_ctrl_c_stops_every_child_within_10_s(tmp_path):
