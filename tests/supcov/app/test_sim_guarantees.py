@@ -2,21 +2,25 @@
 
 from __future__ import annotations
 
+import re
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from supcov.analysis.summary import summary_table
 from supcov.app.engine import Engine
-from supcov.app.sim import simulate
+from supcov.app.sim import prepare, simulate
 from supcov.scenario import load_scenario
+from supcov.transition import Mode
+
+TINY = Path(__file__).resolve().parents[2] / "data" / "tiny.toml"
 
 SCENARIOS = ["default", "moving-supervisor", "two-teams", "irregular"]
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("name", SCENARIOS)
-def test_scenario_reaches_its_goal_safely(name):
-    sc = load_scenario(name)
-    result, summary = simulate(sc, seed=None, strategy="supervised")
+def check_guarantees(sc, result, summary) -> None:
+    """Goal, safety and monotonicity of one whole run, from the summary and again from the raw arrays."""
     assert summary["goal_reached"], summary
     assert summary["collision_free"] and summary["proximity_kept"], summary
     assert summary["covered_fraction"] >= sc.run.goal
@@ -40,10 +44,74 @@ def test_scenario_reaches_its_goal_safely(name):
         assert (np.diff(e) <= 0).all()                     # e non-increasing (method §3)
         assert (np.diff(cov) >= 0).all()
         assert cov[-1] >= sc.run.goal
-    # Once done, agents hold still.
-    done_k = int(np.argmax(np.all(arr.mode == 5, axis=1))) if np.all(arr.mode[-1] == 5) else None
-    if done_k is not None:
-        assert np.allclose(arr.u[done_k:], 0.0)
+
+
+README_SAMPLE = re.compile(r"```\n(  scenario / strategy / planner .*?)```", re.S)
+
+
+def readme_sample() -> list[str]:
+    """The summary table the README shows "as printed" for `supcov sim` of the default scenario."""
+    text = (Path(__file__).resolve().parents[3] / "README.md").read_text()
+    return README_SAMPLE.search(text).group(1).rstrip("\n").splitlines()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_scenario_reaches_its_goal_safely(name):
+    sc = load_scenario(name)
+    result, summary = simulate(sc, seed=None, strategy="supervised")
+    check_guarantees(sc, result, summary)
+    if name == "default":
+        # The README's sample is this run's table, as printed: every figure but the wall time and the folder.
+        printed = summary_table(summary).splitlines()
+        sample = readme_sample()
+        assert sample[-1].startswith("  run folder ") and len(sample) == len(printed) + 1
+        for mine, theirs in zip(printed, sample):
+            if mine.startswith("  sim time / wall time"):
+                mine, theirs = mine.split(" / ")[1].split()[-2], theirs.split(" / ")[1].split()[-2]
+            assert mine == theirs
+
+
+@pytest.mark.parametrize("strategy, planner", [("switching", None), ("lawnmower", None), ("supervised", "dwell")])
+def test_every_strategy_and_planner_reaches_the_goal_safely(strategy, planner):
+    """A whole run of each baseline and of the dwell planner on tests/data/tiny.toml (a few seconds each)."""
+    sc = prepare(str(TINY), planner)
+    result, summary = simulate(sc, seed=None, strategy=strategy)
+    check_guarantees(sc, result, summary)
+    assert summary["strategy"] == strategy and summary["planner"] == ("lanes" if strategy == "lawnmower" else
+                                                                      planner or sc.policy.planner)
+    modes = set(np.unique(result.log.arrays().mode).tolist())
+    if strategy == "switching":      # a hard switch: no ramps
+        assert Mode.TRACKING in modes and not modes & {Mode.TO_TRACKING, Mode.TO_COVERAGE}
+    else:
+        assert Mode.TRACKING in modes
+
+
+def test_done_agents_hold_still():
+    """After the task is done every agent is told DONE and holds: u = 0, zero commands, the robots stay put."""
+    sc = _with_goal(0.6)
+    eng = Engine(sc)
+    eng.run()
+    assert eng.done
+    done_k = eng.world.k
+    for _ in range(10):            # the engine stops at done; the distributed world runs on for the last acks
+        eng.tick()
+    arr = eng.log.arrays()
+    after = arr.k > done_k          # guidance of the done tick reaches the agents one tick later
+    assert after.sum() == 9
+    assert (arr.mode[after] == Mode.DONE).all()
+    assert (arr.u[after] == 0).all() and (arr.cmd[after] == 0).all()
+    hold = arr.wk > done_k + 1      # states after the first zero command
+    assert hold.sum() >= 8
+    assert (arr.wstate[hold] == arr.wstate[hold][0]).all()
+    assert (arr.sense[after] == 0).all()       # and sense nothing more
+
+
+def _with_goal(goal: float):
+    from supcov.scenario import parse_scenario
+
+    text = re.sub(r"(?m)^goal = [0-9.]+", f"goal = {goal}", TINY.read_text())
+    return parse_scenario(text, origin="tiny with a lower goal")
 
 
 def test_engine_is_deterministic():
