@@ -408,3 +408,45 @@ def _parser():
     parser = argparse.ArgumentParser(prog="supcov")
     rp.register(parser.add_subparsers(dest="command", required=True))
     return parser
+
+
+def test_cli_announce_holds_the_replayed_processes_tokens_for_the_replay(recording, router):
+    """`replay --announce`, as the README's "a live supervisor against the replay" use: the tokens of exactly
+    the processes whose traffic is replayed appear before their first message and go when the replay ends."""
+    path, records = recording
+    lock = threading.Condition()
+    data: list[str] = []
+    appeared: list[tuple[str, int]] = []   # (token key, data messages received before it)
+    gone: list[str] = []
+
+    def on_data(key: str, payload: bytes) -> None:    # Zenoh thread: store and notify only
+        with lock:
+            data.append(key)
+            lock.notify_all()
+
+    def on_appeared(key: str) -> None:
+        with lock:
+            appeared.append((key, len(data)))
+            lock.notify_all()
+
+    def on_gone(key: str) -> None:
+        with lock:
+            gone.append(key)
+            lock.notify_all()
+
+    want = {"supcov/ann/alive/" + "/".join(n)
+            for n in rp.announced(rp.Source.open(path), rp.ReplayOptions(exclude=("supervisor/**",)))}
+    assert len(want) == 5                      # the world and four agents; not the supervisor
+    # One session for data and tokens: both come over its one link from the router, in order.
+    with zio.ZenohNode(router.client_args()) as node:
+        node.subscribe("supcov/ann/**", on_data)
+        node.watch_liveliness("supcov/ann/alive/**", on_appeared, on_gone)
+        res = subprocess.run([sys.executable, "-m", "supcov.app.cli", "replay", str(path), "--rate", "8",
+                              "--run-id", "ann", "--exclude", "supervisor/**", "--announce",
+                              "--connect", router.endpoint], capture_output=True, text=True, timeout=WAIT * 3)
+        assert res.returncode == 0, res.stderr
+        with lock:
+            assert lock.wait_for(lambda: set(gone) >= want, WAIT), (gone, appeared)
+    assert {k for k, _ in appeared} == want
+    assert all(before == 0 for _, before in appeared), appeared
+    assert data and not any("/supervisor/" in k for k in data)
