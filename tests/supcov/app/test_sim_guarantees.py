@@ -80,6 +80,8 @@ def test_every_strategy_and_planner_reaches_the_goal_safely(strategy, planner):
     check_guarantees(sc, result, summary)
     assert summary["strategy"] == strategy and summary["planner"] == ("lanes" if strategy == "lawnmower" else
                                                                       planner or sc.policy.planner)
+    # summary.json's `timeouts` (counted from the supervisors' events) is what each supervisor counted per agent.
+    assert summary["timeouts"] == sum(tr.timeouts for s in result.supervisors for tr in s.tracks)
     modes = set(np.unique(result.log.arrays().mode).tolist())
     if strategy == "switching":      # a hard switch: no ramps
         assert Mode.TRACKING in modes and not modes & {Mode.TO_TRACKING, Mode.TO_COVERAGE}
