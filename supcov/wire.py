@@ -521,6 +521,8 @@ class _Spec:
     cls: type
     ids: tuple[str, ...]        # ids the key expression carries: (), ("team",) or ("team", "agent")
     fields: tuple[_Field, ...]  # t and k first
+    # Fields added since a schema version: their wire value when a payload (an older recording) lacks them.
+    optional: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
     keys: frozenset = field(init=False)  # every wire field, envelope included
     paths: tuple[str, ...] = field(init=False)  # "kind.field" of each field, for messages
 
@@ -562,7 +564,7 @@ _SPECS: tuple[_Spec, ...] = (
     _Spec("stats", NodeStats, (), (
         _T, _K, _choice("role", ROLES), _name("name"), _int("invalid", 0, SEQ_MAX), _int("dropped", 0, SEQ_MAX),
         _int("misses", 0, SEQ_MAX, attr="deadline_misses"), _int("implausible", 0, SEQ_MAX), _bool("final"),
-        _counts("invalid_by"))),
+        _counts("invalid_by")), optional=MappingProxyType({"invalid_by": {}})),
 )
 _BY_KIND = {s.kind: s for s in _SPECS}
 _BY_CLASS = {s.cls: s for s in _SPECS}
@@ -680,6 +682,8 @@ def _decode_map(spec: _Spec, m: Any, ctx: WireContext) -> tuple[Any, int]:
                         f"every process of a run needs the same supcov version")
     if m.get("type") != kind:
         raise WireError(f"{kind}.type: expected {kind!r}, got {_what(m.get('type'))}")
+    if spec.optional and not spec.optional.keys() <= m.keys():
+        m = {**spec.optional, **m}
     _check_keys(m, spec.keys, kind)
     seq = _get_int(m["seq"], f"{kind}.seq", 0, SEQ_MAX)
     st = _Dec(ctx)

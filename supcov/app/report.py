@@ -506,10 +506,13 @@ def register(sub) -> argparse.ArgumentParser:
         "report", help="rebuild coverage from a recording's poses, check it against the supervisors, draw it",
         description="Rebuild every team's coverage field A from the recorded agent poses (independently of the "
         "supervisors), compare it with every recorded patch and status, and write summary.json (as `supcov run` "
-        "does), consistency.json, the figures and an animation. Exit status 1, with one line each, for an "
+        "does), consistency.json, the figures and an animation. Two rebuilds: one integrating as the supervisors "
+        "do (a lockstep recording must match it within --tolerance), and an independent closed-form quadrature "
+        "per cell (a lockstep recording must match it within the error bound of the supervisors' sub-stepped "
+        "midpoint rule, docs/method.md §13). Exit status 1, with one line each, for an "
         "impossible result in any mode: T_cov below T_LB, a robot faster than v_max in the world's states, "
         "poses that are not where the world's states put the robot, or published coverage the poses do not "
-        "explain (lockstep: beyond --tolerance; otherwise more than " f"{COVERAGE_SLACK:g}" " above the rebuilt "
+        "explain (lockstep: beyond --tolerance or the quadrature's bound; otherwise more than " f"{COVERAGE_SLACK:g}" " above the rebuilt "
         "covered fraction, since a realtime supervisor integrates only the poses that had arrived and may lag "
         "but not lead). Exit status 2 on bad input.")
     add_arguments(p)

@@ -25,6 +25,7 @@ def test_each_class_is_what_the_payload_shows():
         msgpack.packb({**good, "type": "pose"}): "type", msgpack.packb({"v": wire.SCHEMA_VERSION}): "type",
         msgpack.packb({**good, "k": -4}): "field", msgpack.packb({**good, "role": "pirate"}): "field",
         msgpack.packb({k: v for k, v in good.items() if k != "final"}): "field",
+        msgpack.packb({**good, "invalid_by": {"pose": 1}}): "field",
     }
     for payload, reason in cases.items():
         with pytest.raises(wire.WireError):
@@ -52,3 +53,10 @@ def test_every_kind_and_reason_fits_in_one_stats_message():
     stats = NodeStats(t=1.0, k=20, role="world", name="", invalid=len(names), dropped=0, deadline_misses=0,
                       final=True, invalid_by=names)
     assert wire.decode("stats", wire.encode(stats, 0), CTX)[0] == stats
+
+
+def test_stats_of_a_recording_made_before_the_counters_still_decode():
+    """invalid_by is optional on the wire (same schema version): an older recording's stats read as {}."""
+    old = {k: v for k, v in msgpack.unpackb(wire.encode(GOOD, 2)).items() if k != "invalid_by"}
+    obj, seq = wire.decode("stats", msgpack.packb(old), CTX)
+    assert obj.invalid_by == {} and obj.invalid == 3 and seq == 2

@@ -21,7 +21,6 @@ import pytest
 
 from supcov import wire
 from supcov.analysis.recording import load_recording
-from supcov.app.engine import Engine
 from supcov.keys import Keys
 from supcov.messages import AgentCmd, AgentPose, AgentState, Clock, Guidance, Status
 from supcov.reference import MinJerk
@@ -30,7 +29,7 @@ from supcov.transition import Mode
 from supcov.zenoh_io import Inbox, ZenohArgs, ZenohNode, make_config
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_launch import wait_for  # noqa: E402  (one bounded poll for the distributed tests)
+from test_launch import assert_bit_for_bit, wait_for  # noqa: E402  (one bounded poll for the distributed tests)
 
 TINY = str(Path(__file__).resolve().parents[2] / "data" / "tiny.toml")
 CLI = [sys.executable, "-m", "supcov.app.cli"]
@@ -149,13 +148,7 @@ def test_lockstep_with_implausible_forgeries_equals_the_engine(tmp_path):
     assert s["implausible_messages"] >= counted
     assert "foreign clock" in (run.dir / "logs" / "world.log").read_text()
     assert "moved" in (run.dir / "logs" / "supervisor-t0.log").read_text()   # the speed gate's refusal
-    rec = load_recording(run.dir / "run.mcap")
-    dist = rec.log.arrays()
-    ref = Engine(rec.scenario, seed=rec.seed).run().log.arrays()
-    assert dist.p.shape == ref.p.shape, "different number of ticks"
-    assert float(np.max(np.abs(dist.p - ref.p))) <= 1e-9
-    assert (dist.mode == ref.mode).all()
-    assert np.array_equal(dist.wk, ref.wk) and np.array_equal(dist.wstate, ref.wstate)
+    assert_bit_for_bit(run.dir / "run.mcap")
 
 
 @pytest.mark.timeout(300)
