@@ -29,8 +29,10 @@ and ordering faults but not an error in the integration itself, the report runs 
 integrated in closed form per cell, with its own sensing function, its own merge of the teams,
 and a per-cell bound on how far the supervisors' sub-stepped midpoint rule may be from it.  In
 a lockstep recording every patch, covered fraction and e must lie within that bound (plus 1e-12
-relative rounding); measured on whole default, tiny and two-team runs with ramps, tracking, a
-gap in the poses and a lost and re-admitted agent: at most 0.5 of the bound.
+relative rounding). Measured: on a lockstep ``supcov run`` of tests/data/tiny-two-teams.toml
+through Zenoh, max |ΔA| 1.8e-4 s; on an engine recording of the same scenario with a gap in the
+poses and a lost and re-admitted agent, 4.6e-3 s (the gap's long segment), patches at 0.98 of the
+bound (which is attained: a cell at the rim of a disk moving radially).
 
 Outputs (in ``out``): ``summary.json`` with the fields ``supcov run`` derives from its
 recording (``launch.write_run_outputs``; the launcher's own extras are not in the file),
@@ -103,6 +105,8 @@ class TeamConsistency:
     exact_frac_max_abs: float = 0.0     # max |Δ covered fraction|
     exact_e_max_abs: float = 0.0        # max |Δe| (m²)
     exact_ratio: float = 0.0            # max difference / bound over every patch cell and status
+    exact_patch_ratio: float = 0.0      # the same over patch cells only (a covered fraction reaches 1
+                                        # whenever one cell's A straddles A*: within the bound, but at it)
     exact_worst: dict | None = None     # {"what", "k", ...} of the largest ratio
 
     @property
@@ -319,6 +323,7 @@ def _check_patch_exact(tc: TeamConsistency, p: Patch, ex: IndependentRebuild, ti
     ratio = d / ex.tolerance(exact, win)
     tc.exact_patch_max_abs = max(tc.exact_patch_max_abs, float(d.max()))
     r = float(ratio.max())
+    tc.exact_patch_ratio = max(tc.exact_patch_ratio, r)
     _worse(tc, r, {"what": "patch", "k": p.k, "agent": p.agent, "abs": float(d.flat[int(ratio.argmax())])})
 
 
@@ -403,8 +408,8 @@ def format_consistency(c: Consistency) -> str:
                          f"published vs {f['frac_rebuilt']:.6f} rebuilt, e {f['e_status']:.6g} vs "
                          f"{f['e_rebuilt']:.6g} m²")
         lines.append(f"  team {t.team}: independent quadrature: max |ΔA| {g(t.exact_patch_max_abs)} s, |Δfrac| "
-                     f"{g(t.exact_frac_max_abs)}, |Δe| {g(t.exact_e_max_abs)} m²: {g(t.exact_ratio)} of the "
-                     f"integration rule's bound")
+                     f"{g(t.exact_frac_max_abs)}, |Δe| {g(t.exact_e_max_abs)} m²: patches at {g(t.exact_patch_ratio)} "
+                     f"of the integration rule's bound, all at {t.exact_ratio:.4f}")
     if c.undecodable_patches:
         lines.append(f"  {c.undecodable_patches} patches could not be decoded (not compared)")
     verdict = "within" if c.ok else "EXCEEDS"
