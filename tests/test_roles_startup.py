@@ -13,13 +13,13 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from supcov.analysis.recording import load_recording
-from supcov.app.engine import Engine
 from supcov.node import EXIT_NO_ROUTER
 from supcov.zenoh_io import free_tcp_port, open_router, wait_for_router
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / "supcov" / "app"))
+from test_launch import assert_bit_for_bit  # noqa: E402  (the one bit-for-bit check of a lockstep recording)
 
 CLI = [sys.executable, "-m", "supcov.app.cli"]
 TINY = Path(__file__).resolve().parent / "data" / "tiny.toml"
@@ -178,9 +178,7 @@ def test_roles_started_before_their_router_join_the_run_and_equal_the_engine(tmp
     logs = {name: (tmp_path / f"{name}.log").read_text() for name in procs}
     assert codes == {name: 0 for name in procs}, logs
     assert not any("Traceback" in t for t in logs.values()), logs
-    rec = load_recording(tmp_path / "run.mcap")
-    dist, ref = rec.log.arrays(), Engine(rec.scenario, seed=rec.seed).run().log.arrays()
-    assert dist.p.shape == ref.p.shape and float(np.max(np.abs(dist.p - ref.p))) <= 1e-9
+    assert_bit_for_bit(tmp_path / "run.mcap")
 
 
 # --------------------------------------------------------------------------- other expected failures
