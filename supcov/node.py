@@ -26,6 +26,7 @@ import msgpack
 
 from supcov import wire
 from supcov.flags import TIME_MODES, add_time_mode, non_negative_int
+from supcov.invalid import counter_key, reason_of
 from supcov.keys import DEFAULT_ROOT, Keys, kind_of_key
 from supcov.plausible import Clockwatch, tick_rate
 from supcov.messages import NodeStats
@@ -335,6 +336,7 @@ class Runtime:
         self.phi = make_importance(self.sc, self.grid)
         self.ctx = WireContext.from_scenario(self.sc)
         self.invalid = 0
+        self.invalid_by: dict[str, int] = {}   # invalid by "kind/reason" (supcov.invalid)
         self.dropped = 0
         self.misses = 0
         self.implausible = 0   # well-formed messages refused for their tick/time or an impossible motion
@@ -378,6 +380,8 @@ class Runtime:
             self.invalid += 1
             other = payload_kind(payload)
             info = kind_of_key(self.keys, key)
+            name = counter_key(info and info.kind, reason_of(info.kind, payload) if info else "field")
+            self.invalid_by[name] = self.invalid_by.get(name, 0) + 1
             if other is not None and info is not None and other != info.kind:
                 self.misdelivered += 1
                 self.log.error("cross-key delivery #%d: a %r message arrived on the %r key %s (transport fault)",
@@ -431,16 +435,19 @@ class Runtime:
                                                      strategy=self.cfg.strategy, mode=self.cfg.mode))
 
     def counters(self) -> dict:
-        return {n: getattr(self, n) for n in ("invalid", "dropped", "misses", "implausible")}
+        """What a checkpoint keeps of this process's counts, so a restarted process counts on."""
+        out = {n: getattr(self, n) for n in ("invalid", "dropped", "misses", "implausible")}
+        out["invalid_by"] = dict(self.invalid_by)
+        return out
 
     def restore_counters(self, c: dict) -> None:
         for n, v in c.items():
-            setattr(self, n, v)
+            setattr(self, n, dict(v) if n == "invalid_by" else v)
 
     def stats(self, final: bool) -> NodeStats:
         return NodeStats(t=self.t, k=self.k, role=self.role, name=self.name, invalid=self.invalid,
                          dropped=self.dropped, deadline_misses=self.misses, final=final,
-                         implausible=self.implausible)
+                         implausible=self.implausible, invalid_by=dict(self.invalid_by))
 
     def alive_names(self) -> set[str]:
         """Liveliness name of every process the run expects: world, supervisors, agents."""
