@@ -25,13 +25,14 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from supcov.analysis.recording import load_recording
-from supcov.app.engine import Engine
 from supcov.app.launch import write_run_outputs
 from supcov.node import NODE_LEASE_MS
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / "supcov" / "app"))
+from test_launch import assert_bit_for_bit  # noqa: E402  (the one bit-for-bit check of a lockstep recording)
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "deploy" / "launch-hosts.sh"
@@ -217,11 +218,8 @@ def run_three_hosts_and_compare(net, tmp_path, run_id: str, **launch) -> float:
     # The robots started first and waited for the router: they said so, in one line each.
     for h in ("robot1", "robot2"):
         assert "Traceback" not in hosts[h].text(), logs
+    assert_bit_for_bit(tmp_path / "run.mcap")
     rec = load_recording(tmp_path / "run.mcap")
-    dist = rec.log.arrays()
-    ref = Engine(rec.scenario, seed=rec.seed).run().log.arrays()
-    assert dist.p.shape == ref.p.shape, "different number of ticks"
-    assert np.array_equal(dist.p, ref.p) and np.array_equal(dist.mode, ref.mode)
     health = rec.health()
     assert health["invalid_messages"] == 0 and rec.lost_agents() == []
     return wall

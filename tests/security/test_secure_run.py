@@ -24,19 +24,19 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
-import numpy as np
 import pytest
 import zenoh
 
 from supcov import wire
-from supcov.analysis.recording import load_recording
-from supcov.app.engine import Engine
 from supcov.keys import Keys
 from supcov.mcap_io import read_records
 from supcov.scenario import load_scenario
 from supcov.security.acl import plan, team_sizes
 from supcov.security.certs import common_name, run_identities
 from supcov.zenoh_io import ZenohArgs, make_config
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "supcov" / "app"))
+from test_launch import assert_bit_for_bit  # noqa: E402  (the one bit-for-bit check of a lockstep recording)
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 TWO_TEAMS = str(DATA / "tiny-two-teams.toml")
@@ -68,13 +68,7 @@ def read_line(proc: subprocess.Popen, timeout: float) -> str:
 
 
 def lockstep_equals_engine(mcap: Path) -> None:
-    rec = load_recording(mcap)
-    dist = rec.log.arrays()
-    ref = Engine(rec.scenario, seed=rec.seed).run().log.arrays()
-    assert dist.p.shape == ref.p.shape, "different number of ticks"
-    assert np.isfinite(dist.p).all()
-    assert float(np.max(np.abs(dist.p - ref.p))) <= 1e-9
-    assert (dist.mode == ref.mode).all()
+    assert_bit_for_bit(mcap)
 
 
 def check_certs_dir(certs: Path, sc) -> None:

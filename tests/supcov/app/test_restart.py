@@ -17,11 +17,10 @@ import signal
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_launch import TINY, LiveRun, wait_for  # noqa: E402
+from test_launch import TINY, LiveRun, assert_bit_for_bit, wait_for  # noqa: E402
 from test_slow import _equals_engine, _log, _quick_scenario  # noqa: E402
 
 
@@ -152,8 +151,6 @@ def test_roles_restarted_by_hand_with_the_same_arguments_resume_and_equal_the_en
     import subprocess
 
     from supcov import wire
-    from supcov.analysis.recording import load_recording
-    from supcov.app.engine import Engine
     from supcov.keys import Keys
     from supcov.scenario import load_scenario
     from supcov.zenoh_io import Inbox, ZenohArgs, ZenohNode, make_config, open_router
@@ -211,10 +208,7 @@ def test_roles_restarted_by_hand_with_the_same_arguments_resume_and_equal_the_en
     assert codes == {name: 0 for name in procs}, logs
     assert not any("Traceback" in t for t in logs.values()), logs
     assert "resumed from the checkpoint" in logs["supervisor"] and "resumed from the checkpoint" in logs["agent2"]
-    rec = load_recording(tmp_path / "run.mcap")
-    dist, ref = rec.log.arrays(), Engine(rec.scenario, seed=rec.seed).run().log.arrays()
-    assert dist.p.shape == ref.p.shape and float(np.max(np.abs(dist.p - ref.p))) <= 1e-9
-    assert (dist.mode == ref.mode).all()
+    assert_bit_for_bit(tmp_path / "run.mcap")
 
 
 @pytest.mark.slow

@@ -22,20 +22,14 @@ import pytest
 
 from supcov import wire
 from supcov.analysis.recording import load_recording
-from supcov.app.engine import Engine
 from supcov.mcap_io import read_records
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_launch import TINY, LiveRun, run_cli  # noqa: E402
+from test_launch import TINY, LiveRun, assert_bit_for_bit, run_cli  # noqa: E402
 
 
 def _equals_engine(run_dir: Path) -> None:
-    rec = load_recording(run_dir / "run.mcap")
-    dist = rec.log.arrays()
-    ref = Engine(rec.scenario, seed=rec.seed).run().log.arrays()
-    assert dist.p.shape == ref.p.shape, "different number of ticks"
-    assert float(np.max(np.abs(dist.p - ref.p))) <= 1e-9
-    assert (dist.mode == ref.mode).all()
+    assert_bit_for_bit(run_dir / "run.mcap")
 
 
 def _quick_scenario(tmp_path: Path, goal: float = 0.6) -> str:
