@@ -73,8 +73,10 @@ def add_node_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--run-id", default="run", help="run id: the key prefix <root>/<run-id>/ (default: run)")
     p.add_argument("--root", default=DEFAULT_ROOT, help=f"key expression root (default: {DEFAULT_ROOT})")
     p.add_argument("--seed", type=int, default=None, help="seed for drawn initial poses (default: the scenario's)")
-    p.add_argument("--strategy", choices=STRATEGIES, default="supervised", help="control strategy (default: supervised)")
-    p.add_argument("--planner", choices=PLANNERS, default=None, help="override the scenario's policy.planner")
+    p.add_argument("--strategy", choices=STRATEGIES, default="supervised",
+                   help=f"control strategy, one of {', '.join(STRATEGIES)} (default: supervised)")
+    p.add_argument("--planner", choices=PLANNERS, default=None,
+                   help=f"override the scenario's policy.planner, one of {', '.join(PLANNERS)}")
     p.add_argument("--time-mode", dest="time_mode", choices=MODES, default="lockstep",
                    help="lockstep (deterministic barriers) or realtime (wall clock × --speed); default lockstep")
     p.add_argument("--speed", type=float, default=1.0, help="realtime: simulated seconds per wall second (default 1)")
@@ -113,7 +115,7 @@ def node_config_from_namespace(ns: argparse.Namespace) -> NodeConfig:
 
 def load_run_scenario(cfg: NodeConfig) -> Scenario:
     sc = load_scenario(cfg.scenario)
-    return sc.with_policy(planner=cfg.planner) if cfg.planner else sc
+    return sc.with_planner(cfg.planner)
 
 
 class Out:

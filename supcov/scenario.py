@@ -24,7 +24,7 @@ from supcov.field import CoverageParams, sensing_mass
 from supcov.grid import Grid, distance_to_polyline, points_in_polygon
 from supcov.transition import RAMP_SHAPES
 
-PLANNERS = ("nearest", "dwell")
+from supcov.planners import NAMES as PLANNERS  # noqa: E402  (the registry's names, re-exported)
 from supcov.strategy import STRATEGIES  # noqa: E402,F401  (re-exported)
 MAX_AGENTS_PER_TEAM = 1024  # drawing start poses is O(count²)
 _NAME = re.compile(r"^[a-z0-9][a-z0-9_-]{0,31}$")
@@ -96,7 +96,7 @@ class Transition:
 
 @dataclass(frozen=True)
 class Policy:
-    planner: str = "nearest"     # deployment planner: "nearest" (faithful) or "dwell" (docs/choices.md)
+    planner: str = "nearest"     # deployment planner: a name of supcov.planners.REGISTRY ("nearest" is the faithful one)
     eps_stuck: float = 0.01      # ℓ̂ below this counts as "nothing left to sense here" (-)
     tau_stuck: float = 0.5       # ℓ̂ must stay below eps_stuck this long, s
     v_ref: float = 0.8           # peak speed of deployment references, m/s
@@ -182,6 +182,18 @@ class Scenario:
 
     def with_policy(self, **changes: Any) -> "Scenario":
         return replace(self, policy=replace(self.policy, **changes))
+
+    def with_planner(self, planner: str | None) -> "Scenario":
+        """This scenario with ``policy.planner`` overridden (``None``/empty: unchanged).
+
+        The one place a planner override (``--planner``, a recording's metadata, a bench row) is
+        applied; an unknown name is a :class:`ScenarioError` naming the choices.
+        """
+        if not planner or planner == self.policy.planner:
+            return self
+        if planner not in PLANNERS:
+            raise ScenarioError(f"planner must be one of {PLANNERS}, got {planner!r}")
+        return self.with_policy(planner=planner)
 
 
 # ---------------------------------------------------------------------------

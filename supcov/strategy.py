@@ -1,37 +1,79 @@
-"""How each strategy maps a mode to the coverage-law weight and the sensing intensity.
+"""Control strategies: the one registry of their names, help texts and mode → weights rules.
 
 * ``supervised`` — the paper: blend weight and sensing are both γ(t) (continuous).
 * ``switching`` — Hussein & Stipanović style baseline: hard switch between the
   coverage law and point tracking, sensing always on.
 * ``lawnmower`` — boustrophedon lanes tracked with the coverage law off, sensing on.
+
+Scenario validation, the CLI's ``--strategy`` choices and help and ``supcov bench coverage`` read
+:data:`REGISTRY`; the supervisor core keys its mode machines by the same names (a test checks
+that every strategy has one).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from supcov.transition import Mode, gamma
 
-STRATEGIES = ("supervised", "switching", "lawnmower")
+
+@dataclass(frozen=True)
+class Strategy:
+    name: str
+    help: str           # one line for --help
+    blend: bool         # True: weight and sensing follow γ(t); False: hard switch, sensing always on
+    # Whether the supervisor reads ℓ̂ while the agent tracks (the lawnmower dwells on its
+    # clean-up targets until ℓ̂ says nothing is left); when it does not, ū is not needed there.
+    lhat_in_tracking: bool
+
+    def weights(self, mode: Mode, t_switch: float, t: float, tau_gamma: float, shape: str) -> tuple[float, float]:
+        """(blend weight of ū, sensing intensity) for an agent at time ``t`` (s)."""
+        if self.blend:
+            g = gamma(mode, t_switch, t, tau_gamma, shape)
+            return g, (0.0 if mode == Mode.DONE else g)
+        if mode == Mode.DONE:
+            return 1.0, 0.0
+        return (1.0 if mode == Mode.COVERAGE else 0.0), 1.0
+
+    def needs_potential(self, mode: Mode) -> bool:
+        """Whether the supervisor uses ℓ̂ in this mode; when it does not, an agent may skip evaluating ū.
+
+        In TRACKING the coverage law has weight 0 under ``supervised`` and ``switching``
+        and the supervisor only waits for arrival, so ū and ℓ̂ would be computed for nothing.
+        """
+        return mode != Mode.TRACKING or self.lhat_in_tracking
+
+
+REGISTRY: dict[str, Strategy] = {s.name: s for s in (
+    Strategy("supervised", "the paper: coverage and tracking blended by γ(t), sensing weighted by γ",
+             blend=True, lhat_in_tracking=False),
+    Strategy("switching", "baseline: hard switch between coverage law and point tracking, sensing always on",
+             blend=False, lhat_in_tracking=False),
+    Strategy("lawnmower", "baseline: boustrophedon lanes, then clean-up targets, sensing always on",
+             blend=False, lhat_in_tracking=True),
+)}
+STRATEGIES: tuple[str, ...] = tuple(REGISTRY)
+
+
+def get(strategy: str) -> Strategy:
+    """The registered strategy of that name; ValueError naming the choices otherwise."""
+    try:
+        return REGISTRY[strategy]
+    except KeyError:
+        raise ValueError(f"unknown strategy {strategy!r}; expected one of {STRATEGIES}") from None
+
+
+def describe() -> str:
+    """``name: help; ...`` for --help texts."""
+    return "; ".join(f"{s.name}: {s.help}" for s in REGISTRY.values())
 
 
 def weights(strategy: str, mode: Mode, t_switch: float, t: float, tau_gamma: float,
             shape: str) -> tuple[float, float]:
     """(blend weight of ū, sensing intensity) for an agent at time ``t`` (s)."""
-    if strategy == "supervised":
-        g = gamma(mode, t_switch, t, tau_gamma, shape)
-        return g, (0.0 if mode == Mode.DONE else g)
-    if mode == Mode.DONE:
-        return 1.0, 0.0
-    if strategy == "switching":
-        return (1.0 if mode == Mode.COVERAGE else 0.0), 1.0
-    if strategy == "lawnmower":
-        return (1.0 if mode == Mode.COVERAGE else 0.0), 1.0
-    raise ValueError(f"unknown strategy {strategy!r}; expected one of {STRATEGIES}")
+    return get(strategy).weights(mode, t_switch, t, tau_gamma, shape)
 
 
 def needs_potential(strategy: str, mode: Mode) -> bool:
-    """Whether the supervisor uses ℓ̂ in this mode; when it does not, an agent may skip evaluating ū.
-
-    In TRACKING the coverage law has weight 0 under ``supervised`` and ``switching``
-    and the supervisor only waits for arrival, so ū and ℓ̂ would be computed for nothing.
-    """
-    return not (mode == Mode.TRACKING and strategy in ("supervised", "switching"))
+    """Whether the supervisor uses ℓ̂ of an agent of this strategy in this mode."""
+    return get(strategy).needs_potential(mode)

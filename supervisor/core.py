@@ -21,12 +21,13 @@ from supcov.keys import Keys
 from supcov.messages import (TIME_SLACK, AgentPose, Claims, CoverageIncrement, Guidance, Patch, Status,
                              SupervisorPose)
 from supcov.reference import MinJerk, Polyline, minjerk_duration
+from supcov import strategy as strategies
+from supcov.planners import REGISTRY as PLANNERS
+from supcov.planners import PlanContext
 from supcov.scenario import Scenario
-from supcov.strategy import needs_potential
 from supcov.transition import Mode
 from supervisor import lawnmower
 from supervisor.motion import PathMotion
-from supervisor.planner import PLANNERS, PlanContext
 
 
 
@@ -78,6 +79,8 @@ class SupervisorCore:
     def __init__(self, sc: Scenario, team: str, strategy: str, grid: Grid, phi: np.ndarray,
                  peers: list[str] | None = None):
         self.sc, self.team, self.strategy, self.grid, self.phi = sc, team, strategy, grid, phi
+        self._rules = strategies.get(strategy)
+        self._machine = self.MACHINES[strategy]  # this strategy's mode machine
         spec = sc.team(team)
         self.n = spec.size
         self.peers = sorted(p for p in (peers or []) if p != team)
@@ -170,12 +173,7 @@ class SupervisorCore:
             if self.done:
                 tr.mode, tr.reference = Mode.DONE, None
                 continue
-            if self.strategy == "supervised":
-                self._supervised(i, tr, t, events)
-            elif self.strategy == "switching":
-                self._switching(i, tr, t, events)
-            else:
-                self._lawnmower(i, tr, t, events)
+            self._machine(self, i, tr, t, events)
         here = self.position
         self.velocity = self.motion.advance(self.field.a, self.field.a_star, self.sc.run.dt)
         patches = self._patches(t, k)
@@ -369,6 +367,9 @@ class SupervisorCore:
                 mine &= d[self.team] <= dist
         return np.where(mine, self.phi, 0.0)
 
+    # Strategy name → its mode machine (i, track, t, events); keyed like supcov.strategy.REGISTRY.
+    MACHINES = {"supervised": _supervised, "switching": _switching, "lawnmower": _lawnmower}
+
     # --- messages ---------------------------------------------------------------
     def _patches(self, t: float, k: int) -> list[Patch]:
         po, R = self.sc.policy, self.sc.sensor.R
@@ -380,7 +381,7 @@ class SupervisorCore:
         for i, tr in enumerate(self.tracks):
             if tr.lost or tr.last is None or t < tr.next_patch - TIME_SLACK:
                 continue
-            if not needs_potential(self.strategy, tr.mode):
+            if not self._rules.needs_potential(tr.mode):
                 continue  # the coverage law is off: the patch would go unused
             tr.next_patch = t + po.patch_period
             p = tr.last[1]

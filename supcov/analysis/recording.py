@@ -84,9 +84,7 @@ def scenario_from_metadata(path: Path, meta: dict[str, dict[str, str]]) -> tuple
         raise ValueError(f"{path}: no scenario metadata; not a supcov recording")
     sc = parse_scenario(meta["scenario"]["toml"], origin=f"{path} (metadata)")
     info = meta.get("supcov", {})
-    planner = info.get("planner")
-    if planner and planner != sc.policy.planner:
-        sc = sc.with_policy(planner=planner)
+    sc = sc.with_planner(info.get("planner"))
     return sc, Keys(run=info.get("run_id", "run"), root=info.get("root", DEFAULT_ROOT))
 
 

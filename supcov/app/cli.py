@@ -13,6 +13,8 @@ import os
 import sys
 from typing import Callable
 
+from supcov import planners as planner_registry
+from supcov import strategy as strategy_registry
 from supcov.scenario import PLANNERS, STRATEGIES, ScenarioError
 
 
@@ -22,9 +24,9 @@ def add_scenario_arguments(p: argparse.ArgumentParser, *, strategy: bool = True)
     p.add_argument("--seed", type=int, default=None, help="seed for drawn initial poses (default: the scenario's)")
     if strategy:
         p.add_argument("--strategy", choices=STRATEGIES, default="supervised",
-                       help="supervised (the paper), switching or lawnmower baseline (default: supervised)")
+                       help=f"control strategy (default: supervised). {strategy_registry.describe()}")
         p.add_argument("--planner", choices=PLANNERS, default=None,
-                       help="deployment planner, overriding the scenario's policy.planner")
+                       help=f"deployment planner, overriding the scenario's policy.planner. {planner_registry.describe()}")
 
 
 def _cmd_sim(ns: argparse.Namespace) -> int:
@@ -272,7 +274,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenarios", nargs="+", default=None, help="scenario names (default: all shipped)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds (default: 0 1 2)")
     p.add_argument("--strategies", nargs="+", default=None,
-                   help="rows as strategy[/planner], e.g. supervised/nearest switching (default: all)")
+                   help=f"rows as strategy[/planner], strategy one of {', '.join(STRATEGIES)}, planner one of "
+                   f"{', '.join(PLANNERS)}; e.g. supervised/nearest switching (default: all)")
     p.add_argument("--jobs", type=int, default=2, help="parallel runs (default: 2, one per core)")
     p.add_argument("--out", default=None, help="also write the results as JSON here")
     from supcov.app.bench_distributed import add_arguments as add_distributed_arguments

@@ -14,7 +14,7 @@ from supcov.scenario import Scenario, load_scenario
 def prepare(scenario: str | Scenario, planner: str | None) -> Scenario:
     """Load a scenario by name or path and apply a planner override."""
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
-    return sc.with_policy(planner=planner) if planner else sc
+    return sc.with_planner(planner)
 
 
 def simulate(sc: Scenario, *, seed: int | None, strategy: str, progress=None):

@@ -445,7 +445,7 @@ def test_switching_baseline_jumps_straight_to_tracking_a_set_point():
 
 def test_dwell_planner_keeps_an_agent_while_uncovered_ground_is_within_reach():
     """Planner `dwell`: ℓ̂ < ε for τ_stuck is not enough while an uncovered cell lies within dwell·R."""
-    from supervisor.planner import PLANNERS
+    from supcov.planners import REGISTRY as PLANNERS
 
     dwell = PLANNERS["dwell"].dwell * SC.sensor.R
     assert dwell > 0

@@ -1,4 +1,4 @@
-"""Deployment target choice (method §5): planner ``nearest`` and the planner registry."""
+"""Deployment target choice (method §5): planner ``nearest`` and the planner registry (supcov.planners)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ from hypothesis import strategies as st
 
 from supcov.field import CoverageParams
 from supcov.grid import Grid
-from supervisor.planner import PLANNERS, PlanContext, nearest, project_to_disk
+from supcov.planners import REGISTRY as PLANNERS
+from supcov.planners import PlanContext, nearest, project_to_disk
 
 CP = CoverageParams()
 GRID = Grid(0.0, 0.0, 40.0, 40.0, 0.5)

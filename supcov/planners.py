@@ -1,4 +1,8 @@
-"""Deployment target choice (method §5).
+"""Deployment planners (method §5): the one registry of their names, help texts and code.
+
+Scenario validation, the CLI's ``--planner`` choices and help, ``supcov bench coverage`` and the
+supervisor all read :data:`REGISTRY`; adding a planner means adding its function and one
+:class:`Planner` entry here (and its docs: a test checks README and docs/choices.md name it).
 
 ``nearest`` is the faithful default: the nearest uncovered cell (φ > 0), excluding
 cells within 2R of other agents' targets and of agents that are covering, projected
@@ -83,13 +87,20 @@ class Planner:
     """Where to deploy a stuck agent, and how long to let it dwell before that."""
 
     name: str
+    help: str                                        # one line for --help and error messages
     choose: Callable[[PlanContext], np.ndarray | None]
     # An agent is not deployed while an uncovered cell (φ > 0) lies within dwell·R of it,
     # even with ℓ̂ < ε_stuck; 0 applies condition 1 of method §5 alone.
     dwell: float
 
 
-PLANNERS = {
-    "nearest": Planner("nearest", nearest, 0.0),
-    "dwell": Planner("dwell", nearest, 0.5),
-}
+REGISTRY: dict[str, Planner] = {p.name: p for p in (
+    Planner("nearest", "the faithful target rule: the nearest uncovered cell", nearest, 0.0),
+    Planner("dwell", "nearest's targets, no redeployment while uncovered ground lies within R/2", nearest, 0.5),
+)}
+NAMES: tuple[str, ...] = tuple(REGISTRY)
+
+
+def describe() -> str:
+    """``name (help); name (help)`` for --help texts."""
+    return "; ".join(f"{p.name}: {p.help}" for p in REGISTRY.values())
