@@ -18,6 +18,9 @@ is deployed only once no uncovered cell is left within R/2 of it.  W, and with i
 all but vanishes on nearly covered ground (Q = 0.75 C* already gives ℓ̂ ≈ 0.01 with
 60 % of A* still missing), so condition 1 alone redeploys agents from ground they are
 finishing, to the nearest uncovered cell, which is just as nearly covered.
+
+``partition`` (ours, docs/choices.md) dwells like ``dwell`` and splits the uncovered ground among
+the agents: an agent is sent only to cells no other agent is nearer to, while any are left.
 """
 
 from __future__ import annotations
@@ -65,21 +68,73 @@ def _within(grid: Grid, centres: np.ndarray, radius: float, shape: tuple[int, in
     return mask
 
 
-def nearest(ctx: PlanContext) -> np.ndarray | None:
-    grid = ctx.grid
+def _candidates(ctx: PlanContext) -> np.ndarray:
+    """Uncovered cells (φ > 0, A < A*) within r_p + R/2 of the supervisor: the ones a target may serve."""
     candidates = (ctx.phi > 0) & (ctx.a < ctx.cp.a_star)
-    candidates &= _within(grid, ctx.ps[None, :], ctx.r_p + ctx.R / 2, candidates.shape)
-    if not candidates.any():
-        return None
-    near_claims = _within(grid, ctx.claimed, 2 * ctx.R, candidates.shape)
-    near_covering = _within(grid, ctx.covering, 2 * ctx.R, candidates.shape)
-    for keep in (candidates & ~near_claims & ~near_covering, candidates & ~near_claims, candidates):
+    candidates &= _within(ctx.grid, ctx.ps[None, :], ctx.r_p + ctx.R / 2, candidates.shape)
+    return candidates
+
+
+def _exclusions(ctx: PlanContext, candidates: np.ndarray) -> list[np.ndarray]:
+    """nearest's cascade: away from claims and covering agents by 2R, then from claims, then anything."""
+    near_claims = _within(ctx.grid, ctx.claimed, 2 * ctx.R, candidates.shape)
+    near_covering = _within(ctx.grid, ctx.covering, 2 * ctx.R, candidates.shape)
+    return [candidates & ~near_claims & ~near_covering, candidates & ~near_claims, candidates]
+
+
+def _nearest_of(ctx: PlanContext, levels: list[np.ndarray]) -> np.ndarray | None:
+    """The cell nearest the agent in the first non-empty mask of ``levels``, projected onto B(p_s, r_p)."""
+    grid = ctx.grid
+    for keep in levels:
         ii, jj = np.nonzero(keep)
         if len(ii):
             d2 = (grid.xc[jj] - ctx.p[0]) ** 2 + (grid.yc[ii] - ctx.p[1]) ** 2
             n = int(np.argmin(d2))
             return project_to_disk(np.array([grid.xc[jj[n]], grid.yc[ii[n]]]), ctx.ps, ctx.r_p)
     return None
+
+
+def nearest(ctx: PlanContext) -> np.ndarray | None:
+    candidates = _candidates(ctx)
+    if not candidates.any():
+        return None
+    return _nearest_of(ctx, _exclusions(ctx, candidates))
+
+
+def own_share(ctx: PlanContext, cells: np.ndarray) -> np.ndarray:
+    """The cells of ``cells`` (bool, (ny, nx)) no other agent is nearer to than the deploying one.
+
+    "Other agents" are the covering agents' positions and the claimed targets of deploying ones
+    (own team and, through claims, other teams): where each of them is, or is about to be. Ties
+    count as the deploying agent's. O(cells × agents).
+    """
+    grid = ctx.grid
+    ii, jj = np.nonzero(cells)
+    xs, ys = grid.xc[jj], grid.yc[ii]
+    mine = (xs - ctx.p[0]) ** 2 + (ys - ctx.p[1]) ** 2
+    closer = np.zeros(len(ii), dtype=bool)
+    for ox, oy in np.vstack([ctx.claimed, ctx.covering]):
+        closer |= (xs - ox) ** 2 + (ys - oy) ** 2 < mine
+    out = np.zeros_like(cells)
+    out[ii[~closer], jj[~closer]] = True
+    return out
+
+
+def partition(ctx: PlanContext) -> np.ndarray | None:
+    """Planner ``partition``: the nearest uncovered cell of the agent's own share of the uncovered ground.
+
+    The uncovered ground is split as a Voronoi partition among the agents (covering agents where
+    they are, deploying ones at their targets); the agent goes to the nearest cell of its own
+    share that is also 2R from claims and covering agents, else to the nearest of its share, and
+    only when its share is empty does it fall back to :func:`nearest`'s cascade. A cell another
+    agent is nearer to is left to that one, so agents do not cross each other's ground.
+    """
+    candidates = _candidates(ctx)
+    if not candidates.any():
+        return None
+    levels = _exclusions(ctx, candidates)
+    mine = own_share(ctx, candidates)
+    return _nearest_of(ctx, [levels[0] & mine, mine, *levels])
 
 
 @dataclass(frozen=True)
@@ -97,6 +152,8 @@ class Planner:
 REGISTRY: dict[str, Planner] = {p.name: p for p in (
     Planner("nearest", "the faithful target rule: the nearest uncovered cell", nearest, 0.0),
     Planner("dwell", "nearest's targets, no redeployment while uncovered ground lies within R/2", nearest, 0.5),
+    Planner("partition", "the nearest uncovered cell no other agent is nearer to, dwelling like dwell",
+            partition, 0.5),
 )}
 NAMES: tuple[str, ...] = tuple(REGISTRY)
 

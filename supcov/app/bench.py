@@ -1,8 +1,8 @@
 """``supcov bench coverage``: strategies × scenarios × seeds, side by side in one run.
 
 Each cell shows medians over the seeds of the ratio T_cov / T_LB (lower is
-better; ∞ when the goal was not reached), the worst |du/dt| (m/s²) and the
-smallest separation (m, the minimum over seeds).  Runs go through the same
+better; ∞ when the goal was not reached), of the worst |du/dt| and of its 99th
+percentile (m/s²), and the smallest separation (m, the minimum over seeds).  Runs go through the same
 engine as ``supcov sim``, in a process pool.
 """
 
@@ -18,7 +18,7 @@ from pathlib import Path
 
 from supcov.scenario import PLANNERS, STRATEGIES, ScenarioError, load_scenario, scenario_dirs
 
-DEFAULT_ROWS = ("supervised/nearest", "supervised/dwell", "switching/nearest", "lawnmower")
+DEFAULT_ROWS = ("supervised/nearest", "supervised/dwell", "supervised/partition", "switching/nearest", "lawnmower")
 
 
 def parse_row(row: str) -> tuple[str, str | None]:
@@ -47,7 +47,7 @@ def _one(job: tuple[str, str, str | None, int]) -> dict:
     sc = prepare(scenario, planner)
     _, s = simulate(sc, seed=seed, strategy=strategy)
     return {"scenario": scenario, "row": f"{strategy}/{planner}" if planner else strategy, "seed": seed,
-            "ratio": s["ratio"], "max_du_dt": s["max_du_dt"], "min_pair_distance": s["min_pair_distance"],
+            "ratio": s["ratio"], "max_du_dt": s["max_du_dt"], "p99_du_dt": s["p99_du_dt"], "min_pair_distance": s["min_pair_distance"],
             "collision_free": s["collision_free"], "proximity_kept": s["proximity_kept"],
             "goal_reached": s["goal_reached"], "wall_time": s["wall_time"], "sim_time": s["sim_time"]}
 
@@ -56,16 +56,18 @@ def _cell(results: list[dict]) -> str:
     ratios = [r["ratio"] if r["ratio"] is not None else math.inf for r in results]
     ratio = statistics.median(ratios)
     du = statistics.median(r["max_du_dt"] for r in results)
+    p99 = statistics.median(r["p99_du_dt"] for r in results)
     seps = [r["min_pair_distance"] for r in results if r["min_pair_distance"] is not None]
     sep = f"{min(seps):.2f}" if seps else "—"
     flag = "" if all(r["collision_free"] and r["proximity_kept"] for r in results) else "!"
-    return f"{ratio:5.2f} {du:7.1f} {sep}{flag}"
+    return f"{ratio:5.2f} {du:7.1f} {p99:5.2f} {sep}{flag}"
 
 
 def format_table(results: list[dict], rows: list[str], scenarios: list[str]) -> str:
-    head = "ratio T_cov/T_LB (median) · max|du/dt| m/s² (median) · min separation m (min); ! = a guarantee broken"
+    head = ("ratio T_cov/T_LB (median) · max|du/dt| m/s² (median) · p99 |du/dt| m/s² (median) · "
+            "min separation m (min); ! = a guarantee broken")
     width = max(len(r) for r in rows) + 2
-    col = 22
+    col = 28
     lines = [head, " " * width + "".join(f"{s:>{col}}" for s in scenarios)]
     for row in rows:
         cells = []
