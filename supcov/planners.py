@@ -124,17 +124,19 @@ def partition(ctx: PlanContext) -> np.ndarray | None:
     """Planner ``partition``: the nearest uncovered cell of the agent's own share of the uncovered ground.
 
     The uncovered ground is split as a Voronoi partition among the agents (covering agents where
-    they are, deploying ones at their targets); the agent goes to the nearest cell of its own
-    share that is also 2R from claims and covering agents, else to the nearest of its share, and
-    only when its share is empty does it fall back to :func:`nearest`'s cascade. A cell another
-    agent is nearer to is left to that one, so agents do not cross each other's ground.
+    they are, deploying ones at their targets). The agent takes the nearest cell of its own share
+    that is 2R from claims (and, if it can, from covering agents too: ground of its share near a
+    covering agent is still nearer to it than to that agent); only when its share has none, the
+    nearest such cell of anyone's; and only when no cell is 2R from every claim, the nearest cell
+    of its share, then of anyone's. So a cell another agent is nearer to is left to that one while
+    the agent has ground of its own, and a claimed disc is overlapped only when nothing else is left.
     """
     candidates = _candidates(ctx)
     if not candidates.any():
         return None
-    levels = _exclusions(ctx, candidates)
     mine = own_share(ctx, candidates)
-    return _nearest_of(ctx, [levels[0] & mine, mine, *levels])
+    away, unclaimed, anything = _exclusions(ctx, candidates)
+    return _nearest_of(ctx, [away & mine, unclaimed & mine, away, unclaimed, anything & mine, anything])
 
 
 @dataclass(frozen=True)

@@ -94,7 +94,9 @@ def run_coverage_bench(scenarios: list[str] | None, seeds: list[int], strategies
         for r in pool.map(_one, jobs_list):
             results.append(r)
             print(f"  {r['scenario']:<18} {r['row']:<20} seed {r['seed']}: ratio "
-                  f"{r['ratio'] if r['ratio'] is None else round(r['ratio'], 2)}", file=sys.stderr)
+                  f"{r['ratio'] if r['ratio'] is None else round(r['ratio'], 2)}, p99 |du/dt| {r['p99_du_dt']:.2f}, "
+                  f"min separation {r['min_pair_distance']}, safe {r['collision_free'] and r['proximity_kept']}",
+                  file=sys.stderr)
     rows = [f"{st}/{pl}" if pl else st for st, pl in parsed]
     print(format_table(results, rows, scenarios))
     print(f"({time.perf_counter() - start:.0f} s wall)")

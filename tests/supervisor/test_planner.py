@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from supcov.field import CoverageParams
 from supcov.grid import Grid
 from supcov.planners import REGISTRY as PLANNERS
-from supcov.planners import PlanContext, nearest, project_to_disk
+from supcov.planners import PlanContext, nearest, partition, project_to_disk
 
 CP = CoverageParams()
 GRID = Grid(0.0, 0.0, 40.0, 40.0, 0.5)
@@ -151,3 +151,100 @@ def test_registry():
     assert PLANNERS["nearest"].choose is nearest and PLANNERS["nearest"].dwell == 0.0
     for name, planner in PLANNERS.items():
         assert planner.name == name and planner.dwell >= 0.0
+
+
+# --- planner `partition` ---------------------------------------------------------------
+
+def _uncovered_within(a, phi, point, radius):
+    d2 = ((C - point) ** 2).sum(-1)
+    return bool(((d2 <= radius * radius + 1e-9) & (a < CP.a_star) & (phi > 0)).any())
+
+
+def _agents(rng, k):
+    return rng.uniform(0.0, 40.0, (k, 2))
+
+
+@settings(max_examples=40, deadline=None, database=None)
+@given(seed=st.integers(0, 2 ** 31 - 1), density=st.floats(0.0005, 0.1), r_p=st.floats(6.0, 30.0),
+       n_claimed=st.integers(0, 4), n_covering=st.integers(0, 4))
+def test_partition_targets_serve_uncovered_ground_from_within_r_p(seed, density, r_p, n_claimed, n_covering):
+    """Every target lies in B(p_s, r_p) and has an uncovered cell (φ > 0) within R/2; None only when no such cell is left."""
+    rng = np.random.default_rng(seed)
+    mask = rng.random(GRID.shape) < density
+    phi = np.where(rng.random(GRID.shape) < 0.1, 0.0, 1.0)
+    a = field_with_uncovered(mask)
+    ps = rng.uniform(10.0, 30.0, 2)
+    c = ctx(a, phi, p=rng.uniform(0, 40, 2), ps=ps, r_p=r_p, claimed=_agents(rng, n_claimed),
+            covering=_agents(rng, n_covering))
+    target = partition(c)
+    reachable = mask & (phi > 0) & (((C - ps) ** 2).sum(-1) <= (r_p + R / 2) ** 2)
+    if not reachable.any():
+        assert target is None
+        return
+    assert target is not None
+    assert np.linalg.norm(target - ps) <= r_p + 1e-9
+    assert _uncovered_within(a, phi, target, R / 2)
+
+
+@settings(max_examples=40, deadline=None, database=None)
+@given(seed=st.integers(0, 2 ** 31 - 1), density=st.floats(0.0005, 0.05), n_claimed=st.integers(1, 4))
+def test_partition_never_overlaps_a_claimed_disc_while_other_ground_is_left(seed, density, n_claimed):
+    """Sensing discs (radius R) of two deployments overlap only when every uncovered cell is within 2R of a claim."""
+    rng = np.random.default_rng(seed)
+    mask = rng.random(GRID.shape) < density
+    a = field_with_uncovered(mask)
+    claimed = _agents(rng, n_claimed)
+    target = partition(ctx(a, p=rng.uniform(0, 40, 2), r_p=100.0, claimed=claimed))   # r_p large: no projection
+    if not mask.any():
+        assert target is None
+        return
+    free = mask & (np.min(((C[:, :, None, :] - claimed) ** 2).sum(-1), axis=-1) > (2 * R) ** 2)
+    gap = np.linalg.norm(claimed - target, axis=1).min()
+    if free.any():
+        assert gap > 2 * R
+    else:
+        assert mask[GRID.cell_of(*target)]          # nothing else left: still an uncovered cell, never None
+
+
+def test_partition_leaves_ground_another_agent_is_nearer_to():
+    """A blob 12 m away but 9 m from a covering agent (beyond 2R) is that agent's; the agent takes a farther one."""
+    mine, theirs = ((3.0, 5.0), 0.6), ((14.0, 30.0), 0.6)
+    a = field_with_uncovered(blobs(mine, theirs))
+    p, other = (3.0, 26.0), (23.0, 30.0)
+    c = ctx(a, p=p, covering=[other])
+    assert np.linalg.norm(nearest(c) - theirs[0]) <= 0.6        # the nearest rule takes the other's blob ...
+    assert np.linalg.norm(partition(c) - mine[0]) <= 0.6        # ... partition its own
+    # When the agent's share is empty, the others' ground is still served (no agent stays idle with ground left).
+    only = field_with_uncovered(blobs(theirs))
+    assert np.linalg.norm(partition(ctx(only, p=p, covering=[other])) - theirs[0]) <= 0.6
+
+
+def test_partition_takes_the_nearest_cell_of_its_share():
+    rng = np.random.default_rng(7)
+    mask = rng.random(GRID.shape) < 0.02
+    a = field_with_uncovered(mask)
+    p, others = np.array([20.0, 20.0]), np.array([[5.0, 5.0], [35.0, 35.0]])
+    target = partition(ctx(a, p=p, r_p=100.0, covering=others))
+    d_me = np.linalg.norm(C - p, axis=-1)
+    d_other = np.linalg.norm(C[:, :, None, :] - others, axis=-1).min(-1)
+    share = mask & (d_me <= d_other) & (d_other > 2 * R)
+    assert share.any()
+    assert np.linalg.norm(target - p) == pytest.approx(d_me[share].min(), abs=1e-9)
+
+
+@pytest.mark.timeout(900)
+@pytest.mark.parametrize("name", list(PLANNERS))
+def test_every_planner_finishes_the_task_safely(name):
+    """Termination: with each registered planner the supervised scheme reaches the goal on a small scenario,
+    collision-free and in range, and p99 |du/dt| stays within 2× that of `nearest` (continuity kept)."""
+    from pathlib import Path
+
+    from supcov.app.sim import simulate
+    from supcov.scenario import load_scenario
+
+    sc = load_scenario(str(Path(__file__).resolve().parents[1] / "data" / "tiny.toml")).with_planner(name)
+    _, s = simulate(sc, seed=0, strategy="supervised")
+    assert s["goal_reached"] and s["covered_fraction"] >= sc.run.goal, s
+    assert s["collision_free"] and s["proximity_kept"], s
+    _, base = simulate(sc.with_planner("nearest"), seed=0, strategy="supervised") if name != "nearest" else (None, s)
+    assert s["p99_du_dt"] <= 2.0 * base["p99_du_dt"], (s["p99_du_dt"], base["p99_du_dt"])
