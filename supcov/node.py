@@ -30,7 +30,7 @@ from supcov.invalid import counter_key, reason_of
 from supcov.keys import DEFAULT_ROOT, Keys, kind_of_key
 from supcov.plausible import Clockwatch, tick_rate
 from supcov.messages import NodeStats
-from supcov.scenario import (PLANNERS, STRATEGIES, RunSpec, Scenario, make_grid, make_importance,
+from supcov.scenario import (PLANNERS, STRATEGIES, RunSpec, make_grid, make_importance,
                              resolve_run)
 from supcov.wire import WireContext, WireError
 from supcov.zenoh_io import (Inbox, LivelinessInbox, Message, RouterUnreachable, ZenohArgs, ZenohConfigError, ZenohNode,
@@ -77,8 +77,10 @@ def add_node_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--root", default=DEFAULT_ROOT, help=f"key expression root (default: {DEFAULT_ROOT})")
     p.add_argument("--seed", type=non_negative_int, default=None,
                    help="seed (≥ 0) for drawn initial poses (default: the scenario's run.seed)")
-    p.add_argument("--strategy", choices=STRATEGIES, default="supervised", help="control strategy (default: supervised)")
-    p.add_argument("--planner", choices=PLANNERS, default=None, help="override the scenario's policy.planner")
+    p.add_argument("--strategy", choices=STRATEGIES, default="supervised",
+                   help=f"control strategy, one of {', '.join(STRATEGIES)} (default: supervised)")
+    p.add_argument("--planner", choices=PLANNERS, default=None,
+                   help=f"override the scenario's policy.planner, one of {', '.join(PLANNERS)}")
     add_time_mode(p)
     p.add_argument("--speed", type=float, default=1.0, help="realtime: simulated seconds per wall second (default 1)")
     p.add_argument("--startup-timeout", type=float, default=60.0,

@@ -17,7 +17,6 @@ import pytest
 
 from supcov import zenoh_io as zio
 from supcov.analysis.summary import summary_table
-from supcov.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[3]
 TINY = ROOT / "tests" / "data" / "tiny.toml"

@@ -1,0 +1,165 @@
+"""Deployment planners (method §5): the one registry of their names, help texts and code.
+
+Scenario validation, the CLI's ``--planner`` choices and help, ``supcov bench coverage`` and the
+supervisor all read :data:`REGISTRY`; adding a planner means adding its function and one
+:class:`Planner` entry here (and its docs: a test checks README and docs/choices.md name it).
+
+``nearest`` is the faithful default: the nearest uncovered cell (φ > 0), excluding
+cells within 2R of other agents' targets and of agents that are covering, projected
+onto the disk B(p_s, r_p) when it lies outside.  If the exclusions leave nothing,
+they are dropped (first the covering agents, then the targets) rather than leaving
+an agent stuck with uncovered ground left.  Candidates are the uncovered cells the
+sensor can reach from that disk, i.e. within r_p + R/2 of the supervisor's current
+position (the feasibility radius of method §5): for a fixed supervisor that is every
+cell; a moving supervisor brings the rest within reach later.
+
+``dwell`` is this project's planner (docs/choices.md): the same target, but an agent
+is deployed only once no uncovered cell is left within R/2 of it.  W, and with it ℓ̂,
+all but vanishes on nearly covered ground (Q = 0.75 C* already gives ℓ̂ ≈ 0.01 with
+60 % of A* still missing), so condition 1 alone redeploys agents from ground they are
+finishing, to the nearest uncovered cell, which is just as nearly covered.
+
+``partition`` (ours, docs/choices.md) dwells like ``dwell`` and splits the uncovered ground among
+the agents: an agent is sent only to cells no other agent is nearer to, while any are left.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from supcov.field import CoverageParams
+from supcov.grid import Grid
+
+
+@dataclass
+class PlanContext:
+    grid: Grid
+    a: np.ndarray            # accumulated sensing A, (ny, nx)
+    phi: np.ndarray          # importance φ, (ny, nx)
+    cp: CoverageParams
+    R: float                 # sensing radius, m
+    r_p: float               # proximity radius, m
+    ps: np.ndarray           # supervisor position, m
+    p: np.ndarray            # position of the agent being deployed, m
+    claimed: np.ndarray      # (n, 2) targets of other agents (own team and peers), m
+    covering: np.ndarray     # (m, 2) other agents that are covering, m
+
+
+def project_to_disk(c: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
+    d = c - centre
+    n = float(np.hypot(d[0], d[1]))
+    return c.copy() if n <= radius else centre + d * (radius / n)
+
+
+def _within(grid: Grid, centres: np.ndarray, radius: float, shape: tuple[int, int]) -> np.ndarray:
+    """Cells whose centres lie within ``radius`` (m) of any of ``centres``, stamped disk by disk."""
+    mask = np.zeros(shape, dtype=bool)
+    r2 = radius * radius
+    for x, y in np.asarray(centres, dtype=float).reshape(-1, 2):
+        win = grid.disk_window(x, y, radius)
+        if win.empty:
+            continue
+        dx = grid.xc[win.cols] - x
+        dy = grid.yc[win.rows] - y
+        mask[win.index] |= (dy * dy)[:, None] + (dx * dx)[None, :] <= r2
+    return mask
+
+
+def _candidates(ctx: PlanContext) -> np.ndarray:
+    """Uncovered cells (φ > 0, A < A*) within r_p + R/2 of the supervisor: the ones a target may serve."""
+    candidates = (ctx.phi > 0) & (ctx.a < ctx.cp.a_star)
+    candidates &= _within(ctx.grid, ctx.ps[None, :], ctx.r_p + ctx.R / 2, candidates.shape)
+    return candidates
+
+
+def _exclusions(ctx: PlanContext, candidates: np.ndarray) -> list[np.ndarray]:
+    """nearest's cascade: away from claims and covering agents by 2R, then from claims, then anything."""
+    near_claims = _within(ctx.grid, ctx.claimed, 2 * ctx.R, candidates.shape)
+    near_covering = _within(ctx.grid, ctx.covering, 2 * ctx.R, candidates.shape)
+    return [candidates & ~near_claims & ~near_covering, candidates & ~near_claims, candidates]
+
+
+def _nearest_of(ctx: PlanContext, levels: list[np.ndarray]) -> np.ndarray | None:
+    """The cell nearest the agent in the first non-empty mask of ``levels``, projected onto B(p_s, r_p)."""
+    grid = ctx.grid
+    for keep in levels:
+        ii, jj = np.nonzero(keep)
+        if len(ii):
+            d2 = (grid.xc[jj] - ctx.p[0]) ** 2 + (grid.yc[ii] - ctx.p[1]) ** 2
+            n = int(np.argmin(d2))
+            return project_to_disk(np.array([grid.xc[jj[n]], grid.yc[ii[n]]]), ctx.ps, ctx.r_p)
+    return None
+
+
+def nearest(ctx: PlanContext) -> np.ndarray | None:
+    candidates = _candidates(ctx)
+    if not candidates.any():
+        return None
+    return _nearest_of(ctx, _exclusions(ctx, candidates))
+
+
+def own_share(ctx: PlanContext, cells: np.ndarray) -> np.ndarray:
+    """The cells of ``cells`` (bool, (ny, nx)) no other agent is nearer to than the deploying one.
+
+    "Other agents" are the covering agents' positions and the claimed targets of deploying ones
+    (own team and, through claims, other teams): where each of them is, or is about to be. Ties
+    count as the deploying agent's. O(cells × agents).
+    """
+    grid = ctx.grid
+    ii, jj = np.nonzero(cells)
+    xs, ys = grid.xc[jj], grid.yc[ii]
+    mine = (xs - ctx.p[0]) ** 2 + (ys - ctx.p[1]) ** 2
+    closer = np.zeros(len(ii), dtype=bool)
+    for ox, oy in np.vstack([ctx.claimed, ctx.covering]):
+        closer |= (xs - ox) ** 2 + (ys - oy) ** 2 < mine
+    out = np.zeros_like(cells)
+    out[ii[~closer], jj[~closer]] = True
+    return out
+
+
+def partition(ctx: PlanContext) -> np.ndarray | None:
+    """Planner ``partition``: the nearest uncovered cell of the agent's own share of the uncovered ground.
+
+    The uncovered ground is split as a Voronoi partition among the agents (covering agents where
+    they are, deploying ones at their targets). The agent takes the nearest cell of its own share
+    that is 2R from claims (and, if it can, from covering agents too: ground of its share near a
+    covering agent is still nearer to it than to that agent); only when its share has none, the
+    nearest such cell of anyone's; and only when no cell is 2R from every claim, the nearest cell
+    of its share, then of anyone's. So a cell another agent is nearer to is left to that one while
+    the agent has ground of its own, and a claimed disc is overlapped only when nothing else is left.
+    """
+    candidates = _candidates(ctx)
+    if not candidates.any():
+        return None
+    mine = own_share(ctx, candidates)
+    away, unclaimed, anything = _exclusions(ctx, candidates)
+    return _nearest_of(ctx, [away & mine, unclaimed & mine, away, unclaimed, anything & mine, anything])
+
+
+@dataclass(frozen=True)
+class Planner:
+    """Where to deploy a stuck agent, and how long to let it dwell before that."""
+
+    name: str
+    help: str                                        # one line for --help and error messages
+    choose: Callable[[PlanContext], np.ndarray | None]
+    # An agent is not deployed while an uncovered cell (φ > 0) lies within dwell·R of it,
+    # even with ℓ̂ < ε_stuck; 0 applies condition 1 of method §5 alone.
+    dwell: float
+
+
+REGISTRY: dict[str, Planner] = {p.name: p for p in (
+    Planner("nearest", "the faithful target rule: the nearest uncovered cell", nearest, 0.0),
+    Planner("dwell", "nearest's targets, no redeployment while uncovered ground lies within R/2", nearest, 0.5),
+    Planner("partition", "the nearest uncovered cell no other agent is nearer to, dwelling like dwell",
+            partition, 0.5),
+)}
+NAMES: tuple[str, ...] = tuple(REGISTRY)
+
+
+def describe() -> str:
+    """``name (help); name (help)`` for --help texts."""
+    return "; ".join(f"{p.name}: {p.help}" for p in REGISTRY.values())
