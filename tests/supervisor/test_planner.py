@@ -240,11 +240,13 @@ def test_every_planner_finishes_the_task_safely(name):
     from pathlib import Path
 
     from supcov.app.sim import simulate
-    from supcov.scenario import load_scenario
+    from supcov.scenario import resolve_run
 
-    sc = load_scenario(str(Path(__file__).resolve().parents[1] / "data" / "tiny.toml")).with_planner(name)
-    _, s = simulate(sc, seed=0, strategy="supervised")
+    tiny = str(Path(__file__).resolve().parents[1] / "data" / "tiny.toml")
+    spec = resolve_run(tiny, seed=0, planner=name)
+    sc = spec.scenario
+    _, s = simulate(spec)
     assert s["goal_reached"] and s["covered_fraction"] >= sc.run.goal, s
     assert s["collision_free"] and s["proximity_kept"], s
-    _, base = simulate(sc.with_planner("nearest"), seed=0, strategy="supervised") if name != "nearest" else (None, s)
+    _, base = simulate(resolve_run(tiny, seed=0, planner="nearest")) if name != "nearest" else (None, s)
     assert s["p99_du_dt"] <= 2.0 * base["p99_du_dt"], (s["p99_du_dt"], base["p99_du_dt"])
