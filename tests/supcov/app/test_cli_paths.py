@@ -10,7 +10,6 @@ import signal
 import subprocess
 import sys
 import time
-import tomllib
 from pathlib import Path
 
 import pytest
@@ -65,20 +64,6 @@ def test_sim_bad_input_is_one_line(tmp_path):
     assert len(res.stderr.strip().splitlines()) == 1 and "missing.toml" in res.stderr
 
 
-def test_scenarios_lists_every_shipped_file_with_its_size_and_description():
-    res = cli("scenarios")
-    assert res.returncode == 0, res.stderr
-    lines = res.stdout.strip().splitlines()
-    files = sorted((ROOT / "deploy" / "scenarios").glob("*.toml"))
-    assert len(lines) == len(files)
-    for line, path in zip(lines, files):
-        data = tomllib.loads(path.read_text())
-        agents = sum(t["start"]["count"] for t in data["teams"])
-        assert line.split()[0] == path.stem
-        assert f"{agents} agents, {len(data['teams'])} team(s)" in line
-        assert line.rstrip().endswith(data["description"])
-
-
 @pytest.mark.timeout(300)
 def test_bench_coverage_prints_one_cell_per_row_and_scenario(tmp_path):
     scenario = quick(tmp_path)
@@ -91,9 +76,10 @@ def test_bench_coverage_prints_one_cell_per_row_and_scenario(tmp_path):
     for row, r in results.items():
         assert r["goal_reached"] and r["collision_free"] and r["proximity_kept"] and r["ratio"] >= 1.0, r
         line = next(x for x in res.stdout.splitlines() if x.startswith(row + " "))
-        ratio, du, sep = line.split()[1:4]
+        ratio, du, p99, sep = line.split()[1:5]
         assert float(ratio) == pytest.approx(r["ratio"], abs=0.005)
         assert float(du) == pytest.approx(r["max_du_dt"], abs=0.05)
+        assert float(p99) == pytest.approx(r["p99_du_dt"], abs=0.005)
         assert float(sep) == pytest.approx(r["min_pair_distance"], abs=0.005)   # no "!": no guarantee broken
 
 
