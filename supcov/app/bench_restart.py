@@ -76,7 +76,7 @@ def _costs(run_dir: Path) -> dict[str, list[dict]]:
 
 def _one(scenario: Path, out: Path, restart: bool, timeout: float) -> tuple[float, dict]:
     argv = [sys.executable, "-m", "supcov.app.cli", "run", str(scenario), "--quiet", "--no-figures", "--out", str(out),
-            "--timeout", f"{timeout:g}"] + ([] if restart else ["--no-restart"])
+            "--timeout", f"{timeout:g}"] + (["--restart"] if restart else ["--no-restart"])
     with open(out.parent / f"{out.name}.log", "wb") as fh:
         subprocess.run(argv, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, timeout=timeout + 120)
     mcap = out / "run.mcap"

@@ -220,8 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="run a scenario as separate processes over Zenoh, recorded to MCAP",
                        description="Start a local Zenoh router, the recorder, one supervisor per team, one process "
-                       "per agent and the world; show progress; restart a process that dies (--restart, the "
-                       "default); stop everything on completion, Ctrl-C or when a required process dies for good; "
+                       "per agent and the world; show progress; restart a process that dies (with --restart); stop everything on completion, Ctrl-C or when a required process dies for good; "
                        "write the MCAP file, summary.json and figures to a run folder. "
                        "Exit status 1 on failure or when the goal was not reached, 130 when interrupted.")
     add_scenario_arguments(p)
@@ -246,10 +245,11 @@ def build_parser() -> argparse.ArgumentParser:
                    "in <run folder>/certs/, the router on tls/ only with an ACL generated from the scenario")
     p.add_argument("--view", type=int, default=None, metavar="PORT",
                    help="also serve the run live to Foxglove on ws://127.0.0.1:PORT (`supcov view` as a child)")
-    p.add_argument("--restart", action=argparse.BooleanOptionalAction, default=True,
+    p.add_argument("--restart", action=argparse.BooleanOptionalAction, default=False,
                    help="restart a dead agent, supervisor, world or recorder after a short backoff; it resumes "
-                   "from its checkpoint in <run folder>/state/ (default: on; --no-restart: a dead required "
-                   "process stops the run, a dead agent stays lost)")
+                   "from its checkpoint in <run folder>/state/; every process then checkpoints every tick, which "
+                   "costs lockstep wall time (see `supcov bench restart`) (default: off: a dead required process "
+                   "stops the run, a dead agent stays lost)")
     p.add_argument("--max-restarts", type=int, default=5,
                    help="restarts allowed per process; one more death is handled as with --no-restart (default 5)")
     p.set_defaults(func=_cmd_run)

@@ -11,7 +11,7 @@ shows progress from the supervisors' status, and stops everything
   restarted (``--no-restart``, or its restarts used up): it says which and why, shows the
   end of its log, stops the rest and exits non-zero.
 
-With ``--restart`` (the default) a dead child is started again with its own arguments
+With ``--restart`` a dead child is started again with its own arguments
 after a short backoff, at most ``--max-restarts`` times; it resumes from its checkpoint
 in ``<run folder>/state/`` and every restart is listed in ``summary.json`` and
 ``run.json``.  An agent that dies for good is not fatal: the run goes on without it and
@@ -390,7 +390,7 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
 async def _launch(sc, scenario_path: Path, run_dir: Path, *, mode: str, speed: float, seed: int, strategy: str,
                   planner: str | None, quiet: bool, timeout: float | None, secure: bool = False,
                   stall_timeout: float | None = None, lost_timeout: float = 30.0,
-                  view_port: int | None = None, restart: bool = True, max_restarts: int = 5) -> LaunchResult:
+                  view_port: int | None = None, restart: bool = False, max_restarts: int = 5) -> LaunchResult:
     run_id = f"{sc.name}-{secrets.token_hex(3)}"
     keys = Keys(run=run_id)
     # The router announces the nodes' lease: with a shorter one, a starved client gives up on its
@@ -428,7 +428,7 @@ def run_distributed(scenario: str, *, mode: str = "lockstep", speed: float = 1.0
                     strategy: str = "supervised", planner: str | None = None, out: str | None = None,
                     figures: bool = True, quiet: bool = False, timeout: float | None = None,
                     secure: bool = False, stall_timeout: float | None = None, lost_timeout: float = 30.0,
-                    view_port: int | None = None, restart: bool = True, max_restarts: int = 5) -> int:
+                    view_port: int | None = None, restart: bool = False, max_restarts: int = 5) -> int:
     if not (speed > 0):
         raise SystemExit(f"supcov run: --speed must be > 0, got {speed}")
     if not (lost_timeout > 0):

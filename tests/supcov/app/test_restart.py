@@ -1,4 +1,4 @@
-"""No single process failure loses the run: `supcov run --restart` (the default) with real SIGKILLs.
+"""No single process failure loses the run: `supcov run --restart` with real SIGKILLs.
 
 Lockstep: the supervisor and then an agent are SIGKILLed mid-run; each is restarted, resumes from
 its checkpoint, and the run still equals `supcov sim` bit for bit.  Realtime (the chaos test): a
@@ -56,7 +56,7 @@ def _kill_and_wait_for_restart(run: LiveRun, name: str, timeout: float = 120) ->
 @pytest.mark.slow
 @pytest.mark.timeout(900)
 def test_lockstep_supervisor_agent_and_world_killed_and_restarted_equals_the_engine(tmp_path):
-    run = LiveRun(tmp_path, TINY, "--timeout", "800")
+    run = LiveRun(tmp_path, TINY, "--restart", "--timeout", "800")
     with _stopped_on_failure(run):
         run.wait_sim_time(3.0)
         _kill_and_wait_for_restart(run, "supervisor/t0")
@@ -79,7 +79,7 @@ def test_lockstep_supervisor_agent_and_world_killed_and_restarted_equals_the_eng
 @pytest.mark.slow
 @pytest.mark.timeout(600)
 def test_chaos_realtime_random_sigkills_the_goal_is_reached_and_every_restart_is_listed(tmp_path):
-    run = LiveRun(tmp_path, _quick_scenario(tmp_path, goal=0.8), "--time-mode", "realtime", "--speed", "2",
+    run = LiveRun(tmp_path, _quick_scenario(tmp_path, goal=0.8), "--restart", "--time-mode", "realtime", "--speed", "2",
                   "--timeout", "500")
     rng = random.Random(9)
     victims = ["world", "supervisor/t0", "agent/t0/0", "agent/t0/1", "agent/t0/2", "recorder"]
@@ -219,7 +219,7 @@ def test_lockstep_two_teams_a_restarted_supervisor_takes_up_the_team_exchange_ex
     two = Path(TINY).parent / "tiny-two-teams.toml"
     scenario = tmp_path / "two.toml"
     scenario.write_text(two.read_text().replace("goal = 0.999", "goal = 0.6"))
-    run = LiveRun(tmp_path, str(scenario), "--timeout", "500")
+    run = LiveRun(tmp_path, str(scenario), "--restart", "--timeout", "500")
     with _stopped_on_failure(run):
         run.wait_sim_time(3.0)
         _kill_and_wait_for_restart(run, "supervisor/t0")
