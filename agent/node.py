@@ -22,6 +22,10 @@ from supcov.node import (NodeConfig, Out, Runtime, Stall, add_node_arguments, ag
                          pump, refuse_checkpoint, run_role)
 from supcov.zenoh_io import Inbox, Message, ZenohNode
 
+# s between two turns of the loop (each waits at most node.POLL = 0.25 s) beyond which the agent itself
+# was not running: stopped or starved, not waiting.
+SELF_PAUSE = 2.0
+
 
 # Realtime: an agent whose newest guidance is older than this (s of simulated time) brakes until
 # its supervisor speaks again (it is away: killed and being restarted, or cut off).  Until then it
@@ -202,8 +206,18 @@ class AgentNode:
         if self.store is not None and self.last_k >= 0:
             self.z.republish()  # the outputs of the restored tick, in case the originals never left
             self.rt.resumed_at(self.last_k + 1)
+        last_turn = started
         while not stop.is_set() and not self.over:
             await pump(self.inbox, self.handle)
+            now = time.monotonic()
+            if now - last_turn > SELF_PAUSE:
+                # This process itself did not run meanwhile (SIGSTOP, starved): that silence is not the
+                # world's. Give the world a fresh window to reach it (its link may be coming back).
+                started += now - last_turn
+                if self.heard_world is not None:
+                    self.heard_world = now
+                self.rt.log.warning("this process did not run for %.1f s; waiting for the world again", now - last_turn)
+            last_turn = now
             if (why := self.world_silent(started)) is not None:
                 self.rt.log.error(why)
                 return 3

@@ -14,12 +14,20 @@ import signal
 import subprocess
 import sys
 import sysconfig
+import tomllib
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SOURCES = ("pyproject.toml", "README.md", "supcov", "agent", "world", "supervisor")
+
+
+def _sources() -> list[str]:
+    """What the build reads: pyproject.toml, the README it names, and every package folder pyproject.toml
+    includes (read from it, so a new role package cannot be left out of this copy and pass unseen)."""
+    conf = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    packages = [p.rstrip("*") for p in conf["tool"]["setuptools"]["packages"]["find"]["include"]]
+    return ["pyproject.toml", "README.md", *packages]
 
 
 def _run(argv, **kw) -> subprocess.CompletedProcess:
@@ -33,7 +41,7 @@ def installed(tmp_path_factory) -> tuple[Path, Path]:
     src = base / "src"   # a copy, so the build leaves nothing in the checkout
     src.mkdir()
     ignore = shutil.ignore_patterns("__pycache__", "*.egg-info", "build")
-    for name in SOURCES:
+    for name in _sources():
         (shutil.copytree if (ROOT / name).is_dir() else shutil.copy2)(ROOT / name, src / name, **(
             {"ignore": ignore} if (ROOT / name).is_dir() else {}))
     res = _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--no-index", "-q",

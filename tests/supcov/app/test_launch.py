@@ -122,8 +122,11 @@ BIT_FOR_BIT = ("k", "t", "p", "theta", "gamma", "sense", "mode", "u", "lhat", "c
 
 
 def _status_rows(statuses: list) -> list[tuple]:
-    return sorted((s.k, s.t, s.covered_fraction, s.e, sorted(s.modes.items()), s.done, list(s.lost))
-                  for s in statuses)
+    """Every distinct status, in tick order.  A recording holds a status again where its supervisor put its
+    outputs once more after a stalled second (receivers drop the exact repeat); a repeat that differed would
+    stay a row of its own and fail the comparison."""
+    return sorted({(s.k, s.t, s.covered_fraction, s.e, tuple(sorted(s.modes.items())), s.done, tuple(s.lost))
+                   for s in statuses})
 
 
 def assert_bit_for_bit(mcap: Path) -> None:
