@@ -65,6 +65,13 @@ def channel_topics(sc) -> dict[str, str]:
     return out
 
 
+# Ticks after which an incomplete tick is integrated without its missing poses.  Zenoh keeps order per
+# key only (zenoh-python even runs each subscription's callback on its own thread), so under load a pose of
+# tick k can come after other messages of k + 2; a second of ticks is far beyond that, and a pose that
+# never comes (a lost agent) only delays the picture by that much.
+GIVE_UP_TICKS = 20
+
+
 @dataclass
 class _Tick:
     """What the view has of one tick so far."""
@@ -170,13 +177,13 @@ class ViewNode:
 
     def _advance(self, idle: bool) -> None:
         """Integrate, in tick order, every tick that is complete (all teams' statuses and every live agent's
-        pose), or followed by a tick two ticks on, or the newest when nothing came for a while."""
+        pose), or followed by a tick GIVE_UP_TICKS on, or the newest when nothing came for a while."""
         if not self.ticks:
             return
         newest_k = max(self.ticks)
         for k in sorted(self.ticks):
             tick = self.ticks[k]
-            if not (self._complete(tick) or k + 2 <= newest_k or idle):
+            if not (self._complete(tick) or k + GIVE_UP_TICKS <= newest_k or idle):
                 break
             del self.ticks[k]
             if self.newest is None and not self._complete(tick):

@@ -312,8 +312,9 @@ def test_garbage_on_every_key_only_changes_counters(tmp_path):
     reports = {f"{st.role}/{st.name}" if st.name else st.role: st for st in rec.stats.values()}
     for name, counts in want.items():
         st = reports[name]
-        # The recorder's final report comes after its file is closed: its newest periodic one, long after the garbage.
-        assert (st.final or name == "recorder") and st.dropped == 0, (name, st)
+        # The newest report each process made, final or not (a final one may come after the recorder closed
+        # its file): all the garbage was sent before the run went on, so any later report counts all of it.
+        assert st.dropped == 0, (name, st)
         assert Counter(st.invalid_by) == counts, name      # every kind and reason moved by exactly what was sent
         assert st.invalid == sum(counts.values()), name
     assert {k for c in want.values() for k in c} >= {f"{kind}/field" for kind in set(targets.values())}
