@@ -16,6 +16,26 @@ from supcov.mcap_io.records import _open_checked, _tail_is_footer
 from supcov.mcap_io.scan import _iter_scan, _scan_layout, _ScanCounters
 from supcov.mcap_io.segments import check_same_run, merge_segment_metadata, recording_segments
 
+def _counts_fields(compression, chunk_count: int, total: int, counts: dict, encodings: dict, start_ns, end_ns,
+                   duration_s: float, metadata) -> dict[str, Any]:
+    """The part of ``mcap_info`` that one file and a recording in segments describe alike."""
+    return {
+        "compression": dict(compression),
+        "chunk_count": chunk_count,
+        "message_count": total,
+        "channel_count": len(counts),
+        **_time_fields("start_time", start_ns),
+        **_time_fields("end_time", end_ns),
+        "duration_s": duration_s,
+        "keys": {
+            k: {"count": n, "rate_hz": (n / duration_s if duration_s > 0 else None),
+                "message_encoding": encodings.get(k, "")}
+            for k, n in sorted(counts.items())
+        },
+        "metadata": metadata,
+    }
+
+
 def _time_fields(prefix: str, ns: int | None) -> dict[str, Any]:
     if ns is None:
         return {f"{prefix}_ns": None, f"{prefix}_s": None, f"{prefix}_iso": None}
@@ -76,19 +96,8 @@ def _combine(shown: str, parts: list[dict[str, Any]], metadata: dict[str, dict[s
         "recovered": not finished,
         "library": parts[0]["library"],
         "profile": parts[0]["profile"],
-        "compression": dict(compression),
-        "chunk_count": sum(p["chunk_count"] for p in parts),
-        "message_count": total,
-        "channel_count": len(counts),
-        **_time_fields("start_time", start_ns),
-        **_time_fields("end_time", end_ns),
-        "duration_s": duration_s,
-        "keys": {
-            k: {"count": n, "rate_hz": (n / duration_s if duration_s > 0 else None),
-                "message_encoding": encodings.get(k, "")}
-            for k, n in sorted(counts.items())
-        },
-        "metadata": metadata,
+        **_counts_fields(compression, sum(p["chunk_count"] for p in parts), total, counts, encodings, start_ns, end_ns,
+                         duration_s, metadata),
     }
     if not finished:
         info.update({k: sum(p.get(k, 0) for p in parts) for k in _SCAN_EXTRA})
@@ -161,19 +170,7 @@ def _file_info(path: str | os.PathLike[str], *, shown: str | os.PathLike[str]) -
         "recovered": not finished,
         "library": header.library if header else None,
         "profile": header.profile if header else None,
-        "compression": dict(compression),
-        "chunk_count": chunk_count,
-        "message_count": total,
-        "channel_count": len(counts),
-        **_time_fields("start_time", start_ns),
-        **_time_fields("end_time", end_ns),
-        "duration_s": duration_s,
-        "keys": {
-            k: {"count": n, "rate_hz": (n / duration_s if duration_s > 0 else None),
-                "message_encoding": encodings.get(k, "")}
-            for k, n in sorted(counts.items())
-        },
-        "metadata": metadata,
+        **_counts_fields(compression, chunk_count, total, counts, encodings, start_ns, end_ns, duration_s, metadata),
         **extra,
     }
     return info

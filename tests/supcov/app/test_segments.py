@@ -35,6 +35,9 @@ from supcov.scenario import load_scenario
 from recorder.node import plan_output
 from supcov.zenoh_io import ZenohArgs, ZenohNode, make_config, open_router
 
+sys.path.insert(0, str(Path(__file__).parent))
+from test_launch import process_gone  # noqa: E402  (one zombie-aware liveness check)
+
 REPO = Path(__file__).resolve().parents[3]
 TINY = REPO / "tests" / "data" / "tiny.toml"
 CLI = [sys.executable, "-m", "supcov.app.cli"]
@@ -364,18 +367,6 @@ def _wait(cond, timeout: float = WAIT_S) -> bool:
 LAUNCHER_ONLY = {"wall_time", "realtime_factor", "launcher_lost", "failed", "interrupted", "restarts", "summary_by"}
 
 
-def _gone(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().split()[2] == "Z"   # a zombie waits for its new parent only
-    except FileNotFoundError:
-        return True
-
-
 @pytest.mark.timeout(400)
 def test_report_writes_the_summary_of_a_run_whose_launcher_was_sigkilled(tmp_path):
     """`supcov run` SIGKILLed once the world sent its last clock (router and all: it lives in the launcher):
@@ -414,7 +405,7 @@ def test_report_writes_the_summary_of_a_run_whose_launcher_was_sigkilled(tmp_pat
             proc.send_signal(signal.SIGKILL)
             assert proc.wait(timeout=WAIT_S) == -signal.SIGKILL
         children = info["children"]
-        assert _wait(lambda: all(_gone(pid) for pid in children.values()), 60), "children outlived the launcher"
+        assert _wait(lambda: all(process_gone(pid) for pid in children.values()), 60), "children outlived the launcher"
     finally:
         if proc.poll() is None:
             proc.kill()
