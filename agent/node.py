@@ -16,10 +16,9 @@ import time
 from collections import deque
 
 from agent.core import AgentCore
-from supcov.checkpoint import CheckpointError
 from supcov.messages import AgentState
 from supcov.node import (NodeConfig, Out, Runtime, Stall, add_node_arguments, agent_name, node_config_from_namespace,
-                         pump, refuse_checkpoint, run_role)
+                         load_checkpoint, pump, run_role)
 from supcov.zenoh_io import Inbox, Message, ZenohNode
 
 # s between two turns of the loop (each waits at most node.POLL = 0.25 s) beyond which the agent itself
@@ -103,10 +102,7 @@ class AgentNode:
                          "outs": {"pose": self.pose_out.snapshot(), "cmd": self.cmd_out.snapshot()}})
 
     def _restore(self) -> None:
-        try:
-            st = self.store.load()
-        except CheckpointError as exc:
-            refuse_checkpoint("agent", exc)
+        st = load_checkpoint(self.store, "agent")
         if st is None:
             return
         c = self.core

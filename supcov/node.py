@@ -125,10 +125,16 @@ def node_config_from_namespace(ns: argparse.Namespace) -> NodeConfig:
                       rejoin_grace=ns.rejoin_grace)
 
 
-def refuse_checkpoint(role: str, exc: Exception) -> None:
-    """A checkpoint this process must not resume from (another run's, damaged): one line, exit status 2."""
-    print(f"supcov {role}: {exc}", file=sys.stderr, flush=True)
-    raise SystemExit(2)
+def load_checkpoint(store, role: str):
+    """The newest checkpoint in ``store`` (None: none yet); one this process must not resume from (another
+    run's, damaged) is one line on stderr and exit status 2."""
+    from supcov.checkpoint import CheckpointError
+
+    try:
+        return store.load()
+    except CheckpointError as exc:
+        print(f"supcov {role}: {exc}", file=sys.stderr, flush=True)
+        raise SystemExit(2) from None
 
 
 def resolve_node_run(cfg: NodeConfig) -> RunSpec:

@@ -15,9 +15,8 @@ import time
 from collections import deque
 
 from supcov import wire
-from supcov.checkpoint import CheckpointError
 from supcov.node import (Alive, NodeConfig, Out, Runtime, Stall, Ticker, add_node_arguments, agent_name,
-                         node_config_from_namespace, pump, refuse_checkpoint, run_role, supervisor_name)
+                         node_config_from_namespace, load_checkpoint, pump, run_role, supervisor_name)
 from supcov.plausible import MotionGate, max_control_point_speed
 from supcov.scenario import Scenario, initial_poses
 from supcov.unicycle import control_point
@@ -135,10 +134,7 @@ class SupervisorNode:
             "recent": {key: list(d) for key, d in self.recent.items()}})
 
     def _restore(self) -> bool:
-        try:
-            st = self.store.load()
-        except CheckpointError as exc:
-            refuse_checkpoint("supervisor", exc)
+        st = load_checkpoint(self.store, "supervisor")
         if st is None:
             return False
         t0 = time.perf_counter()

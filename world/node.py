@@ -13,10 +13,9 @@ from __future__ import annotations
 import asyncio
 import time
 
-from supcov.checkpoint import CheckpointError
 from supcov.messages import AgentCmd, Clock, Status
 from supcov.node import (Alive, NodeConfig, Out, Runtime, Stall, Ticker, add_node_arguments, agent_name,
-                         node_config_from_namespace, pump, refuse_checkpoint, run_role, supervisor_name)
+                         node_config_from_namespace, load_checkpoint, pump, run_role, supervisor_name)
 from supcov.scenario import initial_poses
 from supcov.plausible import time_matches_tick
 from supcov.zenoh_io import Inbox, Message, ZenohNode
@@ -107,10 +106,7 @@ class WorldNode:
                                   **{aid: o.snapshot() for aid, o in self.state_out.items()}}})
 
     def _restore(self) -> bool:
-        try:
-            st = self.store.load()
-        except CheckpointError as exc:
-            refuse_checkpoint("world", exc)
+        st = load_checkpoint(self.store, "world")
         if st is None:
             return False
         c = self.core
