@@ -9,13 +9,15 @@ import re
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
 from supcov import zenoh_io as zio
 from supcov.analysis.summary import summary_table
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_launch import process_gone, wait_for  # noqa: E402  (the bounded poll and the zombie-aware check)
 
 ROOT = Path(__file__).resolve().parents[3]
 TINY = ROOT / "tests" / "data" / "tiny.toml"
@@ -102,32 +104,14 @@ def test_a_role_whose_launcher_dies_stops_by_itself(tmp_path):
             up = []
             with zio.ZenohNode(router.client_args()) as watch:
                 watch.subscribe("supcov/orphan/stats/world", lambda k, p: up.append(k))
-                deadline = time.monotonic() + 60
-                while not up and time.monotonic() < deadline:
-                    time.sleep(0.05)
-            assert up, "the world never reported"
+                wait_for(lambda: up, 60, "the world's first stats report")
             launcher.kill()
             launcher.wait(timeout=10)
-            killed = time.monotonic()
-            while _alive(world) and time.monotonic() - killed < 30:
-                time.sleep(0.05)
-            assert not _alive(world), "the world outlived its launcher"
-            assert time.monotonic() - killed < 30
+            wait_for(lambda: process_gone(world), 30, "the world to stop after its launcher died")
             assert f"the launcher (pid {launcher.pid}) is gone: stopping" in log.read_text()
         finally:
-            if _alive(world):
+            if not process_gone(world):
                 os.kill(world, signal.SIGKILL)
             if launcher.poll() is None:
                 launcher.kill()
 
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    try:
-        with open(f"/proc/{pid}/stat") as fh:
-            return fh.read().split()[2] != "Z"
-    except FileNotFoundError:
-        return False
