@@ -39,7 +39,7 @@ class RunArrays:
     # A robot the world stopped publishing (lost) holds its last state: it is still there.
     wk: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))   # (Kw,) ticks
     wstate: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3)))  # (Kw, N, 3) x, y m; θ rad
-    wfresh: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=bool))  # (Kw, N) published
+    wfresh: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=bool))  # (Kw, N) published once (or identically)
     wps: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2)))     # (Kw, T, 2) supervisors, m
     wconflicts: int = 0    # (agent, tick) with two different recorded states: one of them forged
 
@@ -144,14 +144,20 @@ class RunLog:
         wstate = np.full((Kw, N, 3), np.nan)
         wfresh = np.zeros((Kw, N), dtype=bool)
         conflicts = 0
+        doubtful = np.zeros((Kw, N), dtype=bool)
         for n, aid in enumerate(ids):
             for k, x, y, th in self.states.get(aid, []):
                 r = wpos[k]
                 if wfresh[r, n]:
-                    conflicts += tuple(wstate[r, n]) != (x, y, th)
-                    continue  # the first one stands, as for the agent that received it
+                    if tuple(wstate[r, n]) != (x, y, th):
+                        conflicts += 1
+                        doubtful[r, n] = True
+                    continue
                 wstate[r, n] = (x, y, th)
                 wfresh[r, n] = True
+        # Two different states of one robot and tick: one is forged and the recording cannot say which
+        # (the first to arrive need not be the world's under load), so that tick counts as unpublished.
+        wfresh &= ~doubtful
         for r in range(1, Kw):  # hold the last state of a robot the world no longer publishes
             gap = ~wfresh[r]
             wstate[r, gap] = wstate[r - 1, gap]

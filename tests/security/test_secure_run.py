@@ -214,9 +214,11 @@ def test_attacks_on_a_secure_lockstep_run_change_nothing(tmp_path):
     ctx = wire.WireContext.from_scenario(sc)
     for key, payloads in attacked.items():
         if key.startswith("stats/"):
-            # Periodic health reports follow wall time; they must still all be the node's own.
+            # Periodic health reports follow wall time; they must still all be the node's own: one unbroken
+            # run of its sequence numbers. The first may be missing: a node reports from its own start,
+            # and under load a report or two can precede the recorder's subscription.
             seqs = [wire.decode("stats", p, ctx)[1] for p in payloads]
-            assert seqs == list(range(len(seqs))), key
+            assert seqs and seqs == list(range(seqs[0], seqs[0] + len(seqs))), key
             # At most one final report (the attackers forge finals; a slow process's own may come
             # after the recorder's drain timeout, and the recorder's own after its file is closed).
             assert sum(wire.decode("stats", p, ctx)[0].final for p in payloads) <= 1, key

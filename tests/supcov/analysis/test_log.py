@@ -47,4 +47,18 @@ def test_two_different_states_of_one_tick_are_counted_as_a_conflict():
     assert log.arrays().wconflicts == 0
     log.add("", _state(0, 0, 5.0, 1.0))
     arr = log.arrays()
-    assert arr.wconflicts == 1 and arr.wstate[0, 0, 0] == 1.0   # the first one stands
+    assert arr.wconflicts == 1 and not arr.wfresh[0, 0]
+
+
+def test_a_tick_with_two_states_gives_no_speed_whichever_arrived_first():
+    # A forged state 4 m off may be recorded before the world's own (under load it often is): the
+    # speed check must not judge the world by it, nor by the genuine one, since it cannot tell which.
+    for order in ((1.0, 5.0), (5.0, 1.0)):
+        log = RunLog(SC)
+        log.add("", _state(0, 0, 1.0, 1.0))
+        for x in order:
+            log.add("", _state(1, 0, x, 1.0))
+        log.add("", _state(2, 0, 1.0, 1.0))
+        arr = log.arrays()
+        assert arr.wconflicts == 1 and not arr.wfresh[1, 0]
+        assert np.isnan(world_speeds(arr, SC.run.dt)[:, 0]).all()
