@@ -19,6 +19,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.xdist_group("wheel")  # one worker: the wheel is built and installed once (tests/conftest.py)
+
 ROOT = Path(__file__).resolve().parents[1]
 
 

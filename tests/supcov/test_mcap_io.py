@@ -35,6 +35,8 @@ from supcov.mcap_io import (
     run_metadata,
 )
 
+pytestmark = pytest.mark.xdist_group("mcap_io")  # one worker: the killed recorder runs once (tests/conftest.py)
+
 REPO = Path(__file__).resolve().parents[2]
 JS_DIR = REPO / "tests" / "js"
 NODE = shutil.which("node")

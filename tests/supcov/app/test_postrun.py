@@ -37,6 +37,8 @@ from supcov.mcap_io import McapRecorder, is_finished, mcap_info, read_records, r
 from supcov.scenario import load_scenario
 from supcov.transition import Mode
 
+pytestmark = pytest.mark.xdist_group("postrun")  # one worker: the recorded runs are made once (tests/conftest.py)
+
 REPO = Path(__file__).resolve().parents[3]
 TINY = REPO / "tests" / "data" / "tiny.toml"
 T0_NS = 1_700_000_000_000_000_000

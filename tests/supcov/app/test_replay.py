@@ -31,6 +31,8 @@ from supcov.mcap_io import McapRecorder, read_metadata, read_records, run_metada
 from supcov.messages import Clock
 from supcov.scenario import load_scenario
 
+pytestmark = pytest.mark.xdist_group("replay")  # one worker: the recording is made once (tests/conftest.py)
+
 RUN = "rec"
 TICKS = 80
 TICK_NS = 50_000_000     # 50 ms of log time per tick: the recording spans ~4 s

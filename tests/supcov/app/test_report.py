@@ -24,6 +24,8 @@ from supcov.mcap_io import McapRecorder, read_metadata, read_records, run_metada
 from supcov.messages import Patch
 from supcov.scenario import load_scenario
 
+pytestmark = pytest.mark.xdist_group("report")  # one worker: the recorded runs are made once (tests/conftest.py)
+
 TICK_NS = 50_000_000   # log time per tick
 MSG_NS = 100_000       # between the messages of a tick
 

@@ -24,6 +24,8 @@ from supcov.mcap_io import McapRecorder, run_metadata
 from supcov.scenario import load_scenario, make_grid
 from supcov.transition import Mode
 
+pytestmark = pytest.mark.xdist_group("report_independent")  # one worker: the whole run is recorded once (tests/conftest.py)
+
 DATA = Path(__file__).resolve().parents[2] / "data"
 GAP = (100, 140)     # ticks whose poses of the first agent never arrive
 LOSS = (160, 200)    # ticks over which the last agent is lost (stopped), re-admitted at the end

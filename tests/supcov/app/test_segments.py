@@ -38,6 +38,8 @@ from supcov.zenoh_io import ZenohArgs, ZenohNode, make_config, open_router
 sys.path.insert(0, str(Path(__file__).parent))
 from test_launch import process_gone  # noqa: E402  (one zombie-aware liveness check)
 
+pytestmark = pytest.mark.xdist_group("segments")  # one worker: the engine's messages are made once (tests/conftest.py)
+
 REPO = Path(__file__).resolve().parents[3]
 TINY = REPO / "tests" / "data" / "tiny.toml"
 CLI = [sys.executable, "-m", "supcov.app.cli"]

@@ -28,6 +28,8 @@ from supcov.zenoh_io import free_tcp_port  # noqa: E402
 
 from supcov.app.foxglove_ws import SUBPROTOCOL, capture  # noqa: E402
 
+pytestmark = pytest.mark.xdist_group("view")  # one worker: the live run of `live` is built once (tests/conftest.py)
+
 ROOT = Path(__file__).resolve().parents[3]
 TINY = ROOT / "tests" / "data" / "tiny.toml"
 CLI = [sys.executable, "-m", "supcov.app.cli"]

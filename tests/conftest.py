@@ -1,0 +1,43 @@
+"""Suite-wide scheduling for `python -m pytest -n 2` (pytest-xdist).
+
+Two things decide the wall time of the suite on 2 cores, neither of them what a test asserts:
+
+* Order.  xdist hands tests out in collection order, so a multi-minute run collected last (the
+  multi-host and start-order files sort after everything in tests/supcov) starts when the other
+  worker has nothing left and is the whole tail.  Test files are therefore run heaviest first,
+  by the largest ``timeout`` mark in each (a test's timeout is sized to what it needs; a ``slow``
+  full run counts above any), and everything else after them in collection order.  Tests stay in
+  their file's order and each file's tests stay together, so module fixtures are set up once per
+  worker as before.
+
+* Shared module fixtures.  A module fixture that starts a whole run (``test_view``'s live run, the
+  wheel's build and install, the recorded engine runs of the post-run tools) is built on every
+  worker that gets one of the module's tests.  Such modules say ``pytestmark =
+  pytest.mark.xdist_group(...)`` and the suite runs with ``--dist loadgroup`` (pyproject.toml), so
+  each is built once.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+SLOW_WEIGHT = 10_000  # a `slow` full run outweighs any timeout (s)
+
+
+def _weight(item: pytest.Item) -> float:
+    mark = item.get_closest_marker("timeout")
+    w = float(mark.args[0]) if mark and mark.args else 0.0
+    if item.get_closest_marker("slow"):
+        w += SLOW_WEIGHT
+    return w
+
+
+def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config, items: list[pytest.Item]) -> None:
+    # Every worker collects the same items and sorts them the same way (a stable sort on a key that
+    # depends only on the items), which xdist requires.
+    by_file: dict[str, list[pytest.Item]] = {}
+    for item in items:
+        by_file.setdefault(str(item.path), []).append(item)
+    weight = {path: max(_weight(i) for i in group) for path, group in by_file.items()}
+    order = sorted(by_file, key=lambda path: -weight[path])
+    items[:] = [item for path in order for item in by_file[path]]
