@@ -116,7 +116,11 @@ def test_the_router_sends_only_what_the_subscriber_may_receive(certs):
     assert deliveries(certs, [PUB_PUT, PUB_TOLD], [SUB_DECL], K)[1] == 0
 
 
-def tokens_seen(certs, pub_rules, sub_rules):
+def tokens_seen(certs, pub_rules, sub_rules, wait=30.0):
+    """Tokens the watcher saw, read once the OK token (declared last, one session: in order) arrived;
+    None if it did not within ``wait`` s.  Two TLS clients and a router get their handshakes and the
+    liveliness declarations through in well under a second on a quiet machine, and were seen to need
+    more than 5 s beside CPU hogs: the wait for a token that must come is long, and ends when it comes."""
     seen, ok = set(), threading.Event()
 
     def on(sample):
@@ -132,7 +136,7 @@ def tokens_seen(certs, pub_rules, sub_rules):
             s.liveliness().declare_subscriber("r/alive/**", on, history=True)
             p.liveliness().declare_token(TOKEN)
             p.liveliness().declare_token(OK_TOKEN)
-            return seen if ok.wait(5) else None
+            return seen if ok.wait(wait) else None
         finally:
             p.close()
             s.close()
@@ -142,9 +146,11 @@ WATCH = rule("w", ["declare_liveliness_subscriber"], "ingress", ["r/alive/**"])
 SEEN = rule("ws", ["liveliness_token"], "egress", ["r/alive/**"])
 
 
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(120)  # three routers and six TLS clients on a loaded machine
 def test_liveliness_holder_needs_its_token_and_watcher_its_pattern(certs):
     own = rule("t", ["liveliness_token"], "ingress", [TOKEN])
     assert tokens_seen(certs, [own], [WATCH, SEEN]) == {TOKEN, OK_TOKEN}
     assert tokens_seen(certs, [], [WATCH, SEEN]) == {OK_TOKEN}  # a token in a name it does not own
-    assert tokens_seen(certs, [own], [WATCH]) is None  # a watcher without egress sees nothing
+    # A watcher without egress sees nothing: absence concluded from a bounded wait (the one thing that must
+    # be; a token late beyond it would let this pass, never fail).
+    assert tokens_seen(certs, [own], [WATCH], wait=5.0) is None
