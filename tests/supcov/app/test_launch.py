@@ -158,7 +158,9 @@ def assert_bit_for_bit(mcap: Path) -> None:
 # bare pytest-timeout (the 300 s global default is too short for the full scenarios on a loaded machine).
 @pytest.mark.slow
 @pytest.mark.timeout(1000)
-@pytest.mark.parametrize("scenario", ["default", "two-teams"])
+# default: its lockstep run is tests/security/test_secure_run.py's, --secure (the same nodes and barriers over
+# TLS, checked bit for bit the same way); a second plain run of it here took 3-5 min of a loaded suite.
+@pytest.mark.parametrize("scenario", ["two-teams"])
 def test_lockstep_run_reproduces_the_engine(tmp_path, scenario):
     out = tmp_path / "run"
     res = run_cli("run", scenario, "--out", str(out), "--quiet", "--no-figures", "--timeout", "840", timeout=900)
