@@ -156,14 +156,20 @@ def assert_bit_for_bit(mcap: Path) -> None:
 # Timeouts: the launcher's own --timeout ends a run cleanly first; the subprocess timeout and the
 # per-test timeout are each a minute longer, so a failure shows the launcher's message, never a
 # bare pytest-timeout (the 300 s global default is too short for the full scenarios on a loaded machine).
+# Which runs: the shipped default's lockstep run is tests/security/test_secure_run.py's (--secure: the same
+# nodes and barriers over TLS, checked bit for bit the same way; a second, plain run of it here took 3-5 min
+# of a loaded suite). Here the plain bus with two teams exchanging increments and claims: the small two-team
+# test scenario (4 agents, 2,295 ticks), which exercises every path the shipped two-teams does (8 agents,
+# 6,426 ticks: 5.6 times the agent-ticks).
+TWO_TEAMS = str(Path(TINY).with_name("tiny-two-teams.toml"))
+
+
 @pytest.mark.slow
-@pytest.mark.timeout(1000)
-# default: its lockstep run is tests/security/test_secure_run.py's, --secure (the same nodes and barriers over
-# TLS, checked bit for bit the same way); a second plain run of it here took 3-5 min of a loaded suite.
-@pytest.mark.parametrize("scenario", ["two-teams"])
+@pytest.mark.timeout(520)
+@pytest.mark.parametrize("scenario", [TWO_TEAMS], ids=["tiny-two-teams"])
 def test_lockstep_run_reproduces_the_engine(tmp_path, scenario):
     out = tmp_path / "run"
-    res = run_cli("run", scenario, "--out", str(out), "--quiet", "--no-figures", "--timeout", "840", timeout=900)
+    res = run_cli("run", scenario, "--out", str(out), "--quiet", "--no-figures", "--timeout", "400", timeout=460)
     assert res.returncode == 0, res.stderr[-3000:]
     assert_bit_for_bit(out / "run.mcap")
     s = json.loads((out / "summary.json").read_text())
