@@ -154,8 +154,11 @@ def test_required_process_declared_gone_fails_the_run_at_once(tmp_path):
 @pytest.mark.slow
 @pytest.mark.timeout(600)
 def test_lockstep_under_cpu_hogs_equals_the_engine(tmp_path, cpu_hogs):
+    # tiny to a covered fraction of 0.6, not 0.999: every tick is starved the same way, and the hogs (which
+    # slow the whole suite beside this test) run for a fraction of the time.
     out = tmp_path / "run"
-    res = run_cli("run", TINY, "--out", str(out), "--quiet", "--no-figures", "--timeout", "540", timeout=580)
+    res = run_cli("run", _quick_scenario(tmp_path), "--out", str(out), "--quiet", "--no-figures", "--timeout", "540",
+                  timeout=580)
     assert res.returncode == 0, res.stderr[-3000:]
     s = json.loads((out / "summary.json").read_text())
     assert s["lost_agents"] == [] and s["invalid_messages"] == 0
