@@ -305,10 +305,16 @@ def test_garbage_on_every_key_only_changes_counters(tmp_path):
                     keys.guidance("t0", i): "guidance", keys.patch("t0", i): "patch"}
     sent: dict[str, Counter] = {}
     for key, kind in targets.items():
+        # A client sends on a key only once it knows of a subscriber (writer-side filtering, see
+        # tests/security/test_acl_rules.py), and under load the run's declarations reach this fresh client
+        # one by one: puts made before were seen lost (the first six on one pose key, never counted by the
+        # supervisor). So each key's garbage goes out once its publisher is matched.
+        pub = run.z.publisher(key)
+        wait_for(lambda: pub.matched, 120, f"a subscriber of {key} known to the attacking client")
         for reason, payload in hostile_payloads(kind, samples[kind]):
             with pytest.raises(wire.WireError):
                 wire.decode_sample(keys, key, payload, run.ctx)  # really garbage
-            run.z.put(key, payload)
+            pub.put(payload)
             sent.setdefault(key, Counter())[reason] += 1
     code, out, err = run.finish()
     assert code == 0, err[-3000:]
