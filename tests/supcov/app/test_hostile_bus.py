@@ -60,6 +60,7 @@ class Attacker:
         self.k = -1
         self.last_cmd: AgentCmd | None = None
         self.sent = 0
+        self._pubs: dict = {}
 
     def poll(self) -> int:
         for m in self.inbox.drain():
@@ -75,11 +76,25 @@ class Attacker:
     def wait_tick(self, k: int, timeout: float = 120) -> None:
         wait_for(lambda: self.poll() >= k, timeout, f"tick {k}")
 
-    def put(self, msg, times: int = 1) -> None:
+    def publisher_for(self, msg):
+        """The attacker's publisher on ``msg``'s key, once a subscriber of it is known.
+
+        A client sends on a key only once it knows of a subscriber (writer-side filtering), and under
+        load the run's declarations reach this fresh client one by one: forgeries put before that are
+        lost at the sender, never tried on the run.
+        """
         key = wire.key_for(self.keys, msg)
+        pub = self._pubs.get(key)
+        if pub is None:
+            pub = self._pubs[key] = self.z.publisher(key)
+            wait_for(lambda: pub.matched, 120, f"a subscriber of {key} known to the attacker")
+        return pub
+
+    def put(self, msg, times: int = 1) -> None:
+        pub = self.publisher_for(msg)
         for _ in range(times):
             # A new sequence number each time, as a real publisher's: receivers drop exact repeats.
-            self.z.put(key, wire.encode(msg, FORGED_SEQ + self.sent))
+            pub.put(wire.encode(msg, FORGED_SEQ + self.sent))
             self.sent += 1
 
     def finish(self, timeout: float = 300) -> tuple[int, str, str]:
@@ -136,6 +151,7 @@ def test_lockstep_with_implausible_forgeries_equals_the_engine(tmp_path):
         run.put(_pose(k_forged, t_forged), 20)
     # A pose with a plausible tick and time, 7 m from where the robot can be: the supervisor's speed
     # gate refuses it (without the gate it would be taken and the run would leave the engine's).
+    run.publisher_for(_pose(0, 0.0, agent=0))   # matched first: the tick below must still be ahead when it lands
     k_pose = run.poll() + 15
     run.put(_pose(k_pose, k_pose * run.dt, agent=0), 1)
     counted = run.sent
@@ -160,6 +176,10 @@ def test_realtime_forged_commands_never_move_a_robot_faster_than_v_max(tmp_path)
     # The real agent t0/0 is frozen meanwhile (well within its 3 s lease), so the forgeries do not race
     # its own commands for each tick: a quiet machine's agent would otherwise always answer first.
     victim = run.info["children"]["agent/t0/0"]
+    # Both keys matched before the fault, so that none of its 1.5 s goes to waiting for a match.
+    run.publisher_for(_cmd(0, 0.0, agent=0))
+    run.publisher_for(AgentState(t=0.0, k=0, team="t0", agent=0, x=0.0, y=0.0, theta=0.0,
+                                 neighbours=np.zeros((0, 2))))
     os.kill(victim, signal.SIGSTOP)
     try:
         deadline = time.monotonic() + 1.5
