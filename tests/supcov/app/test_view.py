@@ -33,6 +33,9 @@ pytestmark = pytest.mark.xdist_group("view")  # one worker: the live run of `liv
 ROOT = Path(__file__).resolve().parents[3]
 TINY = ROOT / "tests" / "data" / "tiny.toml"
 CLI = [sys.executable, "-m", "supcov.app.cli"]
+# Bound on one CLI call that only parses its arguments (or finds its port taken) and exits: a second on a
+# quiet machine, over 30 s beside CPU hogs (the Python start and imports alone; seen).
+SUBPROCESS_S = 90
 
 
 def ns(ts: dict) -> int:
@@ -135,17 +138,17 @@ def test_view_values_match_the_recording(live):
         assert frac == pytest.approx(statuses[-1]["covered_fraction"], abs=2 / q.size)
 
 
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(5 * SUBPROCESS_S + 30)
 def test_view_bad_arguments_are_one_line(tmp_path):
     for argv, needle in ((["--port", "70000"], "--port"), (["--rate", "0"], "--rate"),
                          (["--linger", "-1"], "--linger"), (["--nice", "30"], "--nice")):
-        r = subprocess.run(CLI + ["view", str(TINY), *argv], capture_output=True, text=True, timeout=30)
+        r = subprocess.run(CLI + ["view", str(TINY), *argv], capture_output=True, text=True, timeout=SUBPROCESS_S)
         assert r.returncode != 0 and needle in r.stderr and "Traceback" not in r.stderr, r.stderr
-    r = subprocess.run(CLI + ["run", str(TINY), "--view", "0"], capture_output=True, text=True, timeout=30)
+    r = subprocess.run(CLI + ["run", str(TINY), "--view", "0"], capture_output=True, text=True, timeout=SUBPROCESS_S)
     assert r.returncode != 0 and "--view" in r.stderr and "Traceback" not in r.stderr
 
 
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(SUBPROCESS_S + 30)
 def test_view_port_in_use_is_one_line():
     import socket
 
@@ -154,7 +157,7 @@ def test_view_port_in_use_is_one_line():
         s.listen()
         port = s.getsockname()[1]
         r = subprocess.run(CLI + ["view", str(TINY), "--port", str(port), "--startup-timeout", "1"],
-                           capture_output=True, text=True, timeout=30)
+                           capture_output=True, text=True, timeout=SUBPROCESS_S)
     assert r.returncode == 2 and f"cannot serve on 127.0.0.1:{port}" in r.stderr and "Traceback" not in r.stderr
 
 
