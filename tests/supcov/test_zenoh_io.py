@@ -26,7 +26,8 @@ from supcov import zenoh_io as zio
 from supcov.zenoh_io import session as zio_session
 
 CHILD = str(Path(__file__).with_name("zenoh_child.py"))
-SPAWN_TIMEOUT = 15.0  # child start (interpreter + zenoh import + connect) on a busy machine
+SPAWN_TIMEOUT = 60.0  # child start (interpreter + zenoh import + connect) on a busy machine (over 15 s seen
+                      # beside CPU hogs); every wait on it ends when its event comes
 
 
 def _get(conf, key):

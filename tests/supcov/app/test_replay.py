@@ -38,7 +38,8 @@ TICKS = 80
 TICK_NS = 50_000_000     # 50 ms of log time per tick: the recording spans ~4 s
 MSG_NS = 100_000         # 0.1 ms between the messages of one tick
 BASE_NS = 1_700_000_000 * 10**9
-WAIT = 20.0              # s, bound on every wait for network events
+WAIT = 60.0              # s, bound on every wait for network events (each ends when its event comes; a
+                         # replay process took over 20 s to start publishing beside CPU hogs)
 
 
 def make_recording(path: Path, scenario: str = "default", ticks: int = TICKS, run_id: str = RUN) -> list:
@@ -420,7 +421,7 @@ def test_without_a_router_the_cli_says_in_one_line_how_to_get_one(recording, tmp
     assert f"`supcov router --listen {ep}`" in err and f"`supcov replay FILE --listen {ep}`" in err
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(300)
 def test_replay_with_listen_is_the_router_the_others_connect_to(recording):
     """`replay --listen EP` with no router anywhere: a client of EP receives the replay, every key of it."""
     path, records = recording
@@ -444,7 +445,7 @@ def test_replay_with_listen_is_the_router_the_others_connect_to(recording):
                 assert cond.wait_for(lambda: want <= set(got), 60), sorted(want - set(got))[:5]
     finally:
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=30)
+        out, err = proc.communicate(timeout=WAIT)
     assert proc.returncode == 130, err
     assert "Traceback" not in err and "interrupted after" in out
     # What arrived is what was recorded, byte for byte (the newest message of each key is one of its records).
