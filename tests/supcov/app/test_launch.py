@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -33,6 +34,16 @@ CLI = [sys.executable, "-m", "supcov.app.cli"]
 
 def run_cli(*args: str, timeout: float) -> subprocess.CompletedProcess:
     return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=timeout)
+
+
+def _quick_scenario(tmp_path: Path, goal: float = 0.6) -> str:
+    """tiny.toml with a lower goal: 741 ticks (37 s) to 0.6 instead of 2,997 to 0.999 — for the tests whose
+    property needs a run that goes on after their fault, not a whole one."""
+    text = Path(TINY).read_text()
+    text = re.sub(r"(?m)^goal = [0-9.]+", f"goal = {goal}", text)
+    path = tmp_path / "quick.toml"
+    path.write_text(text)
+    return str(path)
 
 
 def wait_for(cond, timeout: float, what: str, step: float = 0.05):
@@ -202,7 +213,9 @@ def test_realtime_default_reaches_the_goal(tmp_path):
 
 @pytest.mark.timeout(600)  # startup (60) + 5 s of simulation (120) + the rest of tiny (300)
 def test_sigkilled_agent_is_detected_and_the_run_completes(tmp_path):
-    run = LiveRun(tmp_path, TINY, "--no-restart")
+    # To 0.6, not 0.999: the two agents left took 4,262 ticks to cover the whole of tiny, and what is checked
+    # (the loss noticed, the others going on, the goal reached safely) is all there in the shorter run.
+    run = LiveRun(tmp_path, _quick_scenario(tmp_path), "--no-restart")
     run.wait_sim_time(5.0)
     victim = run.info["children"]["agent/t0/1"]
     killed_at = time.time_ns()

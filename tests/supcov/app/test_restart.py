@@ -56,7 +56,8 @@ def _kill_and_wait_for_restart(run: LiveRun, name: str, timeout: float = 120) ->
 @pytest.mark.slow
 @pytest.mark.timeout(900)
 def test_lockstep_supervisor_agent_and_world_killed_and_restarted_equals_the_engine(tmp_path):
-    run = LiveRun(tmp_path, TINY, "--restart", "--timeout", "800")
+    # To 0.6 (741 ticks, not 2,997): the three kills are over within the first 10 s or so of simulated time.
+    run = LiveRun(tmp_path, _quick_scenario(tmp_path), "--restart", "--timeout", "800")
     with _stopped_on_failure(run):
         run.wait_sim_time(3.0)
         _kill_and_wait_for_restart(run, "supervisor/t0")

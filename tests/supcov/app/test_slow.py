@@ -25,20 +25,11 @@ from supcov.analysis.recording import load_recording
 from supcov.mcap_io import read_records
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_launch import TINY, LiveRun, assert_bit_for_bit, run_cli  # noqa: E402
+from test_launch import TINY, LiveRun, _quick_scenario, assert_bit_for_bit, run_cli  # noqa: E402
 
 
 def _equals_engine(run_dir: Path) -> None:
     assert_bit_for_bit(run_dir / "run.mcap")
-
-
-def _quick_scenario(tmp_path: Path, goal: float = 0.6) -> str:
-    """tiny.toml with a lower goal: a realtime run of a few tens of seconds."""
-    text = Path(TINY).read_text()
-    text = re.sub(r"(?m)^goal = [0-9.]+", f"goal = {goal}", text)
-    path = tmp_path / "quick.toml"
-    path.write_text(text)
-    return str(path)
 
 
 def _log(run: LiveRun, name: str) -> str:
@@ -64,7 +55,9 @@ def cpu_hogs():
 
 @pytest.mark.timeout(300)
 def test_agent_stopped_past_its_lease_is_waited_for_and_lockstep_still_equals_the_engine(tmp_path):
-    run = LiveRun(tmp_path, TINY, "--timeout", "240")
+    # To a covered fraction of 0.6 (741 ticks, not 2,997): the stop is at 5 s, the rest of the run only has
+    # to go on after it.
+    run = LiveRun(tmp_path, _quick_scenario(tmp_path), "--timeout", "240")
     run.wait_sim_time(5.0)
     victim = run.info["children"]["agent/t0/1"]
     os.kill(victim, signal.SIGSTOP)
