@@ -29,7 +29,7 @@ from supcov.transition import Mode
 from supcov.zenoh_io import Inbox, ZenohArgs, ZenohNode, make_config
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_launch import assert_bit_for_bit, wait_for  # noqa: E402  (one bounded poll for the distributed tests)
+from test_launch import TEST_CLIENT_LEASE_MS, assert_bit_for_bit, wait_for  # noqa: E402  (one bounded poll)
 
 TINY = str(Path(__file__).resolve().parents[2] / "data" / "tiny.toml")
 CLI = [sys.executable, "-m", "supcov.app.cli"]
@@ -54,7 +54,9 @@ class Attacker:
         self.dt = self.sc.run.dt
         self.ctx = wire.WireContext.from_scenario(self.sc)
         self.inbox = Inbox()
-        self.z = ZenohNode(make_config(ZenohArgs(mode="client", connect=[self.info["router"]]))).start()
+        # A long lease: a starved test process keeps its link (test_launch.TEST_CLIENT_LEASE_MS).
+        self.z = ZenohNode(make_config(ZenohArgs(mode="client", connect=[self.info["router"]],
+                                                 lease_ms=TEST_CLIENT_LEASE_MS))).start()
         self.z.subscribe(self.keys.clock(), self.inbox.on_sample)
         self.z.subscribe(self.keys.cmd("t0", 1), self.inbox.on_sample)
         self.k = -1

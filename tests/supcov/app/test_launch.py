@@ -30,6 +30,10 @@ from supcov.zenoh_io import Inbox, ZenohArgs, ZenohNode, make_config
 
 TINY = str(Path(__file__).resolve().parents[2] / "data" / "tiny.toml")
 CLI = [sys.executable, "-m", "supcov.app.cli"]
+# The test's own Zenoh client: a lease long enough that a starved pytest worker keeps its link. With the
+# 1 s default the router closed it under load and every put until the client's new session was up was
+# lost at the sender (seen: garbage on two keys and part of a third reached nobody, not even the recorder).
+TEST_CLIENT_LEASE_MS = 60_000
 
 
 def run_cli(*args: str, timeout: float) -> subprocess.CompletedProcess:
@@ -72,7 +76,8 @@ class LiveRun:
         self.sc = load_scenario(str(self.dir / "scenario.toml"))
         self.ctx = wire.WireContext.from_scenario(self.sc)
         self.inbox = Inbox()
-        self.z = ZenohNode(make_config(ZenohArgs(mode="client", connect=[self.info["router"]]))).start()
+        self.z = ZenohNode(make_config(ZenohArgs(mode="client", connect=[self.info["router"]],
+                                                 lease_ms=TEST_CLIENT_LEASE_MS))).start()
         self.z.subscribe(self.keys.clock(), self.inbox.on_sample)
         self.t = -1.0
 
@@ -319,9 +324,8 @@ def test_garbage_on_every_key_only_changes_counters(tmp_path):
     sent: dict[str, Counter] = {}
     for key, kind in targets.items():
         # A client sends on a key only once it knows of a subscriber (writer-side filtering, see
-        # tests/security/test_acl_rules.py), and under load the run's declarations reach this fresh client
-        # one by one: puts made before were seen lost (the first six on one pose key, never counted by the
-        # supervisor). So each key's garbage goes out once its publisher is matched.
+        # tests/security/test_acl_rules.py), and the run's declarations reach this fresh client one by one:
+        # each key's garbage goes out once its publisher is matched, so that all of it is sent.
         pub = run.z.publisher(key)
         wait_for(lambda: pub.matched, 120, f"a subscriber of {key} known to the attacking client")
         for reason, payload in hostile_payloads(kind, samples[kind]):
