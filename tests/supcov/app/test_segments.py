@@ -309,7 +309,9 @@ def test_a_restarted_recorder_continues_the_recording_and_the_gap_is_counted(tmp
 
         tokens = Tokens()
         procs = []
-        with ZenohNode(make_config(ZenohArgs(mode="client", connect=[router.endpoint]))) as z:
+        # A long lease: a starved pytest worker keeps its link, and no put is lost while it reconnects
+        # (test_launch.TEST_CLIENT_LEASE_MS); the gap counted below must be the recorder's alone.
+        with ZenohNode(make_config(ZenohArgs(mode="client", connect=[router.endpoint], lease_ms=60_000))) as z:
             z.watch_liveliness(keys.alive("recorder"), tokens.on("up"), tokens.on("gone"))
             pubs = [z.publisher(keys.pose(t, i)) for t, i in agents]
             try:
@@ -401,8 +403,8 @@ def test_report_writes_the_summary_of_a_run_whose_launcher_was_sigkilled(tmp_pat
             except wire.WireError:
                 pass
 
-        with ZenohNode(make_config(ZenohArgs(mode="client", connect=[info["router"]]))) as z:
-            z.subscribe(keys.clock(), on_clock)
+        with ZenohNode(make_config(ZenohArgs(mode="client", connect=[info["router"]], lease_ms=60_000))) as z:
+            z.subscribe(keys.clock(), on_clock)   # (long lease: the last clock is not missed while reconnecting)
             assert done.wait(300), "the world never sent its last clock"
             proc.send_signal(signal.SIGKILL)
             assert proc.wait(timeout=WAIT_S) == -signal.SIGKILL
