@@ -258,13 +258,22 @@ class _Field:
     dec: Callable[[Any, str, _Dec], Any]
 
 
-def _float(name: str, unit: str, attr: str | None = None, positive: bool = False) -> _Field:
-    def dec(v, where, st):
-        x = _get_float(v, where)
+def _float(name: str, unit: str, attr: str | None = None, positive: bool = False,
+           unit_interval: bool = False) -> _Field:
+    """A finite float; ``positive``: > 0; ``unit_interval``: in [0, 1] (a weight or an intensity)."""
+    def check(x, where):
         if positive and not x > 0.0:
             raise WireError(f"{where}: must be > 0, got {x!r}")
+        if unit_interval and not 0.0 <= x <= 1.0:
+            raise WireError(f"{where}: must lie in [0, 1], got {x!r}")
         return x
-    return _Field(name, attr or name, "float", unit, _put_float, dec)
+
+    def enc(x, where):
+        return check(_put_float(x, where), where)
+
+    def dec(v, where, st):
+        return check(_get_float(v, where), where)
+    return _Field(name, attr or name, "float", unit, enc, dec)
 
 
 def _float_or_nil(name: str, unit: str, attr: str, sentinel: float) -> _Field:
@@ -543,8 +552,10 @@ _SPECS: tuple[_Spec, ...] = (
         _T, _K, _team(), _agent(), _float("x", "m"), _float("y", "m"), _float("theta", "rad"),
         _points("nbrs", "m", _nbrs_max, attr="neighbours"))),
     _Spec("pose", AgentPose, ("team", "agent"), (
-        _T, _K, _team(), _agent(), _vec2("p", "m"), _float("theta", "rad"), _mode(), _float("gamma", "-"),
-        _float("sense", "-"), _vec2("u", "m/s"), _float_or_nil("lhat", "-", "lhat", math.nan))),
+        _T, _K, _team(), _agent(), _vec2("p", "m"), _float("theta", "rad"), _mode(), _float("gamma", "-", unit_interval=True),
+        # A sensing intensity above 1 would sense more than the sensor's peak M can: one forged pose
+        # with sense = 1e6 covered an agent's whole disc at once, and the rebuild from the poses agreed.
+        _float("sense", "-", unit_interval=True), _vec2("u", "m/s"), _float_or_nil("lhat", "-", "lhat", math.nan))),
     _Spec("cmd", AgentCmd, ("team", "agent"), (
         _T, _K, _team(), _agent(), _float("speed", "m/s", attr="v"), _float("omega", "rad/s"))),
     _Spec("guidance", Guidance, ("team", "agent"), (

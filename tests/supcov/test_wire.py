@@ -196,6 +196,7 @@ def test_numpy_scalars_encode_like_python_numbers():
 
 finite = st.floats(allow_nan=False, allow_infinity=False)
 modest = st.floats(-1e150, 1e150)  # Polyline computes segment lengths: keep their squares finite
+unit = st.floats(0.0, 1.0)   # weights and intensities: pose.gamma, pose.sense
 ids = st.sampled_from([(team, i) for team, n in TEAMS.items() for i in range(n)])
 ticks = st.integers(-1, wire.K_MAX)
 modes = st.sampled_from(list(Mode))
@@ -235,7 +236,7 @@ def _team_msg(cls, **fields):
 any_message = st.one_of(
     st.builds(Clock, t=finite, k=ticks, dt=st.floats(min_value=5e-324, max_value=1e300)),
     _msg(AgentState, x=finite, y=finite, theta=finite, neighbours=points(sum(TEAMS.values()))),
-    _msg(AgentPose, p=vec2(), theta=finite, mode=modes, gamma=finite, sense=finite, u=vec2(),
+    _msg(AgentPose, p=vec2(), theta=finite, mode=modes, gamma=unit, sense=unit, u=vec2(),
          lhat=finite | st.just(math.nan)),
     _msg(AgentCmd, v=finite, omega=finite),
     _msg(Guidance, mode=modes, t_switch=finite | st.just(-math.inf), reference=references,
@@ -498,6 +499,12 @@ def _mutate(msg, **changes):
     ("pose", {"mode": 6}, "pose.mode"),
     ("pose", {"p": [1.0]}, "pose.p"),
     ("pose", {"p": [1.0, 2.0, 3.0]}, "pose.p"),
+    # A sensing intensity or blend weight outside [0, 1]: sense = 1e6 once covered a whole disc in one tick.
+    ("pose", {"sense": 1e6}, "pose.sense: must lie in [0, 1]"),
+    ("pose", {"sense": 1.0000000000000002}, "pose.sense: must lie in [0, 1]"),
+    ("pose", {"sense": -0.5}, "pose.sense: must lie in [0, 1]"),
+    ("pose", {"gamma": 2.0}, "pose.gamma: must lie in [0, 1]"),
+    ("pose", {"gamma": -1e-300}, "pose.gamma: must lie in [0, 1]"),
     ("pose", {"u": [1.0, 2]}, "pose.u[1]"),
     ("patch", {"i0": -1}, "patch.i0"),
     ("patch", {"i0": NY + 1}, "patch.i0"),
