@@ -27,6 +27,10 @@ from supcov.transition import RAMP_SHAPES
 from supcov.planners import NAMES as PLANNERS  # noqa: E402  (the registry's names, re-exported)
 from supcov.strategy import STRATEGIES  # noqa: E402,F401  (re-exported)
 MAX_AGENTS_PER_TEAM = 1024  # drawing start poses is O(count²)
+# Cells of the grid: 2048² (32 MiB per float64 field; every process holds several, and a whole-grid
+# patch must stay under the wire's 64 MiB payload limit).  The shipped scenarios have under 40,000.
+# A scenario beyond it, e.g. in a crafted recording's metadata, is refused before anything is allocated.
+MAX_CELLS = 2 ** 22
 _NAME = re.compile(r"^[a-z0-9][a-z0-9_-]{0,31}$")
 
 
@@ -561,6 +565,9 @@ def validate(sc: Scenario) -> None:
     x0, y0, x1, y1 = d.bounds
     _check(x1 > x0 and y1 > y0, "domain", "bounds must be [xmin, ymin, xmax, ymax] with xmax > xmin, ymax > ymin")
     _check(d.cell > 0, "domain", "cell must be > 0 m")
+    cells = ((x1 - x0) / d.cell) * ((y1 - y0) / d.cell)
+    _check(cells <= MAX_CELLS, "domain", f"bounds/cell make {cells:.4g} grid cells; at most {MAX_CELLS:,} are "
+           "supported (a coarser cell or a smaller domain)")
     try:
         make_grid(sc)
     except ValueError as exc:

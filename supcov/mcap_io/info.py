@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import os
+import struct
 from collections import Counter
 from collections.abc import Mapping
 from datetime import datetime, timezone
 from typing import Any
 
+from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Header, Metadata
 
@@ -105,33 +107,55 @@ def _combine(shown: str, parts: list[dict[str, Any]], metadata: dict[str, dict[s
     return info
 
 
+# What the mcap library raises on a summary section whose bytes are not what their records declare
+# (it checks no CRC there): bad UTF-8 in a string, a length past the end, an index naming a channel
+# that is not in the file.
+_SUMMARY_ERRORS = (McapError, ValueError, KeyError, IndexError, EOFError, struct.error, OverflowError, MemoryError)
+
+
+def _summary_info(fh) -> tuple | str | None:
+    """A finished file's counts from its summary section; None without statistics; the reason as a str
+    when the section does not parse."""
+    try:
+        fh.seek(0)
+        reader = SeekingReader(fh)
+        header = reader.get_header()
+        summary = reader.get_summary()
+        if summary is None or summary.statistics is None:
+            return None
+        st = summary.statistics
+        counts = {summary.channels[cid].topic: 0 for cid in summary.channels}
+        for cid, n in st.channel_message_counts.items():
+            counts[summary.channels[cid].topic] = counts.get(summary.channels[cid].topic, 0) + n
+        encodings = {c.topic: c.message_encoding for c in summary.channels.values()}
+        compression = Counter(ci.compression or "none" for ci in summary.chunk_indexes)
+        total = st.message_count
+        start_ns = st.message_start_time if total else None
+        end_ns = st.message_end_time if total else None
+        metadata: dict[str, dict[str, str]] = {}
+        for m in reader.iter_metadata():
+            _merge_metadata(metadata, m)
+    except _SUMMARY_ERRORS as exc:
+        return f"{type(exc).__name__}: {str(exc)[:160]}"
+    return header, counts, encodings, compression, total, start_ns, end_ns, metadata, st.chunk_count
+
+
 def _file_info(path: str | os.PathLike[str], *, shown: str | os.PathLike[str]) -> dict[str, Any]:
     fh, size = _open_checked(path)
     with fh:
         finished = _tail_is_footer(fh, size)
-        summary = None
-        header = None
-        if finished:
-            fh.seek(0)
-            reader = SeekingReader(fh)
-            header = reader.get_header()
-            summary = reader.get_summary()
-        if summary is not None and summary.statistics is not None:
-            st = summary.statistics
-            counts = {summary.channels[cid].topic: 0 for cid in summary.channels}
-            for cid, n in st.channel_message_counts.items():
-                counts[summary.channels[cid].topic] = counts.get(summary.channels[cid].topic, 0) + n
-            encodings = {c.topic: c.message_encoding for c in summary.channels.values()}
-            compression = Counter(ci.compression or "none" for ci in summary.chunk_indexes)
-            total = st.message_count
-            start_ns = st.message_start_time if total else None
-            end_ns = st.message_end_time if total else None
-            metadata: dict[str, dict[str, str]] = {}
-            for m in reader.iter_metadata():
-                _merge_metadata(metadata, m)
-            extra: dict[str, Any] = {}
-            chunk_count = st.chunk_count
+        got = _summary_info(fh) if finished else None
+        if isinstance(got, str):
+            # A footer but a summary section that does not parse (a crafted or damaged file): it is
+            # counted like an unfinished file, by scanning its chunks, and says why.
+            finished, got, summary_error = False, None, got
         else:
+            summary_error = None
+        if got is not None:
+            header, counts, encodings, compression, total, start_ns, end_ns, metadata, chunk_count = got
+            extra: dict[str, Any] = {}
+        else:
+            header = None
             # Unfinished (or summary-less) file: count by decompressing every complete chunk.
             layout = _scan_layout(fh, size)
             counters = _ScanCounters()
@@ -162,6 +186,8 @@ def _file_info(path: str | os.PathLike[str], *, shown: str | os.PathLike[str]) -
             chunk_count = counters.chunks
             extra = {"truncated_bytes": layout.truncated_bytes, "corrupt_chunks": counters.corrupt_chunks,
                      "corrupt_records": counters.corrupt_records, "orphan_messages": counters.orphan_messages}
+            if summary_error is not None:
+                extra["corrupt_summary"] = summary_error
     duration_s = (end_ns - start_ns) / 1e9 if total else 0.0
     info: dict[str, Any] = {
         "path": os.fspath(shown),
@@ -201,7 +227,9 @@ def format_info(info: Mapping[str, Any]) -> str:
         for k in ("corrupt_chunks", "corrupt_records", "orphan_messages"):
             if info.get(k):
                 details.append(f"{info[k]} {k.replace('_', ' ')}")
-        row("Status", f"NOT finished (recorder stopped abruptly); recovered by linear scan: {', '.join(details)}")
+        why = (f"its summary section is corrupt ({info['corrupt_summary']})" if info.get("corrupt_summary")
+               else "recorder stopped abruptly")
+        row("Status", f"NOT finished ({why}); recovered by linear scan: {', '.join(details)}")
     row("Library", info.get("library") or "?")
     comp = info.get("compression") or {}
     row("Compression", ", ".join(f"{c} ({n} chunks)" for c, n in sorted(comp.items())) or "none (no chunks)")

@@ -1,0 +1,111 @@
+"""After-the-run tools on hostile recordings: one clear line and a fitting exit status, never a traceback.
+
+Each file is a short engine run written as the recorder writes it (tests/supcov/app/test_report.py's
+``make_recording``), then damaged the way a crafted or corrupted file would be.  The tools run in
+this process through the CLI's ``main`` (a traceback would be an exception escaping it).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import io
+import struct
+from pathlib import Path
+
+import pytest
+
+from supcov.app.cli import main
+from supcov.mcap_io import McapRecorder, read_metadata, read_records
+
+REPO = Path(__file__).resolve().parents[2]
+TINY = str(REPO / "tests" / "data" / "tiny.toml")
+
+
+def _report_tests():
+    # tests are not a package (--import-mode=importlib): load the sibling module by path for its helpers.
+    spec = importlib.util.spec_from_file_location("_report_tests", REPO / "tests" / "supcov" / "app" / "test_report.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+_rep = _report_tests()
+
+
+def run_cli(*args: str) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            rc = main(list(args))
+        except SystemExit as exc:  # argparse
+            rc = exc.code
+    return rc, out.getvalue(), err.getvalue()
+
+
+@pytest.fixture(scope="module")
+def good(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("hostile") / "good.mcap"
+    _rep.make_recording(path, TINY, 20)
+    return path
+
+
+def summary_start(data: bytes) -> int:
+    """Offset of the summary section, from the footer (opcode, length, summary_start, summary_offset_start, crc, magic)."""
+    return struct.unpack_from("<Q", data, len(data) - 8 - 4 - 8 - 8)[0]
+
+
+def first_channel_in_summary(data: bytes) -> int:
+    """Offset of the first Channel record (opcode 0x04) of the summary section."""
+    at = summary_start(data)
+    assert data[at] == 0x04, "the summary section no longer starts with the channels"
+    return at
+
+
+@pytest.mark.timeout(60)
+def test_info_on_a_corrupt_summary_section_counts_by_scanning_and_says_why(good, tmp_path):
+    """The mcap library checks no CRC in the summary: bad UTF-8 in a channel's topic, or statistics naming a
+    channel id that is not there, escaped `supcov info` as a traceback (UnicodeDecodeError, KeyError)."""
+    data = good.read_bytes()
+    want = sum(1 for _ in read_records(good))
+    ch = first_channel_in_summary(data)
+    topic = ch + 1 + 8 + 2 + 2          # after opcode, record length, channel id and schema id
+    topic_len = struct.unpack_from("<I", data, topic)[0]
+    bad_utf8 = bytearray(data)
+    bad_utf8[topic + 4] = 0xFF                               # the topic's first byte: not UTF-8
+    bad_id = bytearray(data)
+    struct.pack_into("<H", bad_id, ch + 1 + 8, 0x7777)       # the channel's id: statistics now name a missing one
+    assert 0 < topic_len < 200 and data[topic + 4:topic + 4 + topic_len].startswith(b"supcov/")
+    for name, blob, why in (("utf8", bad_utf8, "UnicodeDecodeError"), ("id", bad_id, "KeyError")):
+        f = tmp_path / f"{name}.mcap"
+        f.write_bytes(bytes(blob))
+        rc, out, err = run_cli("info", str(f))
+        assert rc == 0 and err == "", err
+        status = next(line for line in out.splitlines() if line.startswith("Status:"))
+        assert "summary section is corrupt" in status and why in status, status
+        assert f"Messages:          {want}" in out      # every message found by the scan of the chunks
+        rc, out, err = run_cli("info", "--json", str(f))
+        assert rc == 0 and '"corrupt_summary"' in out
+
+
+@pytest.mark.timeout(60)
+def test_a_recording_whose_scenario_declares_a_huge_grid_is_one_line(good, tmp_path):
+    """A crafted recording's scenario metadata with 1.6e13 grid cells: report and export built the grid and died
+    of a MemoryError traceback (or, a little smaller, would have eaten the machine's memory).  (replay only
+    re-publishes the recorded bytes and needs no grid.)"""
+    meta = read_metadata(good)
+    toml = meta["scenario"]["toml"].replace("bounds = [0.0, 0.0, 16.0, 16.0]", "bounds = [0.0, 0.0, 1e6, 1e6]")
+    assert toml != meta["scenario"]["toml"]
+    meta["scenario"]["toml"] = toml
+    f = tmp_path / "huge.mcap"
+    with McapRecorder(f, meta, fsync=False, overwrite=True) as rec:
+        for n, r in enumerate(read_records(good)):
+            rec.write(r.key, r.payload, r.log_time_ns)
+    for args in (("report", str(f), "--no-figures", "--no-animation", "--quiet", "--out", str(tmp_path / "rep")),
+                 ("export", str(f), "-o", str(tmp_path / "exp.mcap"))):
+        rc, out, err = run_cli(*args)
+        assert rc == 2, (args[0], rc, err)
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and "grid cells" in lines[0] and "4,194,304" in lines[0], (args[0], err)
+    rc, out, err = run_cli("info", str(f))   # info describes the file, and says what is wrong with its scenario
+    assert rc == 0 and "metadata TOML does not parse" in out and "grid cells" in out
