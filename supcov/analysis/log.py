@@ -42,6 +42,7 @@ class RunArrays:
     wfresh: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=bool))  # (Kw, N) published once (or identically)
     wps: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2)))     # (Kw, T, 2) supervisors, m
     wconflicts: int = 0    # (agent, tick) with two different recorded states: one of them forged
+    sconflicts: int = 0    # (team, tick) with two different recorded statuses: one of them forged
 
 
 @dataclass
@@ -119,12 +120,14 @@ class RunLog:
                     cmd[r, n] = (v, w)
         ps = np.full((K, T, 2), np.nan)
         status_t, covered, error, done_t = [], [], [], []
+        sconflicts = 0
         for ti, name in enumerate(teams):
             for m in self.sup_poses.get(name, []):
                 r = kpos.get(m.k)
                 if r is not None:
                     ps[r, ti] = m.p
-            sts = sorted((s for s in self.statuses.get(name, []) if s.k >= 0), key=lambda s: s.k)
+            sts, doubtful = self._team_statuses(name)
+            sconflicts += doubtful
             status_t.append(np.array([s.t for s in sts]))
             covered.append(np.array([s.covered_fraction for s in sts]))
             error.append(np.array([s.e for s in sts]))
@@ -134,7 +137,24 @@ class RunLog:
         return RunArrays(k=np.array(ks), t=t, p=p, theta=theta, gamma=gamma, sense=sense, mode=mode, u=u,
                          lhat=lhat, cmd=cmd, ps=ps, status_t=status_t, covered=covered, error=error,
                          done_t=done_t, team_of=team_of, wk=wk, wstate=wstate, wfresh=wfresh, wps=wps,
-                         wconflicts=wconflicts)
+                         wconflicts=wconflicts, sconflicts=sconflicts)
+
+    def _team_statuses(self, team: str) -> tuple[list[Status], int]:
+        """One team's statuses of ticks ≥ 0 in tick order, one per tick, and how many ticks had two different ones.
+
+        Two different statuses of one team and tick: one is forged (a supervisor publishes one per tick; a
+        repeat is the identical payload), and the recording cannot say which, so that tick has none — a
+        forged ``done`` that made the world end the run is not the team reaching its goal.
+        """
+        by_k: dict[int, Status] = {}
+        doubtful: set[int] = set()
+        for st in self.statuses.get(team, []):
+            if st.k < 0:
+                continue
+            prev = by_k.setdefault(st.k, st)
+            if prev is not st and prev != st:
+                doubtful.add(st.k)
+        return [by_k[k] for k in sorted(by_k) if k not in doubtful], len(doubtful)
 
     def _world_arrays(self, ids: list, teams: list[str]):
         """The world's states per tick; a robot not published at a tick holds its previous state."""

@@ -105,6 +105,9 @@ def impossible_results(s: dict, sc: Scenario, arr: RunArrays) -> list[str]:
                    f"{POSE_WORLD_TOL:g} m off): forged or corrupted")
     if arr.wconflicts:
         out.append(f"{arr.wconflicts} world states were recorded twice with different values: one of each forged")
+    if arr.sconflicts:
+        out.append(f"{arr.sconflicts} team statuses were recorded twice for one tick with different values: one of "
+                   "each forged (those ticks count as without a status)")
     return out
 
 

@@ -62,3 +62,38 @@ def test_a_tick_with_two_states_gives_no_speed_whichever_arrived_first():
         arr = log.arrays()
         assert arr.wconflicts == 1 and not arr.wfresh[1, 0]
         assert np.isnan(world_speeds(arr, SC.run.dt)[:, 0]).all()
+
+
+def _status(k, frac, done):
+    from supcov.messages import Status
+    from supcov.transition import Mode
+
+    return Status(t=k * SC.run.dt, k=k, team="t0", covered_fraction=frac, e=1.0,
+                  modes={int(Mode.DONE if done else Mode.COVERAGE): 4}, done=done, lost=[])
+
+
+def test_a_forged_done_status_beside_the_real_one_of_its_tick_is_no_goal_and_is_flagged():
+    """A forged status with done, sent for the current tick on an insecure bus, made the world end the run and
+    the summary say "goal reached" (exit 0): the recording holds it beside the supervisor's own of that tick."""
+    from supcov.analysis.summary import impossible_results
+
+    for forged_first in (False, True):   # whichever arrived (and was recorded) first
+        log = RunLog(SC)
+        for k in range(5):
+            log.add("", _status(k, 0.1 * k, False))
+            log.add("", _status(k, 0.1 * k, False))    # a republished exact copy: no conflict
+        real, forged = _status(5, 0.5, False), _status(5, 1.0, True)
+        for st in ((forged, real) if forged_first else (real, forged)):
+            log.add("", st)
+        arr = log.arrays()
+        assert arr.sconflicts == 1
+        assert arr.done_t == [None]                    # the tick of the two statuses has none
+        assert list(arr.status_t[0]) == [k * SC.run.dt for k in range(5)]
+        lines = impossible_results({}, SC, arr)
+        assert len(lines) == 1 and "statuses were recorded twice" in lines[0]
+    # A genuine run's statuses, one per tick (repeats identical), give no conflict and keep their done.
+    log = RunLog(SC)
+    for k in range(3):
+        log.add("", _status(k, 0.5 * k, k == 2))
+    arr = log.arrays()
+    assert arr.sconflicts == 0 and arr.done_t == [2 * SC.run.dt] and impossible_results({}, SC, arr) == []

@@ -1,0 +1,43 @@
+"""A stranger on an insecure bus ends a lockstep run with a forged `done` status: the result must not say "goal reached".
+
+The attacker is tests/supcov/app/test_hostile_bus.py's: a plain Zenoh client on the run's router speaking
+the wire codec.  It waits until the run is past the lower bound T_LB (so the T_cov < T_LB check cannot
+catch it) and then sends, for the current tick, the status the team's supervisor would send once done.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "supcov" / "app"))
+from test_hostile_bus import Attacker, _status  # noqa: E402
+
+
+@pytest.mark.timeout(300)
+def test_a_forged_done_status_that_ends_the_run_is_flagged_not_a_goal(tmp_path):
+    """Before: the world took the forged done, ended the run at once, and `supcov run` exited 0 with
+    goal_reached true at a T_cov of the attacker's choosing (any tick after T_LB)."""
+    run = Attacker(tmp_path)
+    t_lb = 15.6   # s: tests/data/tiny.toml's T_LB is 15.51 s
+    k0 = int(t_lb / run.dt) + 20
+    run.wait_tick(k0)
+    # The world overwrites a team's status with any later one of the same tick, so the forgery must land
+    # after the supervisor's own: it is sent again and again for whatever tick is current, until the run ends.
+    deadline = time.monotonic() + 60
+    while run.proc.poll() is None and time.monotonic() < deadline:
+        k = run.poll()
+        run.put(_status(k, k * run.dt))
+        time.sleep(0.002)  # pacing of the stream of forgeries, not a synchronisation
+    code, out, err = run.finish()
+    s = run.summary()
+    # The forgery did end the run early (the genuine team needs about 150 s of simulated time) ...
+    assert s["sim_time"] < 100.0, "the forged done never ended the run: the test proves nothing"
+    # ... but the result says so: no goal, an impossible result, exit 1.
+    assert code == 1, err[-2000:]
+    assert not s["goal_reached"] and s["t_cover"] is None
+    assert any("statuses were recorded twice" in line for line in s["impossible"]), s["impossible"]
+    assert "supcov run: IMPOSSIBLE:" in err and "statuses were recorded twice" in err
