@@ -74,6 +74,10 @@ class McapRecorder:
         this (bytes).
     :param max_queue: messages waiting for the writer thread; beyond this
         :meth:`write` drops and counts (it never blocks the caller).
+    :param max_queue_bytes: payload bytes waiting for the writer thread (the one being
+        written included); beyond this :meth:`write` drops and counts too.  The message
+        bound alone let a flood of large payloads (up to the wire's 64 MiB each) hold
+        100,000 × 64 MiB in memory.
     :param fsync: ``os.fsync`` after each flush, so flushed data also survives a
         power loss (a SIGKILL only needs the flush).
     :param on_flush: called on the writer thread after each flush with a
@@ -92,6 +96,7 @@ class McapRecorder:
         compression: str = "zstd",
         chunk_size: int = 1024 * 1024,
         max_queue: int = 100_000,
+        max_queue_bytes: int = 256 * 1024 * 1024,
         fsync: bool = True,
         overwrite: bool = False,
         on_flush: Callable[[FlushInfo], None] | None = None,
@@ -108,6 +113,8 @@ class McapRecorder:
             raise ValueError(f"chunk_size must be an int > 0 bytes, got {chunk_size!r}")
         if not isinstance(max_queue, int) or max_queue <= 0:
             raise ValueError(f"max_queue must be an int > 0, got {max_queue!r}")
+        if not isinstance(max_queue_bytes, int) or max_queue_bytes <= 0:
+            raise ValueError(f"max_queue_bytes must be an int > 0, got {max_queue_bytes!r}")
         if not hasattr(Writer, "flush"):
             # Writer.flush() (close the open chunk on demand) is what bounds the crash loss in time.
             raise ImportError("supcov.mcap_io needs mcap>=1.6 (mcap.writer.Writer.flush)")
@@ -122,6 +129,12 @@ class McapRecorder:
         self.on_flush = on_flush
 
         self._queue: queue.Queue = queue.Queue(maxsize=max_queue)
+        self.max_queue_bytes = max_queue_bytes
+        # Payload bytes queued = accepted − written.  Each counter has one writer (write() under
+        # self._lock, the writer thread), so neither needs a lock of the other side; a stale read of
+        # _bytes_done only makes write() more cautious.
+        self._bytes_accepted = 0
+        self._bytes_done = 0
         # Guards the state check + enqueue in write() against finish(): once finish() has
         # switched the state, nothing can be enqueued behind the stop marker and be forgotten.
         self._lock = threading.Lock()
@@ -211,11 +224,15 @@ class McapRecorder:
             if self._state != _RUNNING or self._error is not None:
                 self._dropped += 1
                 return False
+            if self._bytes_accepted - self._bytes_done + len(payload) > self.max_queue_bytes:
+                self._dropped += 1
+                return False
             try:
                 self._queue.put_nowait(item)
             except queue.Full:
                 self._dropped += 1
                 return False
+            self._bytes_accepted += len(payload)
         return True
 
     def finish(self, timeout_s: float | None = None) -> RecorderStats:
@@ -303,6 +320,7 @@ class McapRecorder:
                     in_flight = 1
                     self._add(item)
                     in_flight = 0
+                    self._bytes_done += len(item[1])
                     if oldest is None:
                         oldest = max(item[5], last_flush)
                     if time.monotonic() - oldest >= interval:
