@@ -199,6 +199,14 @@ def _peak_rss_mb(pid: int) -> float:
     return math.nan
 
 
+def _threads(pid: int) -> int:
+    """Threads of ``pid`` now (Python's and Zenoh's alike), 0 if it is gone."""
+    try:
+        return len(os.listdir(f"/proc/{pid}/task"))
+    except OSError:
+        return 0
+
+
 def _private_mb(pid: int) -> float:
     """Memory only this process holds (Private_Clean + Private_Dirty of smaps_rollup), MB; NaN if unreadable.
 
@@ -243,6 +251,7 @@ class ProcSampler:
         self.root, self.period = root_pid, period
         self.samples: dict[int, tuple[str, list[tuple[float, float]], float]] = {}
         self.private: dict[int, float] = {}  # pid → largest private memory seen, MB
+        self.threads: dict[int, int] = {}    # pid → most threads seen at once
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="proc-sampler", daemon=True)
 
@@ -286,6 +295,7 @@ class ProcSampler:
                 series.append((now, c))
                 rss = _peak_rss_mb(pid)  # NaN once the process is exiting: keep the last good reading
                 self.samples[pid] = (role, series, peak if math.isnan(rss) else rss)
+                self.threads[pid] = max(_threads(pid), self.threads.get(pid, 0))
                 if n % 4 == 1:  # smaps_rollup walks the page tables: once a second is enough
                     priv = _private_mb(pid)
                     if not math.isnan(priv):
@@ -312,17 +322,19 @@ class ProcSampler:
                 ticks = sum(1 for t in times if ta < t <= tb)
                 if ticks > 0:
                     per = (cb - ca) / ticks * 1e3
-            cpus, rsss, privs = by_role.setdefault(role, ([], [], []))
+            cpus, rsss, privs, threads = by_role.setdefault(role, ([], [], [], []))
             cpus.append(per)
             rsss.append(rss)
             privs.append(self.private.get(pid, math.nan))
+            threads.append(self.threads.get(pid, 0))
         out = {}
-        for role, (cpus, rsss, privs) in by_role.items():
+        for role, (cpus, rsss, privs, threads) in by_role.items():
             ok = [c for c in cpus if not math.isnan(c)]
             out[role] = {"processes": len(cpus), "cpu_ms_per_tick": statistics.median(ok) if ok else math.nan,
                          "cpu_ms_per_tick_max": max(ok) if ok else math.nan,
                          "rss_mb_max": max((r for r in rsss if not math.isnan(r)), default=math.nan),
-                         "private_mb_max": max((r for r in privs if not math.isnan(r)), default=math.nan)}
+                         "private_mb_max": max((r for r in privs if not math.isnan(r)), default=math.nan),
+                         "threads_max": max(threads, default=0)}
         return out
 
 
@@ -478,7 +490,7 @@ def format_tables(lock: dict[int, dict], real: dict[int, dict], repeat: int, rea
         lines.append("CPU and memory per process kind (read from /proc every 0.25 s; CPU = user + system of all its "
                      "threads between the first and the last tick, per tick; lockstep: median over the runs)")
         lines.append(f"{'run':>14} {'kind':<10} {'count':>5} {'CPU ms/tick':>11} {'max':>6} {'CPU % of a core':>15} "
-                     f"{'peak RSS MB':>11} {'private MB':>10}")
+                     f"{'peak RSS MB':>11} {'private MB':>10} {'threads':>7}")
         for (mode, n), roles in sorted(per_role.items(), key=lambda x: (x[0][0], x[0][1])):
             rate = roles.get("_rate", math.nan)
             for role in ("agent", "world", "supervisor", "recorder", "launcher", "view"):
@@ -489,9 +501,10 @@ def format_tables(lock: dict[int, dict], real: dict[int, dict], repeat: int, rea
                 lines.append(f"{f'{mode} N={n}':>14} {role:<10} {v['processes']:>5} "
                              f"{_f(v['cpu_ms_per_tick'], '.2f'):>11} {_f(v['cpu_ms_per_tick_max'], '.2f'):>6} "
                              f"{_f(core, '.0%'):>15} {_f(v['rss_mb_max'], '.0f'):>11} "
-                             f"{_f(v['private_mb_max'], '.0f'):>10}")
+                             f"{_f(v['private_mb_max'], '.0f'):>10} {v.get('threads_max', 0):>7}")
         lines.append("  launcher = `supcov run` with the Zenoh router it hosts; CPU % of a core at the run's tick rate; "
-                     "private = memory no other process shares (RSS counts the shared libraries in every process)")
+                     "private = memory no other process shares (RSS counts the shared libraries in every process); threads = the most "
+                     "one process of the kind had at once")
     if secure:
         lines.append("")
         lines.append(f"secure (--secure: mutual TLS + ACL) against plain TCP, lockstep, median of {repeat} pairs each; "
@@ -533,7 +546,8 @@ def _merge_roles(runs: list[RunResult]) -> dict:
                      "rss_mb_max": max((v["rss_mb_max"] for v in vs if not math.isnan(v["rss_mb_max"])),
                                        default=math.nan),
                      "private_mb_max": max((v["private_mb_max"] for v in vs if not math.isnan(v["private_mb_max"])),
-                                           default=math.nan)}
+                                           default=math.nan),
+                     "threads_max": max((v.get("threads_max", 0) for v in vs), default=0)}
     return out
 
 

@@ -22,7 +22,8 @@ short lease (1 s) so that a *frozen* process is seen gone quickly.  The lease th
 matters is the one the token holder announces, so every session sets it.  A killed
 process is seen gone at once anyway (TCP reset, ~2 ms).
 
-Threads: Zenoh calls callbacks on its own Python threads.  Callbacks here never block,
+Threads: Zenoh calls callbacks on its own threads (directly on the link's receiving
+thread: no thread per subscription, samples in arrival order).  Callbacks here never block,
 await or call Zenoh; they push onto a :class:`Bridge` (a deque guarded by a lock) and wake
 the asyncio loop with ``call_soon_threadsafe`` only on the empty → non-empty transition.
 

@@ -22,6 +22,20 @@ from supcov.zenoh_io.config import ZenohArgs, ZenohIOError, RouterUnreachable, L
 log = logging.getLogger("supcov.zenoh")
 
 
+def _direct(callback: Callable[[Any], None]) -> zenoh.handlers.Callback:
+    """``callback`` run directly on the Zenoh thread that received the sample.
+
+    zenoh-python's default (``indirect=True``) gives every subscription's callback an OS
+    thread of its own, fed from the receiving thread: a node with 30 subscriptions had 30
+    such threads, each sample cost a thread hand-over (a GIL round trip and a scheduling
+    delay on a loaded host), and the order between samples of different keys was lost (a
+    tick's guidance seen after its patch although it was put first).  A direct callback runs
+    on the link's receiving thread in arrival order; it must stay tiny (ours only push onto
+    a :class:`~supcov.zenoh_io.bridge.Bridge`), since the link reads nothing while it runs.
+    """
+    return zenoh.handlers.Callback(callback, indirect=False)
+
+
 def open_session(conf: zenoh.Config) -> zenoh.Session:
     """``zenoh.open`` with a readable :class:`ZenohIOError` (e.g. no router reachable)."""
     try:
@@ -275,7 +289,8 @@ class ZenohNode:
 
     Use ``async with ZenohNode(conf) as node:`` (or ``with``, or ``start()``/``close()``
     in ``try/finally``).  Callbacks given to :meth:`subscribe` and
-    :meth:`watch_liveliness` run on Zenoh threads: keep them to a :class:`Bridge` push.
+    :meth:`watch_liveliness` run directly on Zenoh's receiving thread of the link (no thread
+    per subscription), in arrival order: keep them to a :class:`Bridge` push.
     Exceptions they raise are caught and counted in :attr:`callback_errors`.
 
     A client whose link to its router is lost does not let Zenoh reconnect that session:
@@ -546,7 +561,7 @@ class ZenohNode:
                 except BaseException:  # noqa: BLE001 - never raise into Zenoh
                     self._callback_failed(key_expr)
 
-            return session.declare_subscriber(key_expr, on_sample)
+            return session.declare_subscriber(key_expr, _direct(on_sample))
 
         try:
             sub = declare(self.session)
@@ -639,7 +654,7 @@ class ZenohNode:
                 except BaseException:  # noqa: BLE001 - never raise into Zenoh
                     self._callback_failed(key_expr)
 
-            return session.liveliness().declare_subscriber(key_expr, on_sample, history=history)
+            return session.liveliness().declare_subscriber(key_expr, _direct(on_sample), history=history)
 
         try:
             sub = declare(self.session)

@@ -298,6 +298,47 @@ def test_two_clients_exchange_in_order_through_router(router):
     asyncio.run(run())
 
 
+def _threads() -> int:
+    return len(os.listdir("/proc/self/task"))
+
+
+@pytest.mark.timeout(60)
+def test_samples_of_many_keys_arrive_in_put_order_without_a_thread_per_subscription(router):
+    """One sender puts round-robin on 16 keys; the receiver's inbox sees exactly the put order.
+
+    The nodes' callbacks are direct: they run on the link's receiving thread, so samples of
+    different keys keep the order they came in (a tick's guidance before its patch), and 16
+    subscriptions add no thread (zenoh-python's default gave each callback a thread of its own,
+    which reordered a burst across keys and cost a thread hand-over per sample).
+    """
+    keys, rounds = [_key(f"many/{i}") for i in range(16)], 100
+
+    async def run():
+        async with zio.ZenohNode(router.client_args()) as a, zio.ZenohNode(router.client_args()) as b:
+            inbox = zio.Inbox()
+            pubs = [a.publisher(k) for k in keys]
+            before = _threads()
+            for k in keys:
+                b.subscribe(k, inbox.on_sample)
+            for p in pubs:
+                assert await p.wait_matched(10), p.key
+            for r in range(rounds):
+                for i, p in enumerate(pubs):
+                    p.put(bytes([i, r]))
+            got: list[zio.Message] = []
+            while len(got) < rounds * len(keys):
+                assert await inbox.wait(10), f"stalled after {len(got)} samples"
+                got += inbox.drain()
+            # Threads are read while every subscription has delivered (an indirect callback's
+            # thread would be alive now).
+            grew = _threads() - before
+            assert [(m.key, m.payload) for m in got] == \
+                [(keys[i], bytes([i, r])) for r in range(rounds) for i in range(len(keys))]
+            assert grew < len(keys) // 2, f"{grew} threads more for {len(keys)} subscriptions"
+
+    asyncio.run(run())
+
+
 def test_bounded_inbox_keeps_newest_and_counts_drops(router):
     n, cap = 500, 10
     key = _key("bounded")

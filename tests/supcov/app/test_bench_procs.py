@@ -11,9 +11,10 @@ import pytest
 
 from supcov.app.bench_distributed import ProcSampler, format_tables
 
-# A grandchild that names itself an agent on its command line, burns 0.4 s of CPU, then waits
-# for its stdin to close (so the test decides when it ends, not the machine's load).
-BURN = ("import sys, time\n"
+# A grandchild that names itself an agent on its command line, starts 4 idle threads, burns 0.4 s
+# of CPU, then waits for its stdin to close (so the test decides when it ends, not the machine's load).
+BURN = ("import sys, threading, time\n"
+        "for _ in range(4): threading.Thread(target=threading.Event().wait, daemon=True).start()\n"
         "t = time.process_time()\n"
         "while time.process_time() - t < 0.4: pass\n"
         "sys.stdin.read()\n")
@@ -35,8 +36,9 @@ def test_sampler_finds_the_roles_under_a_launcher_and_reads_their_cpu():
             roles = {s[0] for s in sampler.samples.values()}
         assert agent_cpu >= 0.35, "the burning grandchild's CPU was never read"
         assert roles == {"launcher", "agent"}  # the parent is the root; nothing else is counted
-        agent = next(s for s in sampler.samples.values() if s[0] == "agent")
+        pid, agent = next((p, s) for p, s in sampler.samples.items() if s[0] == "agent")
         assert agent[2] > 1.0  # peak RSS of a Python process, MB
+        assert sampler.threads[pid] == 5  # its main thread and the 4 it started
     finally:
         proc.stdin.close()
         proc.wait(timeout=30)
@@ -62,8 +64,8 @@ def test_per_tick_takes_the_cpu_between_the_first_and_last_tick_only():
 
 def test_the_table_shows_every_kind_with_its_share_of_a_core():
     roles = {"_rate": 50.0, "agent": {"processes": 4, "cpu_ms_per_tick": 2.0, "cpu_ms_per_tick_max": 2.5,
-                                      "rss_mb_max": 98.0, "private_mb_max": 35.0}}
+                                      "rss_mb_max": 98.0, "private_mb_max": 35.0, "threads_max": 7}}
     text = format_tables({}, {}, 1, 20.0, False, None, {("lockstep", 4): roles}, 1.5)
     row = next(line for line in text.splitlines() if "lockstep N=4" in line)
-    assert row.split() == ["lockstep", "N=4", "agent", "4", "2.00", "2.50", "10%", "98", "35"]
+    assert row.split() == ["lockstep", "N=4", "agent", "4", "2.00", "2.50", "10%", "98", "35", "7"]
     assert "host reference (np.exp, 33×33) 1.50 µs" in text
