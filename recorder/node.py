@@ -25,7 +25,6 @@ from supcov import __version__
 from supcov.flags import add_output_file
 from supcov.mcap_io import McapError, McapRecorder, read_metadata, run_metadata
 from supcov.mcap_io.segments import later_segments, next_segment
-from supcov.security.acl import plan, recorded_keys, team_sizes
 from supcov.node import (Alive, NodeConfig, Runtime, add_node_arguments, node_config_from_namespace, run_role)
 from supcov.paths import check_writable
 from supcov.zenoh_io import Inbox, ZenohNode
@@ -99,6 +98,10 @@ class RecorderNode:
         self.final_from: set[str] = set()
         self.world_done = False
         if rt.cfg.zenoh.certs:
+            # Imported here: the ACL plan pulls in the certificate code (cryptography), which only a
+            # secure run needs.
+            from supcov.security.acl import plan, recorded_keys, team_sizes
+
             # Secure: every key the run's processes publish, each exactly; the per-key ACL grants
             # exact keys only (a wildcard subscription is not covered by them; supcov.security.acl).
             for key in recorded_keys(plan(team_sizes(rt.sc), keys)):

@@ -199,13 +199,31 @@ def _cmd_router(ns: argparse.Namespace) -> int:
     return run_router(ns, "supcov router")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _add_role(sub, role: str) -> None:
+    module, text = ROLES[role]
+    p = sub.add_parser(role, help=f"run {text} (one process, for multi-host layouts)", description=text)
+    add_arguments, run_from_args = _role(module)
+    add_arguments(p)
+    p.set_defaults(func=_cmd_role, role_run=run_from_args)
+
+
+def build_parser(only_role: str | None = None) -> argparse.ArgumentParser:
+    """The whole command line; with ``only_role`` (a key of :data:`ROLES`) only that role's command.
+
+    A process of a run (``supcov agent ...``, started by the launcher) needs only its own
+    command: building every one imports every command's modules (the recorder's MCAP and
+    certificate code, the view's Foxglove schemas), about 16 MB and 0.6 s per process, times
+    every process of a run.
+    """
     parser = argparse.ArgumentParser(prog="supcov", description="Supervised dynamic coverage control of multi-robot "
                                      "teams: simulate, run as processes over Zenoh, record, replay and analyse.")
     from supcov import __version__
     parser.add_argument("--version", action="version", version=f"supcov {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
+    if only_role is not None:
+        _add_role(sub, only_role)
+        return parser
 
     p = sub.add_parser("sim", help="run a scenario in one process (the reference engine) and write a run folder",
                        description="Run a scenario in one process with the reference engine; print a summary table "
@@ -281,11 +299,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_output_file(p, help="write the config to FILE instead of standard output")
     p.set_defaults(func=_cmd_acl)
 
-    for role, (module, text) in ROLES.items():
-        p = sub.add_parser(role, help=f"run {text} (one process, for multi-host layouts)", description=text)
-        add_arguments, run_from_args = _role(module)
-        add_arguments(p)
-        p.set_defaults(func=_cmd_role, role_run=run_from_args)
+    for role in ROLES:
+        _add_role(sub, role)
 
     from supcov.node import NODE_LEASE_MS
     from supcov.zenoh_io import ROUTER_DESCRIPTION, add_router_arguments
@@ -341,7 +356,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    args = sys.argv[1:] if argv is None else argv
+    parser = build_parser(args[0] if args and args[0] in ROLES else None)
     ns = parser.parse_args(argv)
     func: Callable[[argparse.Namespace], int] = ns.func
     try:
