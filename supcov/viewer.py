@@ -66,7 +66,7 @@ def channel_topics(sc) -> dict[str, str]:
 
 
 # Ticks after which an incomplete tick is integrated without its missing poses.  Zenoh keeps order per
-# key only (zenoh-python even runs each subscription's callback on its own thread), so under load a pose of
+# key only (each agent's pose comes over its own link to the router), so under load a pose of
 # tick k can come after other messages of k + 2; a second of ticks is far beyond that, and a pose that
 # never comes (a lost agent) only delays the picture by that much.
 GIVE_UP_TICKS = 20
