@@ -42,6 +42,11 @@ class AgentNode:
         self.handlers = self.core.inputs(keys)
         for key in (*self.handlers, keys.state(team, agent), keys.clock()):
             z.subscribe(key, self.inbox.on_sample)
+        # Wake-ups (see Bridge): only a state makes the agent step, so the clock (it comes just before the
+        # state) never wakes it, and the supervisor's messages wake it only while a state waits for them.
+        # The final clock and a lost agent's clocks are still taken within a poll (node.POLL).
+        self._quiet_waiting = frozenset({keys.clock()})
+        self._quiet_idle = frozenset({keys.clock(), *self.handlers})
         self.pose_out = Out(z, keys.pose(team, agent))
         self.cmd_out = Out(z, keys.cmd(team, agent))
         self.pending: AgentState | None = None
@@ -204,6 +209,7 @@ class AgentNode:
             self.rt.resumed_at(self.last_k + 1)
         last_turn = started
         while not stop.is_set() and not self.over:
+            self.inbox.quiet = self._quiet_idle if self.pending is None else self._quiet_waiting
             await pump(self.inbox, self.handle)
             now = time.monotonic()
             if now - last_turn > SELF_PAUSE:

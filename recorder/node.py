@@ -17,6 +17,7 @@ same run id.
 from __future__ import annotations
 
 import asyncio
+import math
 import sys
 import time
 from pathlib import Path
@@ -141,9 +142,14 @@ class RecorderNode:
 
     async def run(self, stop: asyncio.Event) -> int:
         try:
+            # During the run a clock or stats report never wakes the loop (one wake-up per tick would cost
+            # more than the rest of its work on them, see Bridge): they are looked at every half second,
+            # so the end of the run is noticed at most that much later.
+            self.control.wake_at = math.inf
             while not stop.is_set() and not self.world_done:
                 await self.control.wait(timeout=0.5)
                 self._handle_control()
+            self.control.wake_at = 1   # now each final report may be the last one awaited
             deadline = time.monotonic() + DRAIN_TIMEOUT
             while not self._everyone_reported() and time.monotonic() < deadline:
                 await self.control.wait(timeout=0.1)

@@ -11,6 +11,7 @@ and the planner works with the others.
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 from collections import deque
 
@@ -65,6 +66,10 @@ class SupervisorNode:
         self.inbox = Inbox()
         for key in (*self.handlers, keys.clock()):
             z.subscribe(key, self.inbox.on_sample)
+        if rt.cfg.mode == "lockstep":
+            # A lockstep step waits for poses and peers' messages, not for the clock: the clock never wakes
+            # it (see Bridge); the final one is taken within a poll (node.POLL).
+            self.inbox.quiet = frozenset({keys.clock()})
         self.out: dict[str, Out] = {}
         self.z = z
         lockstep = rt.cfg.mode == "lockstep"
@@ -291,6 +296,9 @@ class SupervisorNode:
         stall = Stall(self.rt.cfg.stall_warning)
         while not stop.is_set() and not self.over:
             k = self.k
+            # Woken once what is still missing has arrived (at least a pose per late agent, a message per
+            # late peer), not once per message (see Bridge).
+            self.inbox.wake_at = max(1, self._missing_count(k))
             await pump(self.inbox, self.handle)
             self._check_liveliness(k * dt)
             if self._ready(k):
@@ -303,8 +311,15 @@ class SupervisorNode:
                 late += [supervisor_name(p) for p in self._live_peers() if self._peer_mark(p) < k - 1]
                 self.rt.log.warning("tick %d stalled, waiting for: %s", k, ", ".join(late) or "nothing?")
 
+    def _missing_count(self, k: int) -> int:
+        agents = sum(1 for i in self._live_agents() if self.pose_k[i] < k)
+        peers = sum(1 for p in self._live_peers() if self._peer_mark(p) < k - 1) if k > 0 else 0
+        return agents + peers
+
     async def _realtime(self, stop: asyncio.Event) -> None:
         ticker = Ticker(self.rt.sc.run.dt / self.rt.cfg.speed)
+        # It steps at the end of each period with whatever came: one wake-up per period.
+        self.inbox.wake_at = math.inf
         last_k = self.k - 1
         while not stop.is_set() and not self.over:
             await ticker.wait_period(self.inbox, self.handle)

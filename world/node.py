@@ -11,6 +11,7 @@ clock message carrying ``done``.
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 
 from supcov.messages import AgentCmd, Clock, Status
@@ -33,6 +34,9 @@ class WorldNode:
         for t in sc.teams:
             z.subscribe(keys.status(t.name), self.inbox.on_sample)
         z.subscribe(keys.clock(), self.inbox.on_sample)   # its own key: to notice clocks it did not send
+        # Its own clock comes back every tick and needs no wake-up (see Bridge): a foreign one is judged
+        # with the next messages.
+        self.inbox.quiet = frozenset({keys.clock()})
         self.clock_out = Out(z, keys.clock())
         self.state_out = {aid: Out(z, keys.state(*aid)) for aid in self.core.ids}
         self.z = z
@@ -198,6 +202,12 @@ class WorldNode:
         sups_ok = all(t in self.status and self.status[t].k >= k for t in self.teams)
         return agents_ok and sups_ok
 
+    def _missing_count(self) -> int:
+        """How many messages tick k still waits for, at least: a command per live agent, a status per team."""
+        k, core = self.core.k, self.core
+        agents = sum(1 for aid in core.ids if self._cmd_k(aid) != k and not core.lost[core.index[aid]])
+        return agents + sum(1 for t in self.teams if t not in self.status or self.status[t].k < k)
+
     def _missing(self) -> list[str]:
         k, core = self.core.k, self.core
         out = [f"cmd from {agent_name(*aid)}" for aid in core.ids
@@ -213,6 +223,9 @@ class WorldNode:
             while not self._tick_complete():
                 if stop.is_set():
                     return False
+                # Woken once the messages still missing have arrived, not once per message (see Bridge):
+                # each missing command or status is one message at least.
+                self.inbox.wake_at = max(1, self._missing_count())
                 await pump(self.inbox, self.handle)
                 self._check_liveliness()
                 if stall.due():
@@ -238,6 +251,8 @@ class WorldNode:
 
     async def _realtime(self, stop: asyncio.Event) -> bool:
         ticker = Ticker(self.core.dt / self.rt.cfg.speed)
+        # Commands are integrated at the end of the period, whenever they came: one wake-up per period.
+        self.inbox.wake_at = math.inf
         while not stop.is_set():
             self._publish_tick()
             await ticker.wait_period(self.inbox, self.handle)

@@ -39,6 +39,14 @@ class Bridge(Generic[T]):
     takes everything with :meth:`drain`.  ``maxlen=None`` is unbounded (lockstep: nothing
     may be lost); with ``maxlen`` the *oldest* item is dropped and counted (realtime: newest
     data wins).  The loop is the running one at the first ``wait``/``get`` unless given.
+
+    Fewer wake-ups: a wake-up of the loop costs a consumer about as much CPU as decoding a
+    message, and a node that needs N messages before it can act was woken up to N times.
+    :attr:`wake_at` (set by the consumer between waits) is how many *waking* items must be
+    queued since the last drain before a waiting consumer is woken; an item pushed with
+    ``wakes=False`` is queued but never wakes anyone.  A consumer sets ``wake_at`` to a lower
+    bound of what it still needs (never more: an item that does not come is then waited for
+    until the wait's timeout), and a wait that times out still finds what is queued.
     """
 
     def __init__(self, maxlen: int | None = None, *, loop: asyncio.AbstractEventLoop | None = None) -> None:
@@ -51,13 +59,15 @@ class Bridge(Generic[T]):
         self._lock = threading.Lock()
         self._loop = loop
         self._waiters: list[asyncio.Future] = []  # futures of consumers waiting on an empty queue
+        self.wake_at = 1    # waking items queued since the last drain that wake a waiting consumer
+        self._waking = 0    # waking items queued since the last drain
         self.received = 0
         self.dropped = 0
         self.errors = 0
 
     # producer side (Zenoh threads) -------------------------------------------------
-    def push(self, item: T) -> None:
-        """Queue ``item``; never raises, never blocks beyond a short lock."""
+    def push(self, item: T, wakes: bool = True) -> None:
+        """Queue ``item``; never raises, never blocks beyond a short lock.  ``wakes=False``: never wake the consumer."""
         try:
             with self._lock:
                 if self.maxlen is not None and len(self._q) >= self.maxlen:
@@ -65,9 +75,12 @@ class Bridge(Generic[T]):
                     self.dropped += 1
                 self._q.append(item)
                 self.received += 1
-                waiters = self._waiters
-                if waiters:
-                    self._waiters = []  # each wait is woken once; later items find the queue non-empty
+                waiters = None
+                if wakes:
+                    self._waking += 1
+                    if self._waiters and self._waking >= self.wake_at:
+                        # each wait is woken once; later items find enough queued
+                        waiters, self._waiters = self._waiters, []
                 loop = self._loop
             if waiters and loop is not None:
                 try:
@@ -96,9 +109,14 @@ class Bridge(Generic[T]):
             if max_items is None or max_items >= len(self._q):
                 items = list(self._q)
                 self._q.clear()
+                self._waking = 0
             else:
                 items = [self._q.popleft() for _ in range(max_items)]
+                self._waking = min(self._waking, len(self._q))
         return items
+
+    def _enough(self) -> bool:
+        return self._waking >= self.wake_at
 
     def _forget(self, fut: asyncio.Future) -> None:
         with self._lock:
@@ -108,15 +126,15 @@ class Bridge(Generic[T]):
                 pass
 
     async def wait(self, timeout: float | None = None) -> bool:
-        """Wait until an item is queued; ``False`` on timeout (s)."""
-        if self._q:
+        """Wait until :attr:`wake_at` waking items are queued; on timeout (s), whether anything is queued."""
+        if self._enough():
             return True  # the common case under load: no future, no timer
         loop = self._bind()
         deadline = None if timeout is None else loop.time() + timeout
         while True:
             fut = loop.create_future()
             with self._lock:
-                if self._q:
+                if self._enough():
                     return True
                 self._waiters.append(fut)
             timer = None
@@ -134,10 +152,10 @@ class Bridge(Generic[T]):
                 if timer is not None:
                     timer.cancel()
                 self._forget(fut)
-            if self._q:
+            if self._enough():
                 return True
             if deadline is not None and loop.time() >= deadline:
-                return False
+                return bool(self._q)
 
     async def get(self, timeout: float | None = None) -> T:
         """The oldest item, waiting for one; :class:`TimeoutError` after ``timeout``."""
@@ -174,8 +192,11 @@ class _StampedBridge(Bridge[T]):
 class Inbox(_StampedBridge[Message]):
     """Bridge of :class:`Message`; pass ``inbox.on_sample`` to :meth:`ZenohNode.subscribe`."""
 
+    quiet: frozenset[str] = frozenset()
+    """Keys whose samples are queued without waking the consumer (it takes them with the next ones)."""
+
     def on_sample(self, key: str, payload: bytes) -> None:
-        self.push(Message(key, payload, self.clock()))
+        self.push(Message(key, payload, self.clock()), key not in self.quiet)
 
 
 class LivelinessInbox(_StampedBridge[LivelinessEvent]):

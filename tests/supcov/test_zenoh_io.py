@@ -390,6 +390,61 @@ def test_bridge_from_many_threads_loses_no_wakeup():
     asyncio.run(run())
 
 
+async def _turns(n: int = 5) -> None:
+    """Let the loop run n iterations: a wake-up handed over with call_soon_threadsafe has run by then."""
+    for _ in range(n):
+        await asyncio.sleep(0)
+
+
+def _from_thread(fn) -> None:
+    t = threading.Thread(target=fn)
+    t.start()
+    t.join(10)
+
+
+@pytest.mark.timeout(30)
+def test_bridge_wakes_a_consumer_only_once_wake_at_waking_items_are_queued():
+    async def run():
+        b: zio.Bridge[int] = zio.Bridge()
+        b.wake_at = 3
+        waiter = asyncio.ensure_future(b.wait(timeout=20))
+        await _turns()
+        _from_thread(lambda: [b.push(i) for i in range(2)])
+        _from_thread(lambda: b.push(99, wakes=False))  # queued, but it never wakes anyone
+        await _turns()
+        assert not waiter.done(), "woken before the third waking item"
+        _from_thread(lambda: b.push(2))
+        assert await asyncio.wait_for(waiter, 10) is True
+        assert b.drain() == [0, 1, 99, 2]  # arrival order, the quiet item in its place
+        # A wait that times out with only non-waking items queued still says something is there.
+        b.push(7, wakes=False)
+        assert await b.wait(timeout=0.05) is True and b.drain() == [7]
+        assert await b.wait(timeout=0.01) is False
+        # The count starts afresh after a drain: 3 more waking items are needed again.
+        b.push(5)
+        assert await b.wait(timeout=0.01) is True  # nothing waited meanwhile: the timeout found one queued
+        assert not b._enough()
+
+    asyncio.run(run())
+
+
+@pytest.mark.timeout(30)
+def test_inbox_quiet_keys_are_handed_over_with_the_next_waking_sample():
+    async def run():
+        inbox = zio.Inbox()
+        inbox.quiet = frozenset({"clock"})
+        waiter = asyncio.ensure_future(inbox.wait(timeout=20))
+        await _turns()
+        _from_thread(lambda: inbox.on_sample("clock", b"1"))
+        await _turns()
+        assert not waiter.done(), "a quiet key woke the consumer"
+        _from_thread(lambda: inbox.on_sample("state", b"2"))
+        assert await asyncio.wait_for(waiter, 10) is True
+        assert [(m.key, m.payload) for m in inbox.drain()] == [("clock", b"1"), ("state", b"2")]
+
+    asyncio.run(run())
+
+
 def test_bridge_get_and_timeout():
     async def run():
         b: zio.Bridge[int] = zio.Bridge(maxlen=2)
