@@ -112,7 +112,10 @@ class RecorderNode:
             # on keys no process uses).  A single declaration also reaches a newly connected
             # publisher at once; with ~30 exact ones a replay started right after this recorder's
             # token appeared was seen to lose its first messages (test_replay, quarter duration).
-            z.subscribe(keys.everything, self._on_sample)
+            # Its callback runs on a thread of its own (not direct): with one subscription that thread
+            # still takes the samples in arrival order, and the link's receiving thread no longer takes
+            # the GIL for every message of the run (measured: 3.06 → 2.37 ms of CPU per lockstep tick).
+            z.subscribe(keys.everything, self._on_sample, direct=False)
         z.declare_token(keys.alive("recorder"))
 
     def _on_sample(self, key: str, payload: bytes) -> None:

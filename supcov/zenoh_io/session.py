@@ -548,8 +548,13 @@ class ZenohNode:
             self.stale_samples += 1
         return False
 
-    def subscribe(self, key_expr: str, callback: Callable[[str, bytes], None]) -> Subscription:
-        """Call ``callback(key, payload)`` on a Zenoh thread for each sample on ``key_expr``."""
+    def subscribe(self, key_expr: str, callback: Callable[[str, bytes], None], *, direct: bool = True) -> Subscription:
+        """Call ``callback(key, payload)`` on a Zenoh thread for each sample on ``key_expr``.
+
+        ``direct`` (default): on the link's receiving thread, in arrival order (see :func:`_direct`).
+        ``direct=False``: on a thread of this subscription's own, in the order of this subscription's
+        samples, but not in order with any other subscription's.
+        """
 
         def declare(session: zenoh.Session) -> Any:
             gen = self._generation
@@ -561,7 +566,7 @@ class ZenohNode:
                 except BaseException:  # noqa: BLE001 - never raise into Zenoh
                     self._callback_failed(key_expr)
 
-            return session.declare_subscriber(key_expr, _direct(on_sample))
+            return session.declare_subscriber(key_expr, _direct(on_sample) if direct else on_sample)
 
         try:
             sub = declare(self.session)

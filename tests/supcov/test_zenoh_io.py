@@ -339,6 +339,31 @@ def test_samples_of_many_keys_arrive_in_put_order_without_a_thread_per_subscript
     asyncio.run(run())
 
 
+@pytest.mark.timeout(60)
+def test_one_wildcard_subscription_on_its_own_thread_keeps_the_order_across_keys(router):
+    """The plain recorder's subscription (direct=False, one wildcard): a burst on 16 keys in put order."""
+    base, rounds = _key("wild"), 100
+
+    async def run():
+        async with zio.ZenohNode(router.client_args()) as a, zio.ZenohNode(router.client_args()) as b:
+            inbox = zio.Inbox()
+            b.subscribe(f"{base}/**", inbox.on_sample, direct=False)
+            pubs = [a.publisher(f"{base}/{i}") for i in range(16)]
+            for p in pubs:
+                assert await p.wait_matched(10), p.key
+            for r in range(rounds):
+                for i, p in enumerate(pubs):
+                    p.put(bytes([i, r]))
+            got: list[zio.Message] = []
+            while len(got) < rounds * len(pubs):
+                assert await inbox.wait(10), f"stalled after {len(got)} samples"
+                got += inbox.drain()
+            assert [(m.key, m.payload) for m in got] == \
+                [(f"{base}/{i}", bytes([i, r])) for r in range(rounds) for i in range(len(pubs))]
+
+    asyncio.run(run())
+
+
 def test_bounded_inbox_keeps_newest_and_counts_drops(router):
     n, cap = 500, 10
     key = _key("bounded")
