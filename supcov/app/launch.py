@@ -261,7 +261,8 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
     watch = Watch([c.name for c in children if c.name != "view"])  # the view reports nothing: it only listens
     zargs = ZenohArgs(mode="client", connect=[endpoint], lease_ms=NODE_LEASE_MS, certs=str(certs) if certs else None,
                       identity=identity("launcher") if certs else None)
-    with ZenohNode(make_config(zargs)) as z:
+    # Not direct: this process hosts the router, whose receiving threads the callbacks would share.
+    with ZenohNode(make_config(zargs), direct=False) as z:
         for team in ctx.teams:
             z.subscribe(keys.status(team), inbox.on_sample)
         z.subscribe(keys.clock(), inbox.on_sample)

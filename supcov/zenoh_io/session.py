@@ -308,10 +308,15 @@ class ZenohNode:
     :attr:`link_drops` and keeps Zenoh's own reconnection.
     """
 
-    def __init__(self, config: zenoh.Config | ZenohArgs | None = None) -> None:
+    def __init__(self, config: zenoh.Config | ZenohArgs | None = None, *, direct: bool = True) -> None:
         if config is None or isinstance(config, ZenohArgs):
             config = make_config(config)
         self._conf = config
+        # Whether callbacks run directly on the receiving thread (see _direct). Not in a process that also
+        # hosts a router: Zenoh's receiving threads are shared by every session of a process, and one
+        # waiting for the GIL would stop the router reading its links (measured: 64 agents lost their
+        # links to a launcher whose callbacks were direct).
+        self.direct = direct
         self._session: zenoh.Session | None = None
         self._entities: list[_Entity] = []
         self._lock = threading.Lock()
@@ -548,13 +553,16 @@ class ZenohNode:
             self.stale_samples += 1
         return False
 
-    def subscribe(self, key_expr: str, callback: Callable[[str, bytes], None], *, direct: bool = True) -> Subscription:
+    def subscribe(self, key_expr: str, callback: Callable[[str, bytes], None], *,
+                  direct: bool | None = None) -> Subscription:
         """Call ``callback(key, payload)`` on a Zenoh thread for each sample on ``key_expr``.
 
-        ``direct`` (default): on the link's receiving thread, in arrival order (see :func:`_direct`).
-        ``direct=False``: on a thread of this subscription's own, in the order of this subscription's
-        samples, but not in order with any other subscription's.
+        ``direct`` (default: the node's :attr:`direct`): on the link's receiving thread, in arrival
+        order (see :func:`_direct`).  ``direct=False``: on a thread of this subscription's own, in the
+        order of this subscription's samples, but not in order with any other subscription's.
         """
+        if direct is None:
+            direct = self.direct
 
         def declare(session: zenoh.Session) -> Any:
             gen = self._generation
@@ -659,7 +667,8 @@ class ZenohNode:
                 except BaseException:  # noqa: BLE001 - never raise into Zenoh
                     self._callback_failed(key_expr)
 
-            return session.liveliness().declare_subscriber(key_expr, _direct(on_sample), history=history)
+            return session.liveliness().declare_subscriber(key_expr, _direct(on_sample) if self.direct else on_sample,
+                                                           history=history)
 
         try:
             sub = declare(self.session)
