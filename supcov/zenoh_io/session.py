@@ -36,6 +36,20 @@ def _direct(callback: Callable[[Any], None]) -> zenoh.handlers.Callback:
     return zenoh.handlers.Callback(callback, indirect=False)
 
 
+# Whether this process has opened a router session (set by open_router and by a ZenohNode in router
+# mode).  Zenoh's receiving threads are shared by every session of a process: a direct callback
+# waiting there for the GIL stops the router reading its links too (measured: 64 realtime agents lost
+# their links to a launcher whose callbacks were direct; a flood between two clients of an in-process
+# router stalled).  So from then on nodes default to callbacks on threads of their own.
+_hosts_router = False
+
+
+def _note_router(conf: zenoh.Config) -> None:
+    global _hosts_router
+    if json.loads(conf.get_json("mode")) == "router":
+        _hosts_router = True
+
+
 def open_session(conf: zenoh.Config) -> zenoh.Session:
     """``zenoh.open`` with a readable :class:`ZenohIOError` (e.g. no router reachable)."""
     try:
@@ -173,7 +187,9 @@ def open_router(
             access_control=base.access_control,
         )
         try:
-            return Router(zenoh.open(make_config(ra)), p, endpoint)
+            conf = make_config(ra)
+            _note_router(conf)
+            return Router(zenoh.open(conf), p, endpoint)
         except zenoh.ZError as e:
             last = e
             if "in use" not in str(e):  # only a lost port race is worth another try
@@ -308,15 +324,14 @@ class ZenohNode:
     :attr:`link_drops` and keeps Zenoh's own reconnection.
     """
 
-    def __init__(self, config: zenoh.Config | ZenohArgs | None = None, *, direct: bool = True) -> None:
+    def __init__(self, config: zenoh.Config | ZenohArgs | None = None, *, direct: bool | None = None) -> None:
         if config is None or isinstance(config, ZenohArgs):
             config = make_config(config)
         self._conf = config
-        # Whether callbacks run directly on the receiving thread (see _direct). Not in a process that also
-        # hosts a router: Zenoh's receiving threads are shared by every session of a process, and one
-        # waiting for the GIL would stop the router reading its links (measured: 64 agents lost their
-        # links to a launcher whose callbacks were direct).
-        self.direct = direct
+        _note_router(config)
+        # Whether callbacks run directly on the receiving thread (see _direct); None: unless this
+        # process hosts a router (see _hosts_router), decided at each declaration.
+        self._direct = direct
         self._session: zenoh.Session | None = None
         self._entities: list[_Entity] = []
         self._lock = threading.Lock()
@@ -523,6 +538,11 @@ class ZenohNode:
     @property
     def is_open(self) -> bool:
         return self._session is not None
+
+    @property
+    def direct(self) -> bool:
+        """Whether this node's callbacks run directly on the receiving thread (see :func:`_direct`)."""
+        return (not _hosts_router) if self._direct is None else self._direct
 
     # declarations ---------------------------------------------------------------
     def _track(self, ent: _Entity) -> Any:

@@ -299,7 +299,16 @@ def test_two_clients_exchange_in_order_through_router(router):
 
 
 def _threads() -> int:
-    return len(os.listdir("/proc/self/task"))
+    """Threads of this process that Zenoh's runtime did not make (its pools are named rx-0, tx-0, app-0, ...):
+    the interpreter's, and an indirect callback's thread each (named after the process, ``python``)."""
+    n = 0
+    for t in os.listdir("/proc/self/task"):
+        try:
+            with open(f"/proc/self/task/{t}/comm") as fh:
+                n += fh.read().strip().startswith("python")
+        except OSError:  # a thread that ended meanwhile
+            pass
+    return n
 
 
 @pytest.mark.timeout(60)
@@ -314,7 +323,9 @@ def test_samples_of_many_keys_arrive_in_put_order_without_a_thread_per_subscript
     keys, rounds = [_key(f"many/{i}") for i in range(16)], 100
 
     async def run():
-        async with zio.ZenohNode(router.client_args()) as a, zio.ZenohNode(router.client_args()) as b:
+        # direct=True: this test process hosts the router, where nodes default to indirect callbacks.
+        async with zio.ZenohNode(router.client_args()) as a, \
+                zio.ZenohNode(router.client_args(), direct=True) as b:
             inbox = zio.Inbox()
             pubs = [a.publisher(k) for k in keys]
             before = _threads()
@@ -337,6 +348,19 @@ def test_samples_of_many_keys_arrive_in_put_order_without_a_thread_per_subscript
             assert grew < len(keys) // 2, f"{grew} threads more for {len(keys)} subscriptions"
 
     asyncio.run(run())
+
+
+@pytest.mark.timeout(60)
+def test_nodes_call_back_directly_unless_their_process_hosts_a_router(router):
+    """Zenoh's receiving threads serve every session of a process: beside a router, no direct callbacks."""
+    assert zio.ZenohNode(router.client_args()).direct is False   # this process opened `router`
+    assert zio.ZenohNode(router.client_args(), direct=True).direct is True
+    probe = ("from supcov.zenoh_io import ZenohArgs, ZenohNode\n"
+             "print(ZenohNode(ZenohArgs(mode='client', connect=['tcp/127.0.0.1:9'])).direct,\n"
+             "      ZenohNode(ZenohArgs(mode='router', listen=['tcp/127.0.0.1:9'])).direct,\n"
+             "      ZenohNode(ZenohArgs(mode='client', connect=['tcp/127.0.0.1:9'])).direct)\n")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60, check=True)
+    assert out.stdout.split() == ["True", "False", "False"]  # a node process; then one that hosts a router
 
 
 @pytest.mark.timeout(60)
