@@ -209,7 +209,7 @@ class AgentNode:
             self.rt.resumed_at(self.last_k + 1)
         last_turn = started
         while not stop.is_set() and not self.over:
-            self.inbox.quiet = self._quiet_idle if self.pending is None else self._quiet_waiting
+            self.inbox.set_quiet(self._quiet_idle if self.pending is None else self._quiet_waiting)
             await pump(self.inbox, self.handle)
             now = time.monotonic()
             if now - last_turn > SELF_PAUSE:

@@ -69,7 +69,7 @@ class SupervisorNode:
         if rt.cfg.mode == "lockstep":
             # A lockstep step waits for poses and peers' messages, not for the clock: the clock never wakes
             # it (see Bridge); the final one is taken within a poll (node.POLL).
-            self.inbox.quiet = frozenset({keys.clock()})
+            self.inbox.set_quiet(frozenset({keys.clock()}))
         self.out: dict[str, Out] = {}
         self.z = z
         lockstep = rt.cfg.mode == "lockstep"

@@ -36,7 +36,7 @@ class WorldNode:
         z.subscribe(keys.clock(), self.inbox.on_sample)   # its own key: to notice clocks it did not send
         # Its own clock comes back every tick and needs no wake-up (see Bridge): a foreign one is judged
         # with the next messages.
-        self.inbox.quiet = frozenset({keys.clock()})
+        self.inbox.set_quiet(frozenset({keys.clock()}))
         self.clock_out = Out(z, keys.clock())
         self.state_out = {aid: Out(z, keys.state(*aid)) for aid in self.core.ids}
         self.z = z

@@ -193,7 +193,17 @@ class Inbox(_StampedBridge[Message]):
     """Bridge of :class:`Message`; pass ``inbox.on_sample`` to :meth:`ZenohNode.subscribe`."""
 
     quiet: frozenset[str] = frozenset()
-    """Keys whose samples are queued without waking the consumer (it takes them with the next ones)."""
+    """Keys whose samples are queued without waking the consumer (it takes them with the next ones); change it
+    with :meth:`set_quiet`."""
+
+    def set_quiet(self, keys: frozenset[str]) -> None:
+        """Make ``keys`` the quiet ones; queued samples of keys no longer quiet count as waking from now on
+        (one that came, quiet, just before the change would otherwise wait for the next wake-up or timeout)."""
+        if keys == self.quiet:
+            return
+        with self._lock:
+            self._waking += sum(1 for m in self._q if m.key in self.quiet and m.key not in keys)
+            self.quiet = keys
 
     def on_sample(self, key: str, payload: bytes) -> None:
         self.push(Message(key, payload, self.clock()), key not in self.quiet)

@@ -481,7 +481,7 @@ def test_bridge_wakes_a_consumer_only_once_wake_at_waking_items_are_queued():
 def test_inbox_quiet_keys_are_handed_over_with_the_next_waking_sample():
     async def run():
         inbox = zio.Inbox()
-        inbox.quiet = frozenset({"clock"})
+        inbox.set_quiet(frozenset({"clock"}))
         waiter = asyncio.ensure_future(inbox.wait(timeout=20))
         await _turns()
         _from_thread(lambda: inbox.on_sample("clock", b"1"))
@@ -490,6 +490,12 @@ def test_inbox_quiet_keys_are_handed_over_with_the_next_waking_sample():
         _from_thread(lambda: inbox.on_sample("state", b"2"))
         assert await asyncio.wait_for(waiter, 10) is True
         assert [(m.key, m.payload) for m in inbox.drain()] == [("clock", b"1"), ("state", b"2")]
+        # A sample that came quiet and whose key is then made loud wakes the next wait at once.
+        inbox.set_quiet(frozenset({"clock", "guidance"}))
+        inbox.on_sample("guidance", b"3")
+        inbox.set_quiet(frozenset({"clock"}))
+        assert await asyncio.wait_for(inbox.wait(timeout=20), 10) is True   # not after its 20 s timeout
+        assert [m.payload for m in inbox.drain()] == [b"3"]
 
     asyncio.run(run())
 
