@@ -6,7 +6,7 @@
 * ``lawnmower`` — boustrophedon lanes tracked with the coverage law off, sensing on.
 
 Scenario validation, the CLI's ``--strategy`` choices and help and ``supcov bench coverage`` read
-:data:`REGISTRY`; the supervisor core keys its mode machines by the same names (a test checks
+:data:`REGISTRY`; the mode machines (supervisor/modes.py) are keyed by the same names (a test checks
 that every strategy has one).
 """
 

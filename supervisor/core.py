@@ -2,7 +2,8 @@
 
 It integrates its agents' sensing into the team's field A (in agent order, so
 the result does not depend on arrival order), merges other teams' increments,
-runs each agent's mode machine and the planner, moves the supervisor, and
+runs its strategy's mode machine (supervisor/modes.py) for each agent, plans
+targets from what it knows of the others, moves the supervisor, and
 produces guidance, patches, its pose, status, and the increments and claims
 for the other supervisors.  No Zenoh, msgpack, asyncio or files.
 """
@@ -15,39 +16,20 @@ from typing import Callable
 
 import numpy as np
 
-from supcov.field import CoverageField, segment_increment, uncovered_within
-from supcov.grid import Grid, Window, distance_to_polyline
+from supcov.field import CoverageField, segment_increment
+from supcov.grid import Grid, Window
 from supcov.keys import Keys
 from supcov.messages import (TIME_SLACK, AgentPose, Claims, CoverageIncrement, Guidance, Patch, Status,
                              SupervisorPose)
-from supcov.reference import MinJerk, Polyline, minjerk_duration
 from supcov import strategy as strategies
 from supcov.planners import REGISTRY as PLANNERS
 from supcov.planners import PlanContext
 from supcov.scenario import Scenario
 from supcov.transition import Mode
-from supervisor import lawnmower
+from supervisor.modes import MACHINES, ModeMachine, Track
 from supervisor.motion import PathMotion
 
-
-
-@dataclass
-class Track:
-    """What the supervisor knows and decides about one agent."""
-
-    mode: Mode = Mode.COVERAGE
-    t_switch: float = -math.inf
-    reference: MinJerk | Polyline | None = None
-    target: np.ndarray | None = None
-    stuck_since: float | None = None
-    last: tuple[float, np.ndarray, float] | None = None  # (t, p, sense) of the last integrated pose
-    lhat: float = 1.0
-    lost: bool = False
-    lost_at: float | None = None
-    next_patch: float = -math.inf
-    patch_k: int = -1
-    lanes_done: bool = False
-    timeouts: int = 0
+__all__ = ["StepOutput", "SupervisorCore", "Track"]  # Track lives with the mode machines
 
 
 @dataclass
@@ -80,7 +62,7 @@ class SupervisorCore:
                  peers: list[str] | None = None):
         self.sc, self.team, self.strategy, self.grid, self.phi = sc, team, strategy, grid, phi
         self._rules = strategies.get(strategy)
-        self._machine = self.MACHINES[strategy]  # this strategy's mode machine
+        self.machine: ModeMachine = MACHINES[strategy](sc)  # this strategy's mode machine (supervisor/modes.py)
         spec = sc.team(team)
         self.n = spec.size
         self.peers = sorted(p for p in (peers or []) if p != team)
@@ -95,9 +77,6 @@ class SupervisorCore:
         self._increments: list[CoverageIncrement] = []
         self._claims: dict[str, list[Claims]] = {p: [] for p in self.peers}
         self._now = -math.inf
-        if strategy == "lawnmower":
-            self._lane_spacing, self._lane_speed = lawnmower.lane_design(
-                sc.sensor.M, sc.sensor.R, sc.coverage.a_star, sc.robot.v_max)
 
     # --- inputs -----------------------------------------------------------
     def inputs(self, keys: Keys) -> dict:
@@ -152,9 +131,8 @@ class SupervisorCore:
 
     def initial(self) -> StepOutput:
         """Guidance before the first tick (k = −1): everyone covers (or waits for lanes)."""
-        mode = Mode.TRACKING if self.strategy == "lawnmower" else Mode.COVERAGE
         for tr in self.tracks:
-            tr.mode = mode
+            tr.mode = self.machine.initial_mode
         return self._outputs(t=-self.sc.run.dt, k=-1, patches=[], increment=None, events=[], here=self.position)
 
     def step(self, t: float, k: int) -> StepOutput:
@@ -174,7 +152,7 @@ class SupervisorCore:
             if self.done:
                 tr.mode, tr.reference = Mode.DONE, None
                 continue
-            self._machine(self, i, tr, t, events)
+            self.machine.step(self, i, tr, t, events)
         here = self.position
         self.velocity = self.motion.advance(self.field.a, self.field.a_star, self.sc.run.dt)
         patches = self._patches(t, k)
@@ -214,24 +192,9 @@ class SupervisorCore:
         self._poses.clear()
         return windows
 
-    # --- mode machines -------------------------------------------------------
-    def _stuck(self, tr: Track, t: float) -> bool:
-        """Boolean condition 1: ℓ̂ < ε_stuck for τ_stuck seconds (an unknown ℓ̂, NaN, never counts).
-
-        A planner with a dwell radius also keeps the agent while uncovered ground lies that close.
-        """
-        if not tr.lhat < self.sc.policy.eps_stuck:
-            tr.stuck_since = None
-            return False
-        if tr.stuck_since is None:
-            tr.stuck_since = t
-        if t - tr.stuck_since < self.sc.policy.tau_stuck - TIME_SLACK:
-            return False
-        dwell = self.planner.dwell * self.sc.sensor.R
-        return dwell <= 0.0 or not uncovered_within(self.field.a, self.phi, self.grid, tr.last[1], dwell,
-                                                    self.field.a_star)
-
-    def _plan(self, i: int) -> np.ndarray | None:
+    # --- planning (the mode machines, supervisor/modes.py, call this) ----------
+    def plan(self, i: int) -> np.ndarray | None:
+        """The planner's target for agent ``i`` (m), given the other agents' and the peers' claims; None: nothing left."""
         tr = self.tracks[i]
         claimed, covering = [], []
         for j, o in enumerate(self.tracks):
@@ -250,126 +213,6 @@ class SupervisorCore:
                           r_p=self.sc.proximity.r_p, ps=self.position, p=tr.last[1],
                           claimed=np.asarray(claimed).reshape(-1, 2), covering=np.asarray(covering).reshape(-1, 2))
         return self.planner.choose(ctx)
-
-    def _supervised(self, i: int, tr: Track, t: float, events: list[str]) -> None:
-        po, tau = self.sc.policy, self.sc.transition.tau_gamma
-        p = tr.last[1]
-        if tr.mode == Mode.COVERAGE:
-            if self._stuck(tr, t):
-                target = self._plan(i)
-                if target is not None:
-                    dist = float(np.hypot(*(target - p)))
-                    tr.mode, tr.t_switch, tr.target = Mode.TO_TRACKING, t, target
-                    tr.reference = MinJerk(p0=tuple(p), p1=tuple(target), t0=t + tau,
-                                           duration=minjerk_duration(dist, po.v_ref, po.t_min))
-                    tr.stuck_since = None
-        elif tr.mode == Mode.TO_TRACKING:
-            if t >= tr.t_switch + tau - TIME_SLACK:
-                tr.mode, tr.t_switch = Mode.TRACKING, tr.t_switch + tau
-        elif tr.mode == Mode.TRACKING:
-            if self._arrived(i, tr, t, events):
-                tr.mode, tr.t_switch = Mode.TO_COVERAGE, t
-        elif tr.mode == Mode.TO_COVERAGE:
-            if t >= tr.t_switch + tau - TIME_SLACK:
-                tr.mode, tr.t_switch, tr.target, tr.stuck_since = Mode.COVERAGE, tr.t_switch + tau, None, None
-
-    def _arrived(self, i: int, tr: Track, t: float, events: list[str]) -> bool:
-        """Boolean condition 2: reference finished and within δ of the target, or the timeout."""
-        ref, po = tr.reference, self.sc.policy
-        if ref is None:
-            return True
-        if t < ref.t_end - TIME_SLACK:
-            return False
-        dist = float(np.hypot(*(tr.last[1] - np.asarray(ref.target))))
-        if dist <= po.delta:
-            return True
-        if t >= ref.t_end + po.timeout - TIME_SLACK:
-            tr.timeouts += 1
-            events.append(f"t={t:.2f} s: agent {self.team}/{i} timed out {dist:.2f} m short of its target "
-                          f"({ref.target[0]:.2f}, {ref.target[1]:.2f}); returning to coverage")
-            return True
-        return False
-
-    def _switching(self, i: int, tr: Track, t: float, events: list[str]) -> None:
-        po = self.sc.policy
-        p = tr.last[1]
-        if tr.mode == Mode.COVERAGE:
-            if self._stuck(tr, t):
-                target = self._plan(i)
-                if target is not None:
-                    dist = float(np.hypot(*(target - p)))
-                    # A set-point jump: the reference "ends" when a min-jerk one of the same length would.
-                    tr.mode, tr.t_switch, tr.target = Mode.TRACKING, t, target
-                    tr.reference = MinJerk(p0=tuple(target), p1=tuple(target), t0=t,
-                                           duration=minjerk_duration(dist, po.v_ref, po.t_min))
-                    tr.stuck_since = None
-        elif tr.mode == Mode.TRACKING:
-            if self._arrived(i, tr, t, events):
-                tr.mode, tr.t_switch, tr.target, tr.reference = Mode.COVERAGE, t, None, None
-
-    def _lawnmower(self, i: int, tr: Track, t: float, events: list[str]) -> None:
-        po = self.sc.policy
-        p = tr.last[1]
-        if tr.reference is None and not tr.lanes_done:
-            self._plan_all_lanes(t)
-            return
-        if tr.reference is None or t < tr.reference.t_end - TIME_SLACK:
-            return
-        if not tr.lanes_done:
-            if self._arrived(i, tr, t, events):
-                tr.lanes_done, tr.reference, tr.target = True, None, None
-        else:
-            at_target = self._arrived(i, tr, t, events) if tr.target is not None else True
-            if not at_target:
-                return
-            if tr.target is not None and not self._stuck(tr, t):
-                return  # dwell and sense until nothing is left here
-            tr.reference, tr.target = None, None
-        if tr.lanes_done and tr.reference is None:
-            target = self._plan(i)
-            if target is not None:
-                dist = float(np.hypot(*(target - p)))
-                tr.target, tr.stuck_since = target, None
-                tr.reference = MinJerk(p0=tuple(p), p1=tuple(target), t0=t,
-                                       duration=minjerk_duration(dist, po.v_ref, po.t_min))
-
-    def _plan_all_lanes(self, t: float) -> None:
-        """First lawnmower step: lay the lanes over this team's share of the domain and hand them out."""
-        idx = [i for i, tr in enumerate(self.tracks) if not tr.lost and tr.last is not None]
-        if len(idx) < len([tr for tr in self.tracks if not tr.lost]):
-            return  # wait until every agent has reported once
-        share = self._team_share()
-        x0, y0, x1, y1 = self.sc.domain.bounds
-        moving = self.motion.moving
-        along_x = (x1 - x0) >= (y1 - y0)
-        if moving:
-            along_x = not along_x  # lanes across a strip, swept as the supervisor advances
-        lanes = lawnmower.plan_lanes(self.grid, share, self._lane_spacing, along_x)
-        starts = np.array([self.tracks[i].last[1] for i in idx])
-        groups = lawnmower.assign_lanes(lanes, starts, interleave=moving)
-        for i, lanes_i in zip(idx, groups):
-            tr = self.tracks[i]
-            if not lanes_i:
-                tr.lanes_done = True
-                continue
-            pts = lawnmower.route(tr.last[1], lanes_i)
-            tr.reference = Polyline(points=tuple(map(tuple, pts)), t0=t, speed=self._lane_speed)
-            tr.target = pts[-1]
-
-    def _team_share(self) -> np.ndarray:
-        """φ restricted to cells nearer this team's supervisor path than any other team's."""
-        if len(self.sc.teams) == 1:
-            return self.phi
-        c = self.grid.centres()
-        d = {t.name: distance_to_polyline(c, np.asarray(t.supervisor.path)) for t in self.sc.teams}
-        mine = np.ones(self.grid.shape, dtype=bool)
-        for name, dist in d.items():
-            if name != self.team:
-                mine &= d[self.team] <= dist
-        return np.where(mine, self.phi, 0.0)
-
-    # Strategy name → its mode machine (i, track, t, events); keyed like supcov.strategy.REGISTRY.
-    MACHINES = {"supervised": _supervised, "switching": _switching, "lawnmower": _lawnmower}
 
     # --- messages ---------------------------------------------------------------
     def _patches(self, t: float, k: int) -> list[Patch]:

@@ -18,7 +18,7 @@ from supcov.app.bench import parse_row
 from supcov.app.cli import build_parser
 from supcov.scenario import ScenarioError, load_scenario, parse_scenario
 from supcov.transition import Mode
-from supervisor.core import SupervisorCore
+from supervisor.modes import MACHINES
 
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_TOML = (ROOT / "deploy/scenarios/default.toml").read_text(encoding="utf-8")
@@ -80,7 +80,7 @@ def test_bench_rows_take_every_registered_pair():
 
 
 def test_every_strategy_has_a_supervisor_machine_and_refuses_unknown_names():
-    assert set(SupervisorCore.MACHINES) == set(strategy.REGISTRY)
+    assert set(MACHINES) == set(strategy.REGISTRY)
     with pytest.raises(ValueError, match="lawnmower"):
         strategy.get("wander")
 
