@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 
 from supcov.analysis.summary import summarise, summary_table
-from supcov.app.engine import Engine
+from supcov.app.engine import Engine, EngineResult
 from supcov.app.progress import Progress
 from supcov.app.rundir import make_run_dir, write_summary
 from supcov.scenario import RunSpec, resolve_run
@@ -13,12 +13,18 @@ from supcov.scenario import RunSpec, resolve_run
 
 def simulate(spec: RunSpec, *, progress=None):
     """Run the engine on a resolved run; returns (engine result, summary dict)."""
-    sc = spec.scenario
-    engine = Engine(sc, seed=spec.seed, strategy=spec.strategy)
+    engine = Engine(spec.scenario, seed=spec.seed, strategy=spec.strategy)
     result = engine.run(progress=progress)
-    summary = summarise(sc, result.log.arrays(), strategy=spec.strategy, seed=spec.seed, wall_time=result.wall_time)
-    summary["timeouts"] = sum(1 for e in result.events if "timed out" in e)
-    return result, summary
+    return result, sim_summary(spec, result)
+
+
+def sim_summary(spec: RunSpec, result: EngineResult) -> dict:
+    """summary.json of an engine run: the run's metrics plus `timeouts`."""
+    summary = summarise(spec.scenario, result.log.arrays(), strategy=spec.strategy, seed=spec.seed,
+                        wall_time=result.wall_time)
+    # Each supervisor counts, per agent, the deployments its mode machine ended by the tracking timeout.
+    summary["timeouts"] = sum(tr.timeouts for s in result.supervisors for tr in s.tracks)
+    return summary
 
 
 def run_sim(scenario: str, *, seed: int | None, strategy: str, planner: str | None, out: str | None,

@@ -10,7 +10,8 @@ import pytest
 
 from supcov.analysis.summary import summary_table
 from supcov.app.engine import Engine
-from supcov.app.sim import simulate
+from supcov.app.sim import sim_summary, simulate
+from supcov.messages import AgentPose, Guidance
 from supcov.scenario import load_scenario, resolve_run
 from supcov.transition import Mode
 
@@ -82,13 +83,55 @@ def test_every_strategy_and_planner_reaches_the_goal_safely(strategy, planner):
     check_guarantees(sc, result, summary)
     assert summary["strategy"] == strategy and summary["planner"] == ("lanes" if strategy == "lawnmower" else
                                                                       planner or sc.policy.planner)
-    # summary.json's `timeouts` (counted from the supervisors' events) is what each supervisor counted per agent.
-    assert summary["timeouts"] == sum(tr.timeouts for s in result.supervisors for tr in s.tracks)
     modes = set(np.unique(result.log.arrays().mode).tolist())
     if strategy == "switching":      # a hard switch: no ramps
         assert Mode.TRACKING in modes and not modes & {Mode.TO_TRACKING, Mode.TO_COVERAGE}
     else:
         assert Mode.TRACKING in modes
+
+
+@pytest.mark.timeout(120)
+def test_summary_timeouts_are_the_deployments_that_ended_short_of_their_target():
+    """`supcov sim`'s `timeouts` is the supervisors' own per-agent count, and both are what the messages show.
+
+    With δ = 4 mm and a 0.2 s timeout most deployments end by the timeout and a few by arrival. The messages
+    on the bus decide each independently of the counters: a guidance that turns TRACKING into TO_COVERAGE
+    ended a deployment, by the timeout when the agent's pose of that tick lies farther than δ from the
+    target of the reference it was tracking. The summary, the tracks' counters, the logged events and this
+    count must all agree (a counter not kept, or a summary that counts anything else, breaks one equality).
+    """
+    sc = _with_policy(goal=0.95, delta=0.004, timeout=0.2)
+    engine = Engine(sc)
+    pose, last, ends = {}, {}, []
+
+    def watch(key, msg):
+        if isinstance(msg, AgentPose):
+            pose[msg.agent] = np.asarray(msg.p, dtype=float)
+        elif isinstance(msg, Guidance):
+            prev = last.get(msg.agent)
+            if prev is not None and prev.mode == Mode.TRACKING and msg.mode == Mode.TO_COVERAGE:
+                ends.append(float(np.linalg.norm(pose[msg.agent] - np.asarray(prev.reference.target))))
+            last[msg.agent] = msg
+
+    engine.bus.tap(watch)
+    result = engine.run()
+    summary = sim_summary(resolve_run(sc), result)     # what `supcov sim` writes of this run
+    short = sum(d > sc.policy.delta for d in ends)
+    assert 0 < short < len(ends), ends                 # both endings happen, so the count has something to tell
+    per_agent = [tr.timeouts for s in result.supervisors for tr in s.tracks]
+    assert summary["timeouts"] == sum(per_agent) == short
+    assert sum("timed out" in e for e in result.events) == short
+
+
+def _with_policy(goal: float, **policy):
+    """tests/data/tiny.toml with another goal and other [policy] values."""
+    from supcov.scenario import parse_scenario
+
+    text = re.sub(r"(?m)^goal = [0-9.]+", f"goal = {goal}", TINY.read_text())
+    for name, value in policy.items():
+        text, n = re.subn(rf"(?m)^{name} = [0-9.]+", f"{name} = {value}", text)
+        assert n == 1, name
+    return parse_scenario(text, origin="tiny with other policy values")
 
 
 def test_done_agents_hold_still():
@@ -112,10 +155,7 @@ def test_done_agents_hold_still():
 
 
 def _with_goal(goal: float):
-    from supcov.scenario import parse_scenario
-
-    text = re.sub(r"(?m)^goal = [0-9.]+", f"goal = {goal}", TINY.read_text())
-    return parse_scenario(text, origin="tiny with a lower goal")
+    return _with_policy(goal)
 
 
 def test_engine_is_deterministic():
