@@ -89,7 +89,10 @@ def _cmd_bench(ns: argparse.Namespace) -> int:
     if ns.what == "speed":
         from supcov.app.bench_speed import run_speed_bench
 
-        return run_speed_bench(repeat=ns.repeat)
+        if ns.repeat < 1 or (ns.ticks is not None and ns.ticks < 1):
+            print("supcov bench speed: --repeat and --ticks must be >= 1", file=sys.stderr)
+            return 2
+        return run_speed_bench(repeat=ns.repeat, ticks=ns.ticks or 2000)
     if ns.what == "view":
         from supcov.app.bench_view import run_view_bench
 
@@ -335,7 +338,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_output_file(p, help="also write the results as JSON to FILE")
     from supcov.app.bench_distributed import add_arguments as add_distributed_arguments
 
-    add_distributed_arguments(p, skip=("--output", "--repeat"))
+    p.add_argument("--ticks", type=int, default=None,
+                   help="ticks per run: distributed, lockstep (default: 300 up to 16 agents, 4800/N beyond, ≥ 60); "
+                   "view and restart (default 600); speed, of each domain size (default 2000)")
+    add_distributed_arguments(p, skip=("--output", "--repeat", "--ticks"))
     p.set_defaults(func=_cmd_bench)
     return parser
 
