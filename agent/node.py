@@ -60,14 +60,10 @@ class AgentNode:
         z.declare_token(keys.alive(*agent_name(team, agent).split("/")))
 
     def handle(self, m: Message) -> None:
-        got = self.rt.decode(m.key, m.payload)
+        got = self.rt.take(m.key, m.payload)
         if got is None:
             return
         kind, obj = got
-        # Every tick is judged against the newest clock first: a forged guidance with k = 2^53
-        # would otherwise look newer than every real one for the rest of the run.
-        if not self.rt.plausible(m.key, kind, obj):
-            return
         if kind in ("state", "clock"):
             self.heard_world = time.monotonic()
         if kind == "state":
@@ -95,11 +91,10 @@ class AgentNode:
         the own segments after its epoch equals the original there, bit for bit.
         """
         c = self.core
-        self.store.save({"last_k": self.last_k, "guidance": c.guidance, "supervisor": c.supervisor,
-                         "patch": self.last_patch, "patch_k": c.patch_k, "last": c._last,
-                         "history": list(c._history), "t": self.rt.t, "k": self.rt.k, "wall": time.time(),
-                         "counters": self.rt.counters(),
-                         "outs": {"pose": self.pose_out.snapshot(), "cmd": self.cmd_out.snapshot()}})
+        self.store.save(self.rt.checkpoint(
+            {"pose": self.pose_out, "cmd": self.cmd_out}, last_k=self.last_k, guidance=c.guidance,
+            supervisor=c.supervisor, patch=self.last_patch, patch_k=c.patch_k, last=c._last,
+            history=list(c._history), t=self.rt.t, k=self.rt.k))
 
     def _restore(self) -> None:
         st = load_checkpoint(self.store, "agent")
@@ -114,10 +109,8 @@ class AgentNode:
             self.last_patch = st["patch"]
         c.patch_k = st["patch_k"]
         self.last_k, self.rt.t, self.rt.k = st["last_k"], st["t"], st["k"]
-        self.rt.restore_counters(st["counters"])
+        self.rt.restore_checkpoint(st, {"pose": self.pose_out, "cmd": self.cmd_out}.__getitem__)
         self.rt.resume_watch(max(self.last_k, st["k"]), st["wall"])
-        self.pose_out.restore(st["outs"]["pose"])
-        self.cmd_out.restore(st["outs"]["cmd"])
         self.rt.log.warning("resumed from the checkpoint after tick %d", self.last_k)
 
     def ready(self) -> bool:

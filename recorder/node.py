@@ -119,12 +119,10 @@ class RecorderNode:
 
     def _handle_control(self) -> None:
         for m in self.control.drain():
-            got = self.rt.decode(m.key, m.payload)
+            got = self.rt.take(m.key, m.payload)  # a forged clock with done and a far-off tick must not end it
             if got is None:
                 continue
             kind, obj = got
-            if not self.rt.plausible(m.key, kind, obj):
-                continue  # a forged clock with done and a far-off tick must not end the recording
             if kind == "clock":
                 self.rt.t, self.rt.k = obj.t, obj.k
                 self.world_done = self.world_done or obj.done

@@ -200,7 +200,9 @@ class Alive:
     """Which processes of the run are alive, fed from Zenoh's thread through bridges.
 
     Liveliness alone cannot tell a dead process from a starved one: both lose their token.
-    So every watched process's stats reports serve as a heartbeat, and a token's DELETE is
+    So every watched process's stats reports serve as a heartbeat (each sample on its stats key
+    goes through ``judge(key, payload)``: only a valid report of that process counts, and the
+    role's judge counts a bad one like any bad input), and a token's DELETE is
     judged by the silence before it (see ``CLOSED_SILENCE``): a short one means a closed
     session, and the process is :meth:`update`'s "gone" at once; a long one means a late
     process, which is only *absent* and becomes gone after ``lost_timeout`` s of silence
@@ -210,7 +212,8 @@ class Alive:
     """
 
     def __init__(self, z: ZenohNode, keys: Keys, heartbeats: Iterable[str] = (), *, lost_timeout: float = 0.0,
-                 clock: Callable[[], float] = time.monotonic, closed_grace: float = 0.0):
+                 clock: Callable[[], float] = time.monotonic, closed_grace: float = 0.0,
+                 judge: Callable[[str, bytes], bool] | None = None):
         self.prefix = keys.alive("")  # ".../alive/"
         self.clock = clock
         self.inbox = LivelinessInbox(clock=clock)
@@ -229,6 +232,10 @@ class Alive:
         self._returned: list[str] = []
         self._z = z
         self._stats_names: dict[str, str] = {}
+        heartbeats = list(heartbeats)
+        if heartbeats and judge is None:
+            raise TypeError("Alive: heartbeats need a judge of the stats samples")
+        self._judge = judge
         for name in heartbeats:
             key = stats_key_of(keys, name)
             self._stats_names[key] = name
@@ -242,7 +249,7 @@ class Alive:
         """Apply pending events; returns the names newly declared gone."""
         for m in self.beats.drain():
             n = self._stats_names.get(m.key)
-            if n is not None:
+            if n is not None and self._judge(m.key, m.payload):
                 self.last_heard[n] = m.t
                 if n in self.gone_names and m.t > self._gone_at.get(n, math.inf):
                     # Declared lost by silence while its token lived on, and now it reports again: a
@@ -405,6 +412,25 @@ class Runtime:
         self._last_seq[key] = seq
         return kind, obj
 
+    def heartbeat(self, key: str, payload: bytes) -> bool:
+        """Whether a sample on a watched process's stats key is a sign of life (an :class:`Alive` judge).
+
+        Only a valid, plausible report of that process on its own key is (the codec refuses a
+        report naming another process); anything else is counted like any bad input: by kind and
+        reason in :attr:`invalid_by`, or in :attr:`implausible`.
+        """
+        got = self.take(key, payload)
+        return got is not None and got[0] == "stats"
+
+    def take(self, key: str, payload: bytes) -> tuple[str, Any] | None:
+        """(kind, message) of a sample that decodes and is plausible (:meth:`decode`, :meth:`plausible`);
+        None, counted, otherwise.  Every tick is judged against the newest clock before it is used: a
+        forged message with k = 2^53 would otherwise look newer than every real one for the rest of the run."""
+        got = self.decode(key, payload)
+        if got is None or not self.plausible(key, *got):
+            return None
+        return got
+
     def refuse(self, key: str, reason: str) -> None:
         """Count a well-formed but implausible message; logged once per key."""
         self.implausible += 1
@@ -451,6 +477,19 @@ class Runtime:
     def restore_counters(self, c: dict) -> None:
         for n, v in c.items():
             setattr(self, n, dict(v) if n == "invalid_by" else v)
+
+    def checkpoint(self, outs: dict, **state: Any) -> dict:
+        """A role's checkpoint: its own ``state`` plus what every role keeps: the counters, the wall
+        time (``time.time()`` s, for :meth:`resume_watch`) and each publisher's sequence number and last
+        payload (``outs``: name → :class:`Out`), so that a restarted process counts and numbers on."""
+        return {**state, "counters": self.counters(), "wall": time.time(),
+                "outs": {name: o.snapshot() for name, o in outs.items()}}
+
+    def restore_checkpoint(self, st: dict, out: Callable[[Any], "Out"]) -> None:
+        """The counters and publishers of :meth:`checkpoint`'s ``st``; ``out(name)`` is the Out saved as ``name``."""
+        self.restore_counters(st["counters"])
+        for name, snap in st["outs"].items():
+            out(name).restore(snap)
 
     def stats(self, final: bool) -> NodeStats:
         return NodeStats(t=self.t, k=self.k, role=self.role, name=self.name, invalid=self.invalid,

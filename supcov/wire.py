@@ -742,4 +742,7 @@ def decode_sample(keys: Keys, key: str, data: bytes, ctx: WireContext) -> tuple[
         if getattr(obj, name) != getattr(info, name):
             raise WireError(f"{info.kind}.{name}: payload says {_what(getattr(obj, name))} "
                             f"but it arrived on {key!r}")
+    if info.kind == "stats" and keys.stats(obj.role, obj.name) != key:
+        # A report is a heartbeat of the process its key names: one naming another process is refused.
+        raise WireError(f"stats: a report of {_what(obj.role)} {_what(obj.name)} arrived on {key!r}")
     return info.kind, obj, seq

@@ -70,7 +70,8 @@ class SupervisorNode:
         lockstep = rt.cfg.mode == "lockstep"
         self.alive = Alive(z, keys, [agent_name(team, i) for i in range(self.core.n)]
                            + [supervisor_name(p) for p in self.peers],
-                           lost_timeout=rt.cfg.lost_timeout if lockstep else 0.0, closed_grace=rt.cfg.rejoin_grace)
+                           lost_timeout=rt.cfg.lost_timeout if lockstep else 0.0, closed_grace=rt.cfg.rejoin_grace,
+                           judge=rt.heartbeat)
         self.pose_k = {i: -1 for i in range(self.core.n)}    # newest pose tick per agent
         # Per peer: the ticks of its increments and claims that arrived (contiguous marks, see PeerTicks).
         self.peer_k = {p: {"coverage": PeerTicks(), "claims": PeerTicks()} for p in self.peers}
@@ -109,12 +110,10 @@ class SupervisorNode:
                 self.out[key].pub.put(payload)  # ends with the newest, which stays the one to republish
 
     def handle(self, m: Message) -> None:
-        got = self.rt.decode(m.key, m.payload)
+        got = self.rt.take(m.key, m.payload)
         if got is None:
             return
         kind, obj = got
-        if not self.rt.plausible(m.key, kind, obj):
-            return
         if self._accept(m.key, kind, obj):
             self._journal("in", m.key, m.payload)
 
@@ -127,11 +126,10 @@ class SupervisorNode:
 
     def _snapshot(self) -> None:
         self._since_snapshot = 0
-        self.store.save_with_journal({
-            "core": self.core, "pose_k": self.pose_k, "peer_k": self.peer_k, "clock": (self.clock_t, self.clock_k),
-            "over": self.over, "motion": self.motion, "k": self.k, "counters": self.rt.counters(),
-            "t": self.rt.t, "wall": time.time(), "outs": {key: o.snapshot() for key, o in self.out.items()},
-            "recent": {key: list(d) for key, d in self.recent.items()}})
+        self.store.save_with_journal(self.rt.checkpoint(
+            self.out, core=self.core, pose_k=self.pose_k, peer_k=self.peer_k, clock=(self.clock_t, self.clock_k),
+            over=self.over, motion=self.motion, k=self.k, t=self.rt.t,
+            recent={key: list(d) for key, d in self.recent.items()}))
 
     def _restore(self) -> bool:
         st = load_checkpoint(self.store, "supervisor")
@@ -144,9 +142,7 @@ class SupervisorNode:
         self.k, self.rt.t = st["k"], st["t"]
         self._wall = st["wall"]
         self.recent = {key: deque(d, maxlen=self.RECENT) for key, d in st["recent"].items()}
-        self.rt.restore_counters(st["counters"])
-        for key, snap in st["outs"].items():
-            self._out(key).restore(snap)
+        self.rt.restore_checkpoint(st, self._out)
         n_in = n_steps = 0
         self._replaying = True
         try:

@@ -39,7 +39,7 @@ class WorldNode:
         lockstep = rt.cfg.mode == "lockstep"
         self.alive = Alive(z, keys, set(rt.alive_names()) - {"world"},
                            lost_timeout=rt.cfg.lost_timeout if lockstep else 0.0,
-                           closed_grace=rt.cfg.rejoin_grace)
+                           closed_grace=rt.cfg.rejoin_grace, judge=rt.heartbeat)
         self.store = rt.state_dir()
         # The world is the clock: a status may acknowledge only a tick it has published.
         rt.watch.ahead, rt.watch.rate = 0, 0.0
@@ -99,11 +99,12 @@ class WorldNode:
     def _save(self) -> None:
         """The whole world state at the start of tick k, before anything of tick k is published."""
         c = self.core
-        self.store.save({"k": c.k, "state": c.state.copy(), "cmd": c.cmd.copy(), "cmd_k": list(c.cmd_k),
-                         "lost": c.lost.copy(), "braked": c.braked, "status": dict(self.status),
-                         "misses_by": dict(self.misses_by), "counters": self.rt.counters(), "wall": time.time(),
-                         "outs": {"clock": self.clock_out.snapshot(),
-                                  **{aid: o.snapshot() for aid, o in self.state_out.items()}}})
+        self.store.save(self.rt.checkpoint(
+            self._outs(), k=c.k, state=c.state.copy(), cmd=c.cmd.copy(), cmd_k=list(c.cmd_k), lost=c.lost.copy(),
+            braked=c.braked, status=dict(self.status), misses_by=dict(self.misses_by)))
+
+    def _outs(self) -> dict:
+        return {"clock": self.clock_out, **self.state_out}
 
     def _restore(self) -> bool:
         st = load_checkpoint(self.store, "world")
@@ -113,10 +114,7 @@ class WorldNode:
         c.k, c.state, c.cmd, c.cmd_k = st["k"], st["state"], st["cmd"], st["cmd_k"]
         c.lost, c.braked = st["lost"], st["braked"]
         self.status, self.misses_by = st["status"], st["misses_by"]
-        self.rt.restore_counters(st["counters"])
-        self.clock_out.restore(st["outs"]["clock"])
-        for aid, o in self.state_out.items():
-            o.restore(st["outs"][aid])
+        self.rt.restore_checkpoint(st, self._outs().__getitem__)
         self.sent_clocks = {(j, False) for j in range(c.k)}
         self.rt.resume_watch(c.k, st["wall"])
         self.rt.t, self.rt.k = c.t, c.k

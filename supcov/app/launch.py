@@ -268,7 +268,16 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
         stats_names = {stats_key_of(keys, c.name): c.name for c in children if c.name != "view"}
         for key in stats_names:
             z.subscribe(key, inbox.on_sample)
-        alive = Alive(z, keys, required, lost_timeout=lost_timeout)
+
+        def heartbeat(key: str, payload: bytes) -> bool:
+            """A valid report of the process the stats key names, not too far ahead of the clock."""
+            try:
+                _, obj, _ = decode_sample(keys, key, payload, ctx)
+            except WireError:
+                return False
+            return clock.judge(obj.k, obj.t, time.monotonic(), behind=False) is None
+
+        alive = Alive(z, keys, required, lost_timeout=lost_timeout, judge=heartbeat)
         result.pgid = await _start(children)
         write_run_info(run_dir, keys, endpoint, result.pgid, children, **info)
         by_name = {c.name: c for c in children}

@@ -566,12 +566,11 @@ def run_from_args(ns: argparse.Namespace) -> int:
     except (ValueError, ZenohConfigError) as e:
         print(f"supcov replay: {e}", file=sys.stderr)
         return 2
-    src = Path(ns.file)
-    if src.is_dir() and not (src / "run.mcap").is_file():
-        print(f"supcov replay: {ns.file}: is a directory, not a run folder (no run.mcap in it)", file=sys.stderr)
-        return 2
-    if not src.exists():
-        print(f"supcov replay: no such file: {ns.file}", file=sys.stderr)
+    from supcov.mcap_io.segments import input_problem
+
+    problem = input_problem(ns.file)
+    if problem:
+        print(f"supcov replay: {problem}", file=sys.stderr)
         return 2
     try:
         res = replay(ns.file, opts, conf, quiet=ns.quiet)

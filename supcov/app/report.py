@@ -538,12 +538,11 @@ def run_from_args(ns: argparse.Namespace) -> int:
         print("supcov report: --frames must be ≥ 1, --status-checks ≥ 0, --tolerance ≥ 0, --dpi ≥ 10",
               file=sys.stderr)
         return 2
-    src = Path(ns.file)
-    if src.is_dir() and not (src / "run.mcap").is_file():
-        print(f"supcov report: {ns.file}: is a directory, not a run folder (no run.mcap in it)", file=sys.stderr)
-        return 2
-    if not src.exists():
-        print(f"supcov report: no such file: {ns.file}", file=sys.stderr)
+    from supcov.mcap_io.segments import input_problem
+
+    problem = input_problem(ns.file)
+    if problem:
+        print(f"supcov report: {problem}", file=sys.stderr)
         return 2
     if ns.animation_format == "mp4" and not ns.no_animation and shutil.which("ffmpeg") is None:
         print("supcov report: ffmpeg is not on PATH: writing a GIF instead of an MP4", file=sys.stderr)

@@ -37,6 +37,17 @@ NOT_A_RUN_FOLDER = f"is a directory, not a run folder (no {FIRST_SEGMENT} in it)
 _INFIX = ".seg"
 
 
+def input_problem(path: str | os.PathLike[str]) -> str | None:
+    """Why ``path`` is not a recording to read, in one line naming it (missing, or a folder without
+    run.mcap), or None; checked by the commands that read one before they start."""
+    p = Path(path)
+    if p.is_dir() and not (p / FIRST_SEGMENT).is_file():
+        return f"{path}: {NOT_A_RUN_FOLDER}"
+    if not p.exists():
+        return f"no such file: {path}"
+    return None
+
+
 class SegmentError(McapFormatError):
     """The segments of a recording do not fit together (another run's file, a missing first segment)."""
 

@@ -510,6 +510,15 @@ class ZenohNode:
             self._entities.append(ent)
         return ent
 
+    def _declare(self, cls: type, key: str, declare: Callable[[zenoh.Session], Any], what: str) -> Any:
+        """Declare on the current session and track it (``declare`` is kept to redeclare it on a
+        replacement session); a Zenoh error is one :class:`ZenohIOError` naming ``what``."""
+        try:
+            handle = declare(self.session)
+        except zenoh.ZError as e:
+            raise ZenohIOError(f"{what}: {_clean(e)}") from None
+        return self._track(cls(self, handle, key, declare))
+
     def _forget(self, ent: _Entity) -> None:
         with self._lock:
             try:
@@ -548,11 +557,7 @@ class ZenohNode:
 
             return session.declare_subscriber(key_expr, on_sample)
 
-        try:
-            sub = declare(self.session)
-        except zenoh.ZError as e:
-            raise ZenohIOError(f"subscribe {key_expr!r}: {_clean(e)}") from None
-        return self._track(Subscription(self, sub, key_expr, declare))
+        return self._declare(Subscription, key_expr, declare, f"subscribe {key_expr!r}")
 
     def publisher(
         self,
@@ -583,11 +588,7 @@ class ZenohNode:
                 reliability=zenoh.Reliability.RELIABLE,
             )
 
-        try:
-            pub = declare(self.session)
-        except zenoh.ZError as e:
-            raise ZenohIOError(f"publisher {key!r}: {_clean(e)}") from None
-        return self._track(Publisher(self, pub, key, declare))
+        return self._declare(Publisher, key, declare, f"publisher {key!r}")
 
     def put(self, key: str, payload: bytes, *, congestion: Congestion = "block") -> None:
         """One-off put (declare a :meth:`publisher` for repeated puts on a key)."""
@@ -602,11 +603,7 @@ class ZenohNode:
         def declare(session: zenoh.Session) -> Any:
             return session.liveliness().declare_token(key)
 
-        try:
-            tok = declare(self.session)
-        except zenoh.ZError as e:
-            raise ZenohIOError(f"liveliness token {key!r}: {_clean(e)}") from None
-        return self._track(Token(self, tok, key, declare))
+        return self._declare(Token, key, declare, f"liveliness token {key!r}")
 
     def watch_liveliness(
         self,
@@ -641,8 +638,4 @@ class ZenohNode:
 
             return session.liveliness().declare_subscriber(key_expr, on_sample, history=history)
 
-        try:
-            sub = declare(self.session)
-        except zenoh.ZError as e:
-            raise ZenohIOError(f"liveliness subscriber {key_expr!r}: {_clean(e)}") from None
-        return self._track(Subscription(self, sub, key_expr, declare))
+        return self._declare(Subscription, key_expr, declare, f"liveliness subscriber {key_expr!r}")

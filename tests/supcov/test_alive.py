@@ -5,8 +5,18 @@ Driven by hand: events are pushed into its bridges with a fake clock, as Zenoh's
 
 from __future__ import annotations
 
+from collections import Counter
+from pathlib import Path
+
+import msgpack
+import pytest
+
+from supcov import wire
 from supcov.keys import Keys
-from supcov.node import CLOSED_SILENCE, GONE_GRACE, Alive, stats_key_of
+from supcov.messages import NodeStats
+from supcov.node import CLOSED_SILENCE, GONE_GRACE, Alive, NodeConfig, Runtime, stats_key_of
+
+TINY = Path(__file__).resolve().parents[1] / "data" / "tiny.toml"
 
 
 class FakeNode:
@@ -32,14 +42,32 @@ class Clock:
         return self.t
 
 
-def make(lost_timeout=30.0):
-    keys, clock, z = Keys(run="r"), Clock(), FakeNode()
-    alive = Alive(z, keys, ["agent/t0/0", "supervisor/t0"], lost_timeout=lost_timeout, clock=clock)
+def runtime() -> Runtime:
+    """A world's runtime on tests/data/tiny.toml (run id "r"): the judge of the heartbeats, as in the world."""
+    return Runtime(NodeConfig(scenario=str(TINY), run_id="r"), "world")
+
+
+def make(lost_timeout=30.0, rt=None, **kw):
+    rt = rt or runtime()
+    keys, clock, z = rt.keys, Clock(), FakeNode()
+    alive = Alive(z, keys, kw.pop("names", ["agent/t0/0", "supervisor/t0"]), lost_timeout=lost_timeout,
+                  clock=clock, judge=rt.heartbeat, **kw)
+    alive.rt = rt
     return alive, keys, clock, z
 
 
-def beat(alive, keys, name):
-    alive.beats.on_sample(stats_key_of(keys, name), b"")
+_SEQ = iter(range(10 ** 9))
+
+
+def report(name: str, k: int = 0, seq: int | None = None) -> bytes:
+    """A valid stats report of the process with liveliness name ``name`` at tick ``k``."""
+    role, _, rest = name.partition("/")
+    st = NodeStats(t=k * 0.05, k=k, role=role, name=rest, invalid=0, dropped=0, deadline_misses=0, final=False)
+    return wire.encode(st, next(_SEQ) if seq is None else seq)
+
+
+def beat(alive, keys, name, payload=None):
+    alive.beats.on_sample(stats_key_of(keys, name), report(name) if payload is None else payload)
 
 
 def test_heartbeats_are_the_stats_keys():
@@ -112,8 +140,7 @@ def test_deletes_seen_while_our_own_link_dropped_are_ignored():
 
 
 def test_with_a_rejoin_grace_a_closed_session_is_waited_for_then_lost():
-    keys, clock, z = Keys(run="r"), Clock(), FakeNode()
-    alive = Alive(z, keys, ["agent/t0/0"], lost_timeout=30.0, clock=clock, closed_grace=8.0)
+    alive, keys, clock, z = make(lost_timeout=30.0, names=["agent/t0/0"], closed_grace=8.0)
     alive.inbox.on_appeared(keys.alive("agent", "t0", 0))
     beat(alive, keys, "agent/t0/0")
     alive.update()
@@ -134,8 +161,7 @@ def test_with_a_rejoin_grace_a_closed_session_is_waited_for_then_lost():
 
 
 def test_realtime_ignores_the_rejoin_grace():
-    keys, clock, z = Keys(run="r"), Clock(), FakeNode()
-    alive = Alive(z, keys, ["agent/t0/0"], lost_timeout=0.0, clock=clock, closed_grace=8.0)
+    alive, keys, clock, z = make(lost_timeout=0.0, names=["agent/t0/0"], closed_grace=8.0)
     alive.inbox.on_appeared(keys.alive("agent", "t0", 0))
     alive.update()
     alive.inbox.on_gone(keys.alive("agent", "t0", 0))
@@ -158,3 +184,39 @@ def test_declared_gone_then_a_fresh_report_is_a_return_but_an_older_one_is_not()
     beat(alive, keys, "agent/t0/0")          # it reports again: it is back
     alive.update()
     assert alive.take_returned() == ["agent/t0/0"] and "agent/t0/0" not in alive.gone_names
+
+
+def test_only_a_valid_report_of_the_named_process_is_a_heartbeat_and_the_rest_is_counted():
+    """Garbage, a report of another process and a report from far ahead on agent t0/0's stats key are no
+    sign of life: after them, its token's DELETE still follows a long silence (a late process, absent), and
+    each is counted by kind and reason (or as implausible) like any bad input. A valid report is one."""
+    alive, keys, clock, _ = make(lost_timeout=30.0)
+    rt, name = alive.rt, "agent/t0/0"
+    alive.inbox.on_appeared(keys.alive("agent", "t0", 0))
+    beat(alive, keys, name)
+    alive.update()
+    heard = alive.last_heard[name]
+    clock.t += CLOSED_SILENCE + 1.0
+    good = msgpack.unpackb(report(name))
+    forged = [b"\xc1junk", msgpack.packb({**good, "v": 0}), msgpack.packb({**good, "type": "pose"}),
+              msgpack.packb({**good, "k": "seven"}),
+              report("agent/t0/1"), report("supervisor/t0"), report("world"),   # valid, but of another process
+              report(name, k=10 ** 6)]                                           # far ahead of any clock
+    for payload in forged:
+        beat(alive, keys, name, payload)
+    alive.update()
+    assert alive.last_heard[name] == heard
+    assert Counter(rt.invalid_by) == {"stats/undecodable": 1, "stats/version": 1, "stats/type": 1, "stats/field": 4}
+    assert rt.invalid == 7 and rt.implausible == 1
+    alive.inbox.on_gone(keys.alive("agent", "t0", 0))
+    clock.t += GONE_GRACE + 0.01
+    assert alive.update() == [] and name in alive.absent      # judged by its real silence: late, not closed
+    beat(alive, keys, name)                                   # its own valid report: heard again
+    alive.update()
+    assert alive.last_heard[name] == clock.t
+
+
+def test_heartbeats_need_a_judge():
+    with pytest.raises(TypeError, match="judge"):
+        Alive(FakeNode(), Keys(run="r"), ["agent/t0/0"])
+    Alive(FakeNode(), Keys(run="r"))          # no heartbeats (the recorder): nothing to judge

@@ -565,3 +565,21 @@ def test_node_detects_a_crc_mismatch(tmp_path):
     path.write_bytes(bytes(data))
     (res,) = node_validate(path)
     assert not res["ok"] and "CRC" in res["error"]
+
+
+def test_commands_that_read_a_recording_name_a_missing_file_and_a_folder_without_run_mcap(tmp_path, capsys):
+    """`report` and `replay` check their input with one function before they start: one line, exit 2."""
+    from supcov.app.cli import build_parser
+    from supcov.mcap_io.segments import input_problem
+
+    missing = tmp_path / "x.mcap"
+    assert input_problem(tmp_path) == f"{tmp_path}: is a directory, not a run folder (no run.mcap in it)"
+    assert input_problem(missing) == f"no such file: {missing}"
+    for command in ("report", "replay"):
+        for path, words in ((tmp_path, "not a run folder"), (missing, "no such file")):
+            ns = build_parser().parse_args([command, str(path)])
+            assert ns.func(ns) == 2
+            err = capsys.readouterr().err.strip().splitlines()
+            assert len(err) == 1 and err[0].startswith(f"supcov {command}: ") and words in err[0], err
+    (tmp_path / "run.mcap").write_bytes(b"")
+    assert input_problem(tmp_path) is None and input_problem(tmp_path / "run.mcap") is None

@@ -7,6 +7,7 @@ waits on observable events (a file appearing, a clock message, a process exit).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -246,10 +247,10 @@ def hostile_payloads(kind: str, sample) -> list[tuple[str, bytes]]:
 
 def expected_invalid(sc, keys: Keys, sent: dict[str, Counter]) -> dict[str, Counter]:
     """Per reporting process, the invalid counts by kind/reason that garbage ``sent`` (key → reasons) must give:
-    every process decodes what it subscribes to (the run's access plan, supcov.security.acl), but for other
-    processes' stats, which world and supervisors take as heartbeats on arrival without decoding (so garbage
-    there is a sign of life, not an invalid message: a known gap); the recorder decodes only the clock and
-    the stats it watches (it writes the rest undecoded)."""
+    every process decodes what it subscribes to (the run's access plan, supcov.security.acl), other
+    processes' stats included (world and supervisors judge each as a heartbeat: only a valid report of the
+    process the key names is one); the recorder decodes only the clock and the stats it watches (it writes
+    the rest undecoded)."""
     from supcov.security.acl import plan, team_sizes
     from supcov.security.certs import identity_of_node
 
@@ -259,7 +260,7 @@ def expected_invalid(sc, keys: Keys, sent: dict[str, Counter]) -> dict[str, Coun
     out: dict[str, Counter] = {}
     for name in names:
         role, _, rest = name.partition("/")
-        reads = {k for k in rights[identity_of_node(role, rest)].reads if not k.startswith(f"{keys.prefix}/stats/")}
+        reads = set(rights[identity_of_node(role, rest)].reads)
         out[name] = _counts(keys, {k: v for k, v in sent.items() if k in reads})
     watched = {k: v for k, v in sent.items() if k == keys.clock() or k.startswith(f"{keys.prefix}/stats/")}
     out["recorder"] = _counts(keys, watched)
@@ -297,7 +298,11 @@ def test_garbage_on_every_key_only_changes_counters(tmp_path):
                     keys.guidance("t0", i): "guidance", keys.patch("t0", i): "patch"}
     sent: dict[str, Counter] = {}
     for key, kind in targets.items():
-        for reason, payload in hostile_payloads(kind, samples[kind]):
+        payloads = hostile_payloads(kind, samples[kind])
+        if kind == "stats":   # well-formed reports of other processes: no heartbeat of t0/0's, and counted
+            payloads += [("field", wire.encode(dataclasses.replace(samples[kind], role=role, name=name), 5))
+                         for role, name in (("agent", "t0/1"), ("supervisor", "t0"), ("world", ""))]
+        for reason, payload in payloads:
             with pytest.raises(wire.WireError):
                 wire.decode_sample(keys, key, payload, run.ctx)  # really garbage
             run.z.put(key, payload)
@@ -318,6 +323,8 @@ def test_garbage_on_every_key_only_changes_counters(tmp_path):
         assert Counter(st.invalid_by) == counts, name      # every kind and reason moved by exactly what was sent
         assert st.invalid == sum(counts.values()), name
     assert {k for c in want.values() for k in c} >= {f"{kind}/field" for kind in set(targets.values())}
+    for name in ("world", "supervisor/t0", "recorder"):   # each watches agent t0/0's reports
+        assert want[name]["stats/field"] >= 3, name
     total = Counter()
     for c in want.values():
         total.update(c)
