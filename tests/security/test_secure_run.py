@@ -101,6 +101,11 @@ def records_by_key(mcap: Path, prefix: str) -> dict[str, list]:
     return out
 
 
+def without_repeats(payloads: list) -> list:
+    """The payloads with each immediate exact repeat (a republished output) left out."""
+    return [p for i, p in enumerate(payloads) if i == 0 or p != payloads[i - 1]]
+
+
 class LivelinessWatch:
     """Every liveliness key seen on a run (as one identity entitled to watch sees them)."""
 
@@ -217,13 +222,16 @@ def test_attacks_on_a_secure_lockstep_run_change_nothing(tmp_path):
             # Periodic health reports follow wall time; they must still all be the node's own: one unbroken
             # run of its sequence numbers. The first may be missing: a node reports from its own start,
             # and under load a report or two can precede the recorder's subscription.
-            seqs = [wire.decode("stats", p, ctx)[1] for p in payloads]
+            seqs = [wire.decode("stats", p, ctx)[1] for p in without_repeats(payloads)]
             assert seqs and seqs == list(range(seqs[0], seqs[0] + len(seqs))), key
             # At most one final report (the attackers forge finals; a slow process's own may come
             # after the recorder's drain timeout, and the recorder's own after its file is closed).
             assert sum(wire.decode("stats", p, ctx)[0].final for p in payloads) <= 1, key
         else:
-            assert payloads == reference[key], f"{key}: {len(payloads)} vs {len(reference[key])} messages"
+            # A node that saw no progress for a second puts its newest output again (byte for byte; the
+            # receivers drop it), which a loaded machine does in either run: compare without such repeats.
+            got, want = without_repeats(payloads), without_repeats(reference[key])
+            assert got == want, f"{key}: {len(got)} vs {len(want)} messages"
     # Nor any process: nobody counted an invalid or implausible message, and the run equals `supcov sim`.
     # (Every forgery the router let through would also be in the recording, which reads every key.
     # `dropped_messages` is not asserted: under load the nodes' own re-sends after a starved moment
