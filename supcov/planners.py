@@ -21,6 +21,11 @@ finishing, to the nearest uncovered cell, which is just as nearly covered.
 
 ``partition`` (ours, docs/choices.md) dwells like ``dwell`` and splits the uncovered ground among
 the agents: an agent is sent only to cells no other agent is nearer to, while any are left.
+
+``swift`` (ours, docs/choices.md) takes ``partition``'s targets and dwell rule and times the
+deployment's minimum-jerk reference for a peak speed of the robot's v_max instead of the
+scenario's ``policy.v_ref`` (:attr:`Planner.peak`); the reference stays minimum-jerk, so the
+scheme is still the paper's.
 """
 
 from __future__ import annotations
@@ -149,6 +154,9 @@ class Planner:
     # An agent is not deployed while an uncovered cell (φ > 0) lies within dwell·R of it,
     # even with ℓ̂ < ε_stuck; 0 applies condition 1 of method §5 alone.
     dwell: float
+    # Peak speed of the deployment's minimum-jerk reference as a fraction of the robot's v_max;
+    # 0 uses the scenario's policy.v_ref (the paper's reference, unchanged).
+    peak: float = 0.0
 
 
 REGISTRY: dict[str, Planner] = {p.name: p for p in (
@@ -156,6 +164,7 @@ REGISTRY: dict[str, Planner] = {p.name: p for p in (
     Planner("dwell", "nearest's targets, no redeployment while uncovered ground lies within R/2", nearest, 0.5),
     Planner("partition", "the nearest uncovered cell no other agent is nearer to, dwelling like dwell",
             partition, 0.5),
+    Planner("swift", "partition's targets, deployments whose reference peaks at v_max", partition, 0.5, peak=1.0),
 )}
 NAMES: tuple[str, ...] = tuple(REGISTRY)
 

@@ -4,6 +4,9 @@
 * ``switching`` — Hussein & Stipanović style baseline: hard switch between the
   coverage law and point tracking, sensing always on.
 * ``lawnmower`` — boustrophedon lanes tracked with the coverage law off, sensing on.
+* ``supervised-sensing`` — ours, a departure from the paper: the paper's blend weight γ(t) and
+  mode machine, but the sensor stays at full intensity while tracking and in the ramps (the
+  paper weights sensing by γ, so a deployment senses nothing).
 
 Scenario validation, the CLI's ``--strategy`` choices and help and ``supcov bench coverage`` read
 :data:`REGISTRY`; the supervisor core keys its mode machines by the same names (a test checks
@@ -25,12 +28,17 @@ class Strategy:
     # Whether the supervisor reads ℓ̂ while the agent tracks (the lawnmower dwells on its
     # clean-up targets until ℓ̂ says nothing is left); when it does not, ū is not needed there.
     lhat_in_tracking: bool
+    # Blend only: True keeps the sensor at full intensity in every mode but DONE instead of weighting
+    # it by γ (not the paper's scheme: there a deployment is blind).
+    sense_always: bool = False
 
     def weights(self, mode: Mode, t_switch: float, t: float, tau_gamma: float, shape: str) -> tuple[float, float]:
         """(blend weight of ū, sensing intensity) for an agent at time ``t`` (s)."""
         if self.blend:
             g = gamma(mode, t_switch, t, tau_gamma, shape)
-            return g, (0.0 if mode == Mode.DONE else g)
+            if mode == Mode.DONE:
+                return g, 0.0
+            return g, (1.0 if self.sense_always else g)
         if mode == Mode.DONE:
             return 1.0, 0.0
         return (1.0 if mode == Mode.COVERAGE else 0.0), 1.0
@@ -51,6 +59,8 @@ REGISTRY: dict[str, Strategy] = {s.name: s for s in (
              blend=False, lhat_in_tracking=False),
     Strategy("lawnmower", "baseline: boustrophedon lanes, then clean-up targets, sensing always on",
              blend=False, lhat_in_tracking=True),
+    Strategy("supervised-sensing", "ours, departs from the paper: supervised's γ blend, but sensing stays on "
+             "while tracking", blend=True, lhat_in_tracking=False, sense_always=True),
 )}
 STRATEGIES: tuple[str, ...] = tuple(REGISTRY)
 

@@ -91,6 +91,8 @@ class SupervisorCore:
         self.velocity = np.zeros(2)
         self.done = False
         self.planner = PLANNERS[sc.policy.planner]
+        # Peak speed of the supervised scheme's deployment references, m/s (the planner may raise it to v_max).
+        self._v_deploy = self.planner.peak * sc.robot.v_max if self.planner.peak > 0 else sc.policy.v_ref
         self._poses: dict[int, AgentPose] = {}
         self._increments: list[CoverageIncrement] = []
         self._claims: dict[str, list[Claims]] = {p: [] for p in self.peers}
@@ -261,7 +263,7 @@ class SupervisorCore:
                     dist = float(np.hypot(*(target - p)))
                     tr.mode, tr.t_switch, tr.target = Mode.TO_TRACKING, t, target
                     tr.reference = MinJerk(p0=tuple(p), p1=tuple(target), t0=t + tau,
-                                           duration=minjerk_duration(dist, po.v_ref, po.t_min))
+                                           duration=minjerk_duration(dist, self._v_deploy, po.t_min))
                     tr.stuck_since = None
         elif tr.mode == Mode.TO_TRACKING:
             if t >= tr.t_switch + tau - TIME_SLACK:
@@ -369,7 +371,8 @@ class SupervisorCore:
         return np.where(mine, self.phi, 0.0)
 
     # Strategy name → its mode machine (i, track, t, events); keyed like supcov.strategy.REGISTRY.
-    MACHINES = {"supervised": _supervised, "switching": _switching, "lawnmower": _lawnmower}
+    MACHINES = {"supervised": _supervised, "switching": _switching, "lawnmower": _lawnmower,
+                "supervised-sensing": _supervised}  # the same machine: only the agents' sensing differs
 
     # --- messages ---------------------------------------------------------------
     def _patches(self, t: float, k: int) -> list[Patch]:

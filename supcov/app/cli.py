@@ -13,6 +13,7 @@ import os
 import sys
 from typing import Callable
 
+from supcov.app.bench import DEFAULT_ROWS
 from supcov.flags import add_output_file, add_time_mode, non_negative_int
 from supcov import planners as planner_registry
 from supcov import strategy as strategy_registry
@@ -330,7 +331,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds (default: 0 1 2)")
     p.add_argument("--strategies", nargs="+", default=None,
                    help=f"rows as strategy[/planner], strategy one of {', '.join(STRATEGIES)}, planner one of "
-                   f"{', '.join(PLANNERS)}; e.g. supervised/nearest switching (default: all)")
+                   f"{', '.join(PLANNERS)}; e.g. supervised/nearest switching (default: {' '.join(DEFAULT_ROWS)})")
     p.add_argument("--jobs", type=int, default=2, help="parallel runs (default: 2, one per core)")
     add_output_file(p, help="also write the results as JSON to FILE")
     from supcov.app.bench_distributed import add_arguments as add_distributed_arguments

@@ -95,6 +95,19 @@ def test_switching_and_lawnmower_share_the_hard_switch_and_differ_in_lhat_use():
     assert all(s.needs_potential(Mode.COVERAGE) for s in strategy.REGISTRY.values())
 
 
+def test_supervised_sensing_blends_like_supervised_but_senses_while_tracking():
+    """The one difference of `supervised-sensing` from the paper's `supervised`: sensing is 1, not γ, in
+    TRACKING and the ramps (still 0 once DONE); the blend weight and the use of ℓ̂ are the same."""
+    sup, sens = strategy.REGISTRY["supervised"], strategy.REGISTRY["supervised-sensing"]
+    for mode in Mode:
+        for t in (0.0, 0.3, 0.7, 5.0):
+            (w, s), (w2, s2) = sup.weights(mode, 0.0, t, 1.0, "smoothstep"), sens.weights(mode, 0.0, t, 1.0, "smoothstep")
+            assert w2 == w and s == w * (mode != Mode.DONE)
+            assert s2 == (0.0 if mode == Mode.DONE else 1.0)
+        assert sens.needs_potential(mode) == sup.needs_potential(mode)
+    assert SupervisorCore.MACHINES["supervised-sensing"] is SupervisorCore.MACHINES["supervised"]
+
+
 @pytest.mark.parametrize("doc", ["README.md", "docs/choices.md"])
 def test_the_docs_name_every_strategy_and_planner(doc):
     text = (ROOT / doc).read_text(encoding="utf-8")

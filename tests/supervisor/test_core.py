@@ -464,6 +464,27 @@ def test_dwell_planner_keeps_an_agent_while_uncovered_ground_is_within_reach():
         assert (Mode.TO_TRACKING in modes) == (not with_speck)
 
 
+@pytest.mark.parametrize("planner", ["swift", "partition", "nearest"])
+def test_deployment_reference_peaks_at_the_planners_speed(planner):
+    """`swift`'s minimum-jerk reference peaks at v_max, the paper's planners' at v_ref, and never beyond."""
+    from supcov.planners import REGISTRY as PLANNERS
+
+    peak = PLANNERS[planner].peak * SC.robot.v_max or PO.v_ref
+    p = np.array([12.0, 21.0])
+    sup = make(SC.with_policy(planner=planner))
+    sup.field.load(covered_except((np.array([12.0, 33.0]), 1.0)))   # the only uncovered ground, ~11 m away
+    ref = None
+    for k in range(3 * int(round(PO.tau_stuck / DT))):
+        sup.on_pose(pose(0, k, p, lhat=0.0, sense=0.0))
+        ref = guidance_of(sup.step(k * DT, k), 0).reference
+        if ref is not None:
+            break
+    assert isinstance(ref, MinJerk)
+    assert float(np.hypot(*(np.asarray(ref.p1) - p))) > 8.0
+    speeds = [float(np.hypot(*ref.at(t)[1])) for t in np.linspace(ref.t0, ref.t_end, 2001)]
+    assert max(speeds) <= peak + 1e-9 and max(speeds) == pytest.approx(peak, rel=1e-3)
+
+
 # --- the lawnmower baseline ----------------------------------------------------------------
 
 def test_lawnmower_hands_out_lanes_once_every_agent_reported():

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -11,6 +13,7 @@ from supcov.field import CoverageParams
 from supcov.grid import Grid
 from supcov.planners import REGISTRY as PLANNERS
 from supcov.planners import PlanContext, nearest, partition, project_to_disk
+from supcov.transition import Mode
 
 CP = CoverageParams()
 GRID = Grid(0.0, 0.0, 40.0, 40.0, 0.5)
@@ -153,7 +156,17 @@ def test_registry():
         assert planner.name == name and planner.dwell >= 0.0
 
 
-# --- planner `partition` ---------------------------------------------------------------
+# --- planners `partition` and `swift` (the same targets) -------------------------------
+
+# Planners whose targets are partition's (swift changes only the reference's speed): the property
+# tests below run on each through the registry, so a planner that stops using them is caught.
+SHARE_PLANNERS = ["partition", "swift"]
+
+
+def test_swift_takes_partitions_targets_and_dwells_like_it():
+    assert PLANNERS["swift"].choose is partition and PLANNERS["swift"].dwell == PLANNERS["partition"].dwell
+    assert PLANNERS["swift"].peak == 1.0
+    assert all(PLANNERS[n].peak == 0.0 for n in ("nearest", "dwell", "partition"))   # v_ref, the paper's
 
 def _uncovered_within(a, phi, point, radius):
     d2 = ((C - point) ** 2).sum(-1)
@@ -164,10 +177,11 @@ def _agents(rng, k):
     return rng.uniform(0.0, 40.0, (k, 2))
 
 
+@pytest.mark.parametrize("name", SHARE_PLANNERS)
 @settings(max_examples=40, deadline=None, database=None)
 @given(seed=st.integers(0, 2 ** 31 - 1), density=st.floats(0.0005, 0.1), r_p=st.floats(6.0, 30.0),
        n_claimed=st.integers(0, 4), n_covering=st.integers(0, 4))
-def test_partition_targets_serve_uncovered_ground_from_within_r_p(seed, density, r_p, n_claimed, n_covering):
+def test_partition_targets_serve_uncovered_ground_from_within_r_p(name, seed, density, r_p, n_claimed, n_covering):
     """Every target lies in B(p_s, r_p) and has an uncovered cell (φ > 0) within R/2; None only when no such cell is left."""
     rng = np.random.default_rng(seed)
     mask = rng.random(GRID.shape) < density
@@ -176,7 +190,7 @@ def test_partition_targets_serve_uncovered_ground_from_within_r_p(seed, density,
     ps = rng.uniform(10.0, 30.0, 2)
     c = ctx(a, phi, p=rng.uniform(0, 40, 2), ps=ps, r_p=r_p, claimed=_agents(rng, n_claimed),
             covering=_agents(rng, n_covering))
-    target = partition(c)
+    target = PLANNERS[name].choose(c)
     reachable = mask & (phi > 0) & (((C - ps) ** 2).sum(-1) <= (r_p + R / 2) ** 2)
     if not reachable.any():
         assert target is None
@@ -186,15 +200,16 @@ def test_partition_targets_serve_uncovered_ground_from_within_r_p(seed, density,
     assert _uncovered_within(a, phi, target, R / 2)
 
 
+@pytest.mark.parametrize("name", SHARE_PLANNERS)
 @settings(max_examples=40, deadline=None, database=None)
 @given(seed=st.integers(0, 2 ** 31 - 1), density=st.floats(0.0005, 0.05), n_claimed=st.integers(1, 4))
-def test_partition_never_overlaps_a_claimed_disc_while_other_ground_is_left(seed, density, n_claimed):
+def test_partition_never_overlaps_a_claimed_disc_while_other_ground_is_left(name, seed, density, n_claimed):
     """Sensing discs (radius R) of two deployments overlap only when every uncovered cell is within 2R of a claim."""
     rng = np.random.default_rng(seed)
     mask = rng.random(GRID.shape) < density
     a = field_with_uncovered(mask)
     claimed = _agents(rng, n_claimed)
-    target = partition(ctx(a, p=rng.uniform(0, 40, 2), r_p=100.0, claimed=claimed))   # r_p large: no projection
+    target = PLANNERS[name].choose(ctx(a, p=rng.uniform(0, 40, 2), r_p=100.0, claimed=claimed))  # r_p large: no projection
     if not mask.any():
         assert target is None
         return
@@ -232,21 +247,35 @@ def test_partition_takes_the_nearest_cell_of_its_share():
     assert np.linalg.norm(target - p) == pytest.approx(d_me[share].min(), abs=1e-9)
 
 
+@functools.lru_cache(maxsize=None)
+def _nearest_on(scenario: str) -> dict:
+    """Summary of supervised `nearest` on ``scenario`` seed 0: the continuity baseline, run once per session."""
+    from supcov.app.sim import simulate
+    from supcov.scenario import resolve_run
+
+    return simulate(resolve_run(scenario, seed=0, planner="nearest"))[1]
+
+
 @pytest.mark.timeout(900)
-@pytest.mark.parametrize("name", list(PLANNERS))
-def test_every_planner_finishes_the_task_safely(name):
-    """Termination: with each registered planner the supervised scheme reaches the goal on a small scenario,
-    collision-free and in range, and p99 |du/dt| stays within 2× that of `nearest` (continuity kept)."""
+@pytest.mark.parametrize("name,strategy", [*((n, "supervised") for n in PLANNERS), ("swift", "supervised-sensing")])
+def test_every_planner_finishes_the_task_safely(name, strategy):
+    """Termination: with each registered planner the supervised scheme (and swift with sensing kept on while
+    tracking) reaches the goal on a small scenario, collision-free and in range, and p99 |du/dt| stays within
+    2× that of supervised `nearest` (continuity kept)."""
     from pathlib import Path
 
     from supcov.app.sim import simulate
     from supcov.scenario import resolve_run
 
     tiny = str(Path(__file__).resolve().parents[1] / "data" / "tiny.toml")
-    spec = resolve_run(tiny, seed=0, planner=name)
+    spec = resolve_run(tiny, seed=0, planner=name, strategy=strategy)
     sc = spec.scenario
-    _, s = simulate(spec)
+    result, s = simulate(spec)
     assert s["goal_reached"] and s["covered_fraction"] >= sc.run.goal, s
     assert s["collision_free"] and s["proximity_kept"], s
-    _, base = simulate(resolve_run(tiny, seed=0, planner="nearest")) if name != "nearest" else (None, s)
+    arr = result.log.arrays()
+    tracking = arr.mode == Mode.TRACKING
+    assert tracking.any()                      # deployments happened, sensing on or off as the strategy says
+    assert (arr.sense[tracking] == (1.0 if strategy == "supervised-sensing" else 0.0)).all()
+    base = s if (name, strategy) == ("nearest", "supervised") else _nearest_on(tiny)
     assert s["p99_du_dt"] <= 2.0 * base["p99_du_dt"], (s["p99_du_dt"], base["p99_du_dt"])
