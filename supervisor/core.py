@@ -73,6 +73,8 @@ class SupervisorCore:
         self.velocity = np.zeros(2)
         self.done = False
         self.planner = PLANNERS[sc.policy.planner]
+        # Peak speed of the supervised scheme's deployment references, m/s (the planner may raise it to v_max).
+        self.v_deploy = self.planner.peak * sc.robot.v_max if self.planner.peak > 0 else sc.policy.v_ref
         self._poses: dict[int, AgentPose] = {}
         self._increments: list[CoverageIncrement] = []
         self._claims: dict[str, list[Claims]] = {p: [] for p in self.peers}

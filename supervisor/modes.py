@@ -60,6 +60,7 @@ class Supervisor(Protocol):
     tracks: list[Track]
     motion: PathMotion
     planner: Planner
+    v_deploy: float   # peak speed of the supervised scheme's deployment references, m/s
 
     def plan(self, i: int) -> np.ndarray | None: ...
 
@@ -102,13 +103,16 @@ def arrived(sup: Supervisor, i: int, tr: Track, t: float, events: list[str]) -> 
     return False
 
 
-def _minjerk_to(sup: Supervisor, p: np.ndarray, target: np.ndarray, t0: float, *, jump: bool = False) -> MinJerk:
-    """A minimum-jerk reference from ``p`` to ``target`` starting at ``t0`` s (``jump``: a set-point at the
-    target that "ends" when a minimum-jerk one of the same length would)."""
+def _minjerk_to(sup: Supervisor, p: np.ndarray, target: np.ndarray, t0: float, *, jump: bool = False,
+                speed: float | None = None) -> MinJerk:
+    """A minimum-jerk reference from ``p`` to ``target`` starting at ``t0`` s, timed for a peak speed of
+    ``speed`` m/s (default ``policy.v_ref``); ``jump``: a set-point at the target that "ends" when a
+    minimum-jerk one of the same length would."""
     po = sup.sc.policy
     dist = float(np.hypot(*(target - p)))
     start = tuple(target) if jump else tuple(p)
-    return MinJerk(p0=start, p1=tuple(target), t0=t0, duration=minjerk_duration(dist, po.v_ref, po.t_min))
+    return MinJerk(p0=start, p1=tuple(target), t0=t0,
+                   duration=minjerk_duration(dist, po.v_ref if speed is None else speed, po.t_min))
 
 
 # --- the machines -------------------------------------------------------------------
@@ -136,7 +140,7 @@ class Supervised(ModeMachine):
                 if target is not None:
                     # The reference waits at its start for the ramp: it begins at t_switch + τ_γ.
                     tr.mode, tr.t_switch, tr.target = Mode.TO_TRACKING, t, target
-                    tr.reference = _minjerk_to(sup, tr.last[1], target, t + tau)
+                    tr.reference = _minjerk_to(sup, tr.last[1], target, t + tau, speed=sup.v_deploy)
                     tr.stuck_since = None
         elif tr.mode == Mode.TO_TRACKING:
             if t >= tr.t_switch + tau - TIME_SLACK:
@@ -238,4 +242,6 @@ def team_share(sup: Supervisor) -> np.ndarray:
 
 
 # Strategy name → its mode machine; keyed like supcov.strategy.REGISTRY.
-MACHINES: dict[str, type[ModeMachine]] = {"supervised": Supervised, "switching": Switching, "lawnmower": Lawnmower}
+MACHINES: dict[str, type[ModeMachine]] = {"supervised": Supervised, "switching": Switching, "lawnmower": Lawnmower,
+                                          # the same machine: only the agents' sensing differs
+                                          "supervised-sensing": Supervised}
