@@ -334,21 +334,29 @@ def test_samples_of_many_keys_arrive_in_put_order_without_a_thread_per_subscript
                 b.subscribe(k, inbox.on_sample)
             for p in pubs:
                 assert await p.wait_matched(10), p.key
-            for r in range(rounds):
-                for i, p in enumerate(pubs):
-                    p.put(bytes([i, r]))
-            got: list[zio.Message] = []
-            while len(got) < rounds * len(keys):
-                assert await inbox.wait(10), f"stalled after {len(got)} samples"
-                got += inbox.drain()
+            got, sent = await _burst(pubs, inbox, rounds)
             # Threads are read while every subscription has delivered (an indirect callback's
             # thread would be alive now).
             grew = _threads() - before
-            assert [(m.key, m.payload) for m in got] == \
-                [(keys[i], bytes([i, r])) for r in range(rounds) for i in range(len(keys))]
+            assert got == sent
             assert grew < len(keys) // 2, f"{grew} threads more for {len(keys)} subscriptions"
 
     asyncio.run(run())
+
+
+async def _burst(pubs, inbox, rounds: int) -> tuple[list, list]:
+    """Put ``rounds`` rounds of one sample per publisher, in publisher order; (key, payload) as received and
+    as sent."""
+    sent = []
+    for r in range(rounds):
+        for i, p in enumerate(pubs):
+            p.put(bytes([i, r]))
+            sent.append((p.key, bytes([i, r])))
+    got: list[zio.Message] = []
+    while len(got) < len(sent):
+        assert await inbox.wait(10), f"stalled after {len(got)} samples"
+        got += inbox.drain()
+    return [(m.key, m.payload) for m in got], sent
 
 
 @pytest.mark.timeout(60)
@@ -376,15 +384,8 @@ def test_one_wildcard_subscription_on_its_own_thread_keeps_the_order_across_keys
             pubs = [a.publisher(f"{base}/{i}") for i in range(16)]
             for p in pubs:
                 assert await p.wait_matched(10), p.key
-            for r in range(rounds):
-                for i, p in enumerate(pubs):
-                    p.put(bytes([i, r]))
-            got: list[zio.Message] = []
-            while len(got) < rounds * len(pubs):
-                assert await inbox.wait(10), f"stalled after {len(got)} samples"
-                got += inbox.drain()
-            assert [(m.key, m.payload) for m in got] == \
-                [(f"{base}/{i}", bytes([i, r])) for r in range(rounds) for i in range(len(pubs))]
+            got, sent = await _burst(pubs, inbox, rounds)
+            assert got == sent
 
     asyncio.run(run())
 
