@@ -48,7 +48,10 @@ log = logging.getLogger("supcov.view")
 
 DEFAULT_PORT = 8765
 RESEND_S = 2.0      # wall s between repeats of the domain and supervisors (for clients that join later)
-IDLE_FLUSH_S = 0.3  # wall s without news after which the newest partial tick counts as complete
+# Wall s without news after which, once the world has said the run is done, the newest partial tick counts
+# as complete (its missing messages will not come).  Before the end a lull is only a slow process (a lockstep
+# run waits for it): a partial tick integrated then would lose the pose still to come.
+IDLE_FLUSH_S = 0.3
 INBOX_MAX = 200_000  # samples: far above a tick's worth; beyond it the oldest are dropped (and counted)
 
 
@@ -175,15 +178,16 @@ class ViewNode:
         st = self.newest.statuses.get(team) if self.newest else None
         return set(st.lost) if st else set()
 
-    def _advance(self, idle: bool) -> None:
+    def _advance(self, flush: bool) -> None:
         """Integrate, in tick order, every tick that is complete (all teams' statuses and every live agent's
-        pose), or followed by a tick GIVE_UP_TICKS on, or the newest when nothing came for a while."""
+        pose), or followed by a tick GIVE_UP_TICKS on, or every one when ``flush`` (the run is over and nothing came
+        for a while)."""
         if not self.ticks:
             return
         newest_k = max(self.ticks)
         for k in sorted(self.ticks):
             tick = self.ticks[k]
-            if not (self._complete(tick) or k + GIVE_UP_TICKS <= newest_k or idle):
+            if not (self._complete(tick) or k + GIVE_UP_TICKS <= newest_k or flush):
                 break
             del self.ticks[k]
             if self.newest is None and not self._complete(tick):
@@ -234,7 +238,7 @@ class ViewNode:
                     self._handle(m.key, m.payload, m.t)
                 last_news = now
             idle = now - last_news > IDLE_FLUSH_S
-            self._advance(idle)
+            self._advance(idle and self.world_done)
             if self.world_done and done_at is None and idle and not self.ticks:
                 done_at = now
                 self._draw(now, final=True)
