@@ -64,7 +64,8 @@ def test_bench_speed_prints_the_real_time_factor_and_each_domain_against_the_40_
 @pytest.mark.timeout(300)
 def test_bench_distributed_lockstep_table_follows_from_its_runs(tmp_path):
     out = tmp_path / "bench.json"
-    res = bench("distributed", "--agents", "1", "--ticks", "40", "--repeat", "1", "--no-realtime", "--no-secure",
+    # 200 ticks: enough for several of the 0.25 s /proc samples the CPU columns come from, even on a quiet machine.
+    res = bench("distributed", "--agents", "1", "--ticks", "200", "--repeat", "1", "--no-realtime", "--no-secure",
                 "--output", str(out), timeout=280)
     assert res.returncode == 0, (res.stdout[-2000:], res.stderr[-3000:])
     lines = res.stdout.splitlines()
@@ -73,7 +74,7 @@ def test_bench_distributed_lockstep_table_follows_from_its_runs(tmp_path):
                                    "in-process", "ratio", "startup", "s", "shutdown", "s", "end-to-end", "s",
                                    "misses", "lost"]
     row = lines[head + 1].split()
-    assert len(row) == 15 and row[:4] == ["1", "20", "m", "41"], row   # ticks 0 … 40 of a 20 m square
+    assert len(row) == 15 and row[:4] == ["1", "20", "m", "201"], row   # ticks 0 … 200 of a 20 m square
     rate_d, rate_i, ratio, med_d, med_i, med_ratio = row[4:10]
     assert_ratio(ratio, rate_d, rate_i)              # ticks/s: distributed over in-process
     assert_ratio(med_ratio, med_d, med_i)            # median tick: distributed over in-process
@@ -81,7 +82,7 @@ def test_bench_distributed_lockstep_table_follows_from_its_runs(tmp_path):
     # The distributed rate is the run's own: (ticks − 1) over the span of its recorded clocks.
     data = json.loads(out.read_text())
     run = next(r for r in data["runs"] if r["kind"] == "lockstep-distributed")
-    assert run["ticks"] == 41 and run["rate"] == pytest.approx((run["ticks"] - 1) / run["span"])
+    assert run["ticks"] == 201 and run["rate"] == pytest.approx((run["ticks"] - 1) / run["span"])
     assert data["lockstep"]["1"]["dist_rate"] == pytest.approx(run["rate"])
     # Per process kind: the count of each, and its share of a core = CPU per tick × the run's tick rate.
     kinds = {}
@@ -92,9 +93,9 @@ def test_bench_distributed_lockstep_table_follows_from_its_runs(tmp_path):
     assert {k: int(v[0]) for k, v in kinds.items()} == {"agent": 1, "world": 1, "supervisor": 1, "recorder": 1,
                                                          "launcher": 1}
     rate = data["per_role"]["lockstep-1"]["_rate"]
-    for kind, (count, cpu, top, share, rss, private) in kinds.items():
+    for kind, (count, cpu, top, share, rss, private, threads) in kinds.items():
         assert 0 < value(cpu)[0] <= value(top)[0] + value(top)[1], (kind, cpu, top)
-        assert share.endswith("%") and value(rss)[0] > 0 and value(private)[0] > 0
+        assert share.endswith("%") and value(rss)[0] > 0 and value(private)[0] > 0 and int(threads) > 0
         assert_ratio(share[:-1], cpu, "1000", scale=rate * 100)
 
 
