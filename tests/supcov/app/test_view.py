@@ -120,20 +120,30 @@ def test_view_values_match_the_recording(live):
             n_checked += 1
     assert n_checked >= 30
     # Coverage: the last grid is Q of the sensing rebuilt from the recorded poses of the ticks the view had
-    # (from its first status on; a Rebuild of the recording, not the view's own integration).
+    # (a Rebuild of the recording, not the view's own integration).  The view starts at the first tick it had
+    # whole; the client, which connects while the run goes on, may have joined a few ticks later (its first
+    # status is then later than the view's), so the start is found: the latest tick up to the client's first
+    # status whose rebuild holds as much sensing as the grid (rebuilding from an earlier tick only adds).
     log_ns, grid = by_topic["/coverage"][-1]
     k_grid, k_first = tick_of_ns[log_ns], statuses[0]["k"]
     assert k_grid == statuses[-1]["k"]     # the final frame has the final grid
-    p = arr.p.copy()
-    p[: row[k_first]] = np.nan
-    _, a = next(accumulate(sc, dataclasses.replace(arr, p=p), [row[k_grid]]))
     q = np.frombuffer(base64.b64decode(grid["data"]), dtype="<f4").reshape(-1, grid["column_count"])
-    expect = q_of_a(a, sc.coverage)
     inside = np.isfinite(q)
     assert inside.sum() > 0.9 * q.size
-    np.testing.assert_allclose(q[inside], expect[inside], rtol=1e-5, atol=1e-5)
+
+    def rebuilt_from(r0: int) -> np.ndarray:
+        p = arr.p.copy()
+        p[:r0] = np.nan
+        _, a = next(accumulate(sc, dataclasses.replace(arr, p=p), [row[k_grid]]))
+        return q_of_a(a, sc.coverage)[inside]
+
+    lo, hi = 0, row[k_first]
+    while lo < hi:   # float32 rounding of the grid sums to ~1e-4; one tick of one agent's sensing to ≫ 1e-3
+        mid = (lo + hi + 1) // 2
+        lo, hi = (mid, hi) if rebuilt_from(mid).sum() >= q[inside].sum() - 1e-3 else (lo, mid - 1)
+    np.testing.assert_allclose(q[inside], rebuilt_from(lo), rtol=1e-5, atol=1e-5)
     # The covered fraction seen in the grid is the supervisor's (φ = 1 everywhere in tiny).
-    if k_first == 0:
+    if lo == 0:
         frac = float((q[inside] >= sc.coverage.c_star).mean())
         assert frac == pytest.approx(statuses[-1]["covered_fraction"], abs=2 / q.size)
 
