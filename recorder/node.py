@@ -17,6 +17,7 @@ same run id.
 from __future__ import annotations
 
 import asyncio
+import math
 import sys
 import time
 from pathlib import Path
@@ -25,7 +26,6 @@ from supcov import __version__
 from supcov.flags import add_output_file
 from supcov.mcap_io import McapError, McapRecorder, read_metadata, run_metadata
 from supcov.mcap_io.segments import later_segments, next_segment
-from supcov.security.acl import plan, recorded_keys, team_sizes
 from supcov.node import (Alive, NodeConfig, Runtime, add_node_arguments, node_config_from_namespace, run_role)
 from supcov.paths import check_writable
 from supcov.zenoh_io import Inbox, ZenohNode
@@ -99,6 +99,10 @@ class RecorderNode:
         self.final_from: set[str] = set()
         self.world_done = False
         if rt.cfg.zenoh.certs:
+            # Imported here: the ACL plan pulls in the certificate code (cryptography), which only a
+            # secure run needs.
+            from supcov.security.acl import plan, recorded_keys, team_sizes
+
             # Secure: every key the run's processes publish, each exactly; the per-key ACL grants
             # exact keys only (a wildcard subscription is not covered by them; supcov.security.acl).
             for key in recorded_keys(plan(team_sizes(rt.sc), keys)):
@@ -108,7 +112,10 @@ class RecorderNode:
             # on keys no process uses).  A single declaration also reaches a newly connected
             # publisher at once; with ~30 exact ones a replay started right after this recorder's
             # token appeared was seen to lose its first messages (test_replay, quarter duration).
-            z.subscribe(keys.everything, self._on_sample)
+            # Its callback runs on a thread of its own (not direct): with one subscription that thread
+            # still takes the samples in arrival order, and the link's receiving thread no longer takes
+            # the GIL for every message of the run (measured: 3.06 → 2.37 ms of CPU per lockstep tick).
+            z.subscribe(keys.everything, self._on_sample, direct=False)
         z.declare_token(keys.alive("recorder"))
 
     def _on_sample(self, key: str, payload: bytes) -> None:
@@ -119,12 +126,10 @@ class RecorderNode:
 
     def _handle_control(self) -> None:
         for m in self.control.drain():
-            got = self.rt.decode(m.key, m.payload)
+            got = self.rt.take(m.key, m.payload)  # a forged clock with done and a far-off tick must not end it
             if got is None:
                 continue
             kind, obj = got
-            if not self.rt.plausible(m.key, kind, obj):
-                continue  # a forged clock with done and a far-off tick must not end the recording
             if kind == "clock":
                 self.rt.t, self.rt.k = obj.t, obj.k
                 self.world_done = self.world_done or obj.done
@@ -138,9 +143,14 @@ class RecorderNode:
 
     async def run(self, stop: asyncio.Event) -> int:
         try:
+            # During the run a clock or stats report never wakes the loop (one wake-up per tick would cost
+            # more than the rest of its work on them, see Bridge): they are looked at every half second,
+            # so the end of the run is noticed at most that much later.
+            self.control.wake_at = math.inf
             while not stop.is_set() and not self.world_done:
                 await self.control.wait(timeout=0.5)
                 self._handle_control()
+            self.control.wake_at = 1   # now each final report may be the last one awaited
             deadline = time.monotonic() + DRAIN_TIMEOUT
             while not self._everyone_reported() and time.monotonic() < deadline:
                 await self.control.wait(timeout=0.1)

@@ -11,6 +11,7 @@ and the planner works with the others.
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 from collections import deque
 
@@ -65,12 +66,17 @@ class SupervisorNode:
         self.inbox = Inbox()
         for key in (*self.handlers, keys.clock()):
             z.subscribe(key, self.inbox.on_sample)
+        if rt.cfg.mode == "lockstep":
+            # A lockstep step waits for poses and peers' messages, not for the clock: the clock never wakes
+            # it (see Bridge); the final one is taken within a poll (node.POLL).
+            self.inbox.set_quiet(frozenset({keys.clock()}))
         self.out: dict[str, Out] = {}
         self.z = z
         lockstep = rt.cfg.mode == "lockstep"
         self.alive = Alive(z, keys, [agent_name(team, i) for i in range(self.core.n)]
                            + [supervisor_name(p) for p in self.peers],
-                           lost_timeout=rt.cfg.lost_timeout if lockstep else 0.0, closed_grace=rt.cfg.rejoin_grace)
+                           lost_timeout=rt.cfg.lost_timeout if lockstep else 0.0, closed_grace=rt.cfg.rejoin_grace,
+                           judge=rt.heartbeat)
         self.pose_k = {i: -1 for i in range(self.core.n)}    # newest pose tick per agent
         # Per peer: the ticks of its increments and claims that arrived (contiguous marks, see PeerTicks).
         self.peer_k = {p: {"coverage": PeerTicks(), "claims": PeerTicks()} for p in self.peers}
@@ -109,12 +115,10 @@ class SupervisorNode:
                 self.out[key].pub.put(payload)  # ends with the newest, which stays the one to republish
 
     def handle(self, m: Message) -> None:
-        got = self.rt.decode(m.key, m.payload)
+        got = self.rt.take(m.key, m.payload)
         if got is None:
             return
         kind, obj = got
-        if not self.rt.plausible(m.key, kind, obj):
-            return
         if self._accept(m.key, kind, obj):
             self._journal("in", m.key, m.payload)
 
@@ -127,11 +131,10 @@ class SupervisorNode:
 
     def _snapshot(self) -> None:
         self._since_snapshot = 0
-        self.store.save_with_journal({
-            "core": self.core, "pose_k": self.pose_k, "peer_k": self.peer_k, "clock": (self.clock_t, self.clock_k),
-            "over": self.over, "motion": self.motion, "k": self.k, "counters": self.rt.counters(),
-            "t": self.rt.t, "wall": time.time(), "outs": {key: o.snapshot() for key, o in self.out.items()},
-            "recent": {key: list(d) for key, d in self.recent.items()}})
+        self.store.save_with_journal(self.rt.checkpoint(
+            self.out, core=self.core, pose_k=self.pose_k, peer_k=self.peer_k, clock=(self.clock_t, self.clock_k),
+            over=self.over, motion=self.motion, k=self.k, t=self.rt.t,
+            recent={key: list(d) for key, d in self.recent.items()}))
 
     def _restore(self) -> bool:
         st = load_checkpoint(self.store, "supervisor")
@@ -144,9 +147,7 @@ class SupervisorNode:
         self.k, self.rt.t = st["k"], st["t"]
         self._wall = st["wall"]
         self.recent = {key: deque(d, maxlen=self.RECENT) for key, d in st["recent"].items()}
-        self.rt.restore_counters(st["counters"])
-        for key, snap in st["outs"].items():
-            self._out(key).restore(snap)
+        self.rt.restore_checkpoint(st, self._out)
         n_in = n_steps = 0
         self._replaying = True
         try:
@@ -291,6 +292,9 @@ class SupervisorNode:
         stall = Stall(self.rt.cfg.stall_warning)
         while not stop.is_set() and not self.over:
             k = self.k
+            # Woken once what is still missing has arrived (at least a pose per late agent, a message per
+            # late peer), not once per message (see Bridge).
+            self.inbox.wake_at = max(1, self._missing_count(k))
             await pump(self.inbox, self.handle)
             self._check_liveliness(k * dt)
             if self._ready(k):
@@ -303,8 +307,15 @@ class SupervisorNode:
                 late += [supervisor_name(p) for p in self._live_peers() if self._peer_mark(p) < k - 1]
                 self.rt.log.warning("tick %d stalled, waiting for: %s", k, ", ".join(late) or "nothing?")
 
+    def _missing_count(self, k: int) -> int:
+        agents = sum(1 for i in self._live_agents() if self.pose_k[i] < k)
+        peers = sum(1 for p in self._live_peers() if self._peer_mark(p) < k - 1) if k > 0 else 0
+        return agents + peers
+
     async def _realtime(self, stop: asyncio.Event) -> None:
         ticker = Ticker(self.rt.sc.run.dt / self.rt.cfg.speed)
+        # It steps at the end of each period with whatever came: one wake-up per period.
+        self.inbox.wake_at = math.inf
         last_k = self.k - 1
         while not stop.is_set() and not self.over:
             await ticker.wait_period(self.inbox, self.handle)

@@ -11,6 +11,7 @@ clock message carrying ``done``.
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 
 from supcov.messages import AgentCmd, Clock, Status
@@ -33,13 +34,16 @@ class WorldNode:
         for t in sc.teams:
             z.subscribe(keys.status(t.name), self.inbox.on_sample)
         z.subscribe(keys.clock(), self.inbox.on_sample)   # its own key: to notice clocks it did not send
+        # Its own clock comes back every tick and needs no wake-up (see Bridge): a foreign one is judged
+        # with the next messages.
+        self.inbox.set_quiet(frozenset({keys.clock()}))
         self.clock_out = Out(z, keys.clock())
         self.state_out = {aid: Out(z, keys.state(*aid)) for aid in self.core.ids}
         self.z = z
         lockstep = rt.cfg.mode == "lockstep"
         self.alive = Alive(z, keys, set(rt.alive_names()) - {"world"},
                            lost_timeout=rt.cfg.lost_timeout if lockstep else 0.0,
-                           closed_grace=rt.cfg.rejoin_grace)
+                           closed_grace=rt.cfg.rejoin_grace, judge=rt.heartbeat)
         self.store = rt.state_dir()
         # The world is the clock: a status may acknowledge only a tick it has published.
         rt.watch.ahead, rt.watch.rate = 0, 0.0
@@ -99,11 +103,12 @@ class WorldNode:
     def _save(self) -> None:
         """The whole world state at the start of tick k, before anything of tick k is published."""
         c = self.core
-        self.store.save({"k": c.k, "state": c.state.copy(), "cmd": c.cmd.copy(), "cmd_k": list(c.cmd_k),
-                         "lost": c.lost.copy(), "braked": c.braked, "status": dict(self.status),
-                         "misses_by": dict(self.misses_by), "counters": self.rt.counters(), "wall": time.time(),
-                         "outs": {"clock": self.clock_out.snapshot(),
-                                  **{aid: o.snapshot() for aid, o in self.state_out.items()}}})
+        self.store.save(self.rt.checkpoint(
+            self._outs(), k=c.k, state=c.state.copy(), cmd=c.cmd.copy(), cmd_k=list(c.cmd_k), lost=c.lost.copy(),
+            braked=c.braked, status=dict(self.status), misses_by=dict(self.misses_by)))
+
+    def _outs(self) -> dict:
+        return {"clock": self.clock_out, **self.state_out}
 
     def _restore(self) -> bool:
         st = load_checkpoint(self.store, "world")
@@ -113,10 +118,7 @@ class WorldNode:
         c.k, c.state, c.cmd, c.cmd_k = st["k"], st["state"], st["cmd"], st["cmd_k"]
         c.lost, c.braked = st["lost"], st["braked"]
         self.status, self.misses_by = st["status"], st["misses_by"]
-        self.rt.restore_counters(st["counters"])
-        self.clock_out.restore(st["outs"]["clock"])
-        for aid, o in self.state_out.items():
-            o.restore(st["outs"][aid])
+        self.rt.restore_checkpoint(st, self._outs().__getitem__)
         self.sent_clocks = {(j, False) for j in range(c.k)}
         self.rt.resume_watch(c.k, st["wall"])
         self.rt.t, self.rt.k = c.t, c.k
@@ -198,6 +200,12 @@ class WorldNode:
         sups_ok = all(t in self.status and self.status[t].k >= k for t in self.teams)
         return agents_ok and sups_ok
 
+    def _missing_count(self) -> int:
+        """How many messages tick k still waits for, at least: a command per live agent, a status per team."""
+        k, core = self.core.k, self.core
+        agents = sum(1 for aid in core.ids if self._cmd_k(aid) != k and not core.lost[core.index[aid]])
+        return agents + sum(1 for t in self.teams if t not in self.status or self.status[t].k < k)
+
     def _missing(self) -> list[str]:
         k, core = self.core.k, self.core
         out = [f"cmd from {agent_name(*aid)}" for aid in core.ids
@@ -213,6 +221,9 @@ class WorldNode:
             while not self._tick_complete():
                 if stop.is_set():
                     return False
+                # Woken once the messages still missing have arrived, not once per message (see Bridge):
+                # each missing command or status is one message at least.
+                self.inbox.wake_at = max(1, self._missing_count())
                 await pump(self.inbox, self.handle)
                 self._check_liveliness()
                 if stall.due():
@@ -238,6 +249,8 @@ class WorldNode:
 
     async def _realtime(self, stop: asyncio.Event) -> bool:
         ticker = Ticker(self.core.dt / self.rt.cfg.speed)
+        # Commands are integrated at the end of the period, whenever they came: one wake-up per period.
+        self.inbox.wake_at = math.inf
         while not stop.is_set():
             self._publish_tick()
             await ticker.wait_period(self.inbox, self.handle)

@@ -13,6 +13,7 @@ import os
 import sys
 from typing import Callable
 
+from supcov.app.bench import DEFAULT_ROWS
 from supcov.flags import add_output_file, add_time_mode, non_negative_int
 from supcov import planners as planner_registry
 from supcov import strategy as strategy_registry
@@ -89,7 +90,10 @@ def _cmd_bench(ns: argparse.Namespace) -> int:
     if ns.what == "speed":
         from supcov.app.bench_speed import run_speed_bench
 
-        return run_speed_bench(repeat=ns.repeat)
+        if ns.repeat < 1 or (ns.ticks is not None and ns.ticks < 1):
+            print("supcov bench speed: --repeat and --ticks must be >= 1", file=sys.stderr)
+            return 2
+        return run_speed_bench(repeat=ns.repeat, ticks=ns.ticks or 2000)
     if ns.what == "view":
         from supcov.app.bench_view import run_view_bench
 
@@ -199,13 +203,31 @@ def _cmd_router(ns: argparse.Namespace) -> int:
     return run_router(ns, "supcov router")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _add_role(sub, role: str) -> None:
+    module, text = ROLES[role]
+    p = sub.add_parser(role, help=f"run {text} (one process, for multi-host layouts)", description=text)
+    add_arguments, run_from_args = _role(module)
+    add_arguments(p)
+    p.set_defaults(func=_cmd_role, role_run=run_from_args)
+
+
+def build_parser(only_role: str | None = None) -> argparse.ArgumentParser:
+    """The whole command line; with ``only_role`` (a key of :data:`ROLES`) only that role's command.
+
+    A process of a run (``supcov agent ...``, started by the launcher) needs only its own
+    command: building every one imports every command's modules (the recorder's MCAP and
+    certificate code, the view's Foxglove schemas), about 16 MB and 0.6 s per process, times
+    every process of a run.
+    """
     parser = argparse.ArgumentParser(prog="supcov", description="Supervised dynamic coverage control of multi-robot "
                                      "teams: simulate, run as processes over Zenoh, record, replay and analyse.")
     from supcov import __version__
     parser.add_argument("--version", action="version", version=f"supcov {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
+    if only_role is not None:
+        _add_role(sub, only_role)
+        return parser
 
     p = sub.add_parser("sim", help="run a scenario in one process (the reference engine) and write a run folder",
                        description="Run a scenario in one process with the reference engine; print a summary table "
@@ -281,11 +303,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_output_file(p, help="write the config to FILE instead of standard output")
     p.set_defaults(func=_cmd_acl)
 
-    for role, (module, text) in ROLES.items():
-        p = sub.add_parser(role, help=f"run {text} (one process, for multi-host layouts)", description=text)
-        add_arguments, run_from_args = _role(module)
-        add_arguments(p)
-        p.set_defaults(func=_cmd_role, role_run=run_from_args)
+    for role in ROLES:
+        _add_role(sub, role)
 
     from supcov.node import NODE_LEASE_MS
     from supcov.zenoh_io import ROUTER_DESCRIPTION, add_router_arguments
@@ -330,18 +349,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds (default: 0 1 2)")
     p.add_argument("--strategies", nargs="+", default=None,
                    help=f"rows as strategy[/planner], strategy one of {', '.join(STRATEGIES)}, planner one of "
-                   f"{', '.join(PLANNERS)}; e.g. supervised/nearest switching (default: all)")
+                   f"{', '.join(PLANNERS)}; e.g. supervised/nearest switching (default: {' '.join(DEFAULT_ROWS)})")
     p.add_argument("--jobs", type=int, default=2, help="parallel runs (default: 2, one per core)")
     add_output_file(p, help="also write the results as JSON to FILE")
     from supcov.app.bench_distributed import add_arguments as add_distributed_arguments
 
-    add_distributed_arguments(p, skip=("--output", "--repeat"))
+    p.add_argument("--ticks", type=int, default=None,
+                   help="ticks per run: distributed, lockstep (default: 300 up to 16 agents, 4800/N beyond, ≥ 60); "
+                   "view and restart (default 600); speed, of each domain size (default 2000)")
+    add_distributed_arguments(p, skip=("--output", "--repeat", "--ticks"))
     p.set_defaults(func=_cmd_bench)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    args = sys.argv[1:] if argv is None else argv
+    parser = build_parser(args[0] if args and args[0] in ROLES else None)
     ns = parser.parse_args(argv)
     func: Callable[[argparse.Namespace], int] = ns.func
     try:

@@ -261,14 +261,24 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
     watch = Watch([c.name for c in children if c.name != "view"])  # the view reports nothing: it only listens
     zargs = ZenohArgs(mode="client", connect=[endpoint], lease_ms=NODE_LEASE_MS, certs=str(certs) if certs else None,
                       identity=identity("launcher") if certs else None)
-    with ZenohNode(make_config(zargs)) as z:
+    # Not direct: this process hosts the router, whose receiving threads the callbacks would share.
+    with ZenohNode(make_config(zargs), direct=False) as z:
         for team in ctx.teams:
             z.subscribe(keys.status(team), inbox.on_sample)
         z.subscribe(keys.clock(), inbox.on_sample)
         stats_names = {stats_key_of(keys, c.name): c.name for c in children if c.name != "view"}
         for key in stats_names:
             z.subscribe(key, inbox.on_sample)
-        alive = Alive(z, keys, required, lost_timeout=lost_timeout)
+
+        def heartbeat(key: str, payload: bytes) -> bool:
+            """A valid report of the process the stats key names, not too far ahead of the clock."""
+            try:
+                _, obj, _ = decode_sample(keys, key, payload, ctx)
+            except WireError:
+                return False
+            return clock.judge(obj.k, obj.t, time.monotonic(), behind=False) is None
+
+        alive = Alive(z, keys, required, lost_timeout=lost_timeout, judge=heartbeat)
         result.pgid = await _start(children)
         write_run_info(run_dir, keys, endpoint, result.pgid, children, **info)
         by_name = {c.name: c for c in children}

@@ -22,6 +22,34 @@ from supcov.zenoh_io.config import ZenohArgs, ZenohIOError, RouterUnreachable, L
 log = logging.getLogger("supcov.zenoh")
 
 
+def _direct(callback: Callable[[Any], None]) -> zenoh.handlers.Callback:
+    """``callback`` run directly on the Zenoh thread that received the sample.
+
+    zenoh-python's default (``indirect=True``) gives every subscription's callback an OS
+    thread of its own, fed from the receiving thread: a node with 30 subscriptions had 30
+    such threads, each sample cost a thread hand-over (a GIL round trip and a scheduling
+    delay on a loaded host), and the order between samples of different keys was lost (a
+    tick's guidance seen after its patch although it was put first).  A direct callback runs
+    on the link's receiving thread in arrival order; it must stay tiny (ours only push onto
+    a :class:`~supcov.zenoh_io.bridge.Bridge`), since the link reads nothing while it runs.
+    """
+    return zenoh.handlers.Callback(callback, indirect=False)
+
+
+# Whether this process has opened a router session (set by open_router and by a ZenohNode in router
+# mode).  Zenoh's receiving threads are shared by every session of a process: a direct callback
+# waiting there for the GIL stops the router reading its links too (measured: 64 realtime agents lost
+# their links to a launcher whose callbacks were direct; a flood between two clients of an in-process
+# router stalled).  So from then on nodes default to callbacks on threads of their own.
+_hosts_router = False
+
+
+def _note_router(conf: zenoh.Config) -> None:
+    global _hosts_router
+    if json.loads(conf.get_json("mode")) == "router":
+        _hosts_router = True
+
+
 def open_session(conf: zenoh.Config) -> zenoh.Session:
     """``zenoh.open`` with a readable :class:`ZenohIOError` (e.g. no router reachable)."""
     try:
@@ -159,7 +187,9 @@ def open_router(
             access_control=base.access_control,
         )
         try:
-            return Router(zenoh.open(make_config(ra)), p, endpoint)
+            conf = make_config(ra)
+            _note_router(conf)
+            return Router(zenoh.open(conf), p, endpoint)
         except zenoh.ZError as e:
             last = e
             if "in use" not in str(e):  # only a lost port race is worth another try
@@ -275,7 +305,8 @@ class ZenohNode:
 
     Use ``async with ZenohNode(conf) as node:`` (or ``with``, or ``start()``/``close()``
     in ``try/finally``).  Callbacks given to :meth:`subscribe` and
-    :meth:`watch_liveliness` run on Zenoh threads: keep them to a :class:`Bridge` push.
+    :meth:`watch_liveliness` run directly on Zenoh's receiving thread of the link (no thread
+    per subscription), in arrival order: keep them to a :class:`Bridge` push.
     Exceptions they raise are caught and counted in :attr:`callback_errors`.
 
     A client whose link to its router is lost does not let Zenoh reconnect that session:
@@ -293,10 +324,14 @@ class ZenohNode:
     :attr:`link_drops` and keeps Zenoh's own reconnection.
     """
 
-    def __init__(self, config: zenoh.Config | ZenohArgs | None = None) -> None:
+    def __init__(self, config: zenoh.Config | ZenohArgs | None = None, *, direct: bool | None = None) -> None:
         if config is None or isinstance(config, ZenohArgs):
             config = make_config(config)
         self._conf = config
+        _note_router(config)
+        # Whether callbacks run directly on the receiving thread (see _direct); None: unless this
+        # process hosts a router (see _hosts_router), decided at each declaration.
+        self._direct = direct
         self._session: zenoh.Session | None = None
         self._entities: list[_Entity] = []
         self._lock = threading.Lock()
@@ -504,11 +539,25 @@ class ZenohNode:
     def is_open(self) -> bool:
         return self._session is not None
 
+    @property
+    def direct(self) -> bool:
+        """Whether this node's callbacks run directly on the receiving thread (see :func:`_direct`)."""
+        return (not _hosts_router) if self._direct is None else self._direct
+
     # declarations ---------------------------------------------------------------
     def _track(self, ent: _Entity) -> Any:
         with self._lock:
             self._entities.append(ent)
         return ent
+
+    def _declare(self, cls: type, key: str, declare: Callable[[zenoh.Session], Any], what: str) -> Any:
+        """Declare on the current session and track it (``declare`` is kept to redeclare it on a
+        replacement session); a Zenoh error is one :class:`ZenohIOError` naming ``what``."""
+        try:
+            handle = declare(self.session)
+        except zenoh.ZError as e:
+            raise ZenohIOError(f"{what}: {_clean(e)}") from None
+        return self._track(cls(self, handle, key, declare))
 
     def _forget(self, ent: _Entity) -> None:
         with self._lock:
@@ -533,8 +582,16 @@ class ZenohNode:
             self.stale_samples += 1
         return False
 
-    def subscribe(self, key_expr: str, callback: Callable[[str, bytes], None]) -> Subscription:
-        """Call ``callback(key, payload)`` on a Zenoh thread for each sample on ``key_expr``."""
+    def subscribe(self, key_expr: str, callback: Callable[[str, bytes], None], *,
+                  direct: bool | None = None) -> Subscription:
+        """Call ``callback(key, payload)`` on a Zenoh thread for each sample on ``key_expr``.
+
+        ``direct`` (default: the node's :attr:`direct`): on the link's receiving thread, in arrival
+        order (see :func:`_direct`).  ``direct=False``: on a thread of this subscription's own, in the
+        order of this subscription's samples, but not in order with any other subscription's.
+        """
+        if direct is None:
+            direct = self.direct
 
         def declare(session: zenoh.Session) -> Any:
             gen = self._generation
@@ -546,13 +603,9 @@ class ZenohNode:
                 except BaseException:  # noqa: BLE001 - never raise into Zenoh
                     self._callback_failed(key_expr)
 
-            return session.declare_subscriber(key_expr, on_sample)
+            return session.declare_subscriber(key_expr, _direct(on_sample) if direct else on_sample)
 
-        try:
-            sub = declare(self.session)
-        except zenoh.ZError as e:
-            raise ZenohIOError(f"subscribe {key_expr!r}: {_clean(e)}") from None
-        return self._track(Subscription(self, sub, key_expr, declare))
+        return self._declare(Subscription, key_expr, declare, f"subscribe {key_expr!r}")
 
     def publisher(
         self,
@@ -583,11 +636,7 @@ class ZenohNode:
                 reliability=zenoh.Reliability.RELIABLE,
             )
 
-        try:
-            pub = declare(self.session)
-        except zenoh.ZError as e:
-            raise ZenohIOError(f"publisher {key!r}: {_clean(e)}") from None
-        return self._track(Publisher(self, pub, key, declare))
+        return self._declare(Publisher, key, declare, f"publisher {key!r}")
 
     def put(self, key: str, payload: bytes, *, congestion: Congestion = "block") -> None:
         """One-off put (declare a :meth:`publisher` for repeated puts on a key)."""
@@ -602,11 +651,7 @@ class ZenohNode:
         def declare(session: zenoh.Session) -> Any:
             return session.liveliness().declare_token(key)
 
-        try:
-            tok = declare(self.session)
-        except zenoh.ZError as e:
-            raise ZenohIOError(f"liveliness token {key!r}: {_clean(e)}") from None
-        return self._track(Token(self, tok, key, declare))
+        return self._declare(Token, key, declare, f"liveliness token {key!r}")
 
     def watch_liveliness(
         self,
@@ -639,10 +684,7 @@ class ZenohNode:
                 except BaseException:  # noqa: BLE001 - never raise into Zenoh
                     self._callback_failed(key_expr)
 
-            return session.liveliness().declare_subscriber(key_expr, on_sample, history=history)
+            return session.liveliness().declare_subscriber(key_expr, _direct(on_sample) if self.direct else on_sample,
+                                                           history=history)
 
-        try:
-            sub = declare(self.session)
-        except zenoh.ZError as e:
-            raise ZenohIOError(f"liveliness subscriber {key_expr!r}: {_clean(e)}") from None
-        return self._track(Subscription(self, sub, key_expr, declare))
+        return self._declare(Subscription, key_expr, declare, f"liveliness subscriber {key_expr!r}")

@@ -18,7 +18,7 @@ from supcov.app.bench import parse_row
 from supcov.app.cli import build_parser
 from supcov.scenario import ScenarioError, load_scenario, parse_scenario
 from supcov.transition import Mode
-from supervisor.core import SupervisorCore
+from supervisor.modes import MACHINES
 
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_TOML = (ROOT / "deploy/scenarios/default.toml").read_text(encoding="utf-8")
@@ -80,7 +80,7 @@ def test_bench_rows_take_every_registered_pair():
 
 
 def test_every_strategy_has_a_supervisor_machine_and_refuses_unknown_names():
-    assert set(SupervisorCore.MACHINES) == set(strategy.REGISTRY)
+    assert set(MACHINES) == set(strategy.REGISTRY)
     with pytest.raises(ValueError, match="lawnmower"):
         strategy.get("wander")
 
@@ -93,6 +93,19 @@ def test_switching_and_lawnmower_share_the_hard_switch_and_differ_in_lhat_use():
     assert sup.weights(Mode.TRACKING, 0.0, 5.0, 1.0, "smoothstep") == (0.0, 0.0)  # γ = 0: sensing off
     assert not sw.needs_potential(Mode.TRACKING) and lm.needs_potential(Mode.TRACKING)
     assert all(s.needs_potential(Mode.COVERAGE) for s in strategy.REGISTRY.values())
+
+
+def test_supervised_sensing_blends_like_supervised_but_senses_while_tracking():
+    """The one difference of `supervised-sensing` from the paper's `supervised`: sensing is 1, not γ, in
+    TRACKING and the ramps (still 0 once DONE); the blend weight and the use of ℓ̂ are the same."""
+    sup, sens = strategy.REGISTRY["supervised"], strategy.REGISTRY["supervised-sensing"]
+    for mode in Mode:
+        for t in (0.0, 0.3, 0.7, 5.0):
+            (w, s), (w2, s2) = sup.weights(mode, 0.0, t, 1.0, "smoothstep"), sens.weights(mode, 0.0, t, 1.0, "smoothstep")
+            assert w2 == w and s == w * (mode != Mode.DONE)
+            assert s2 == (0.0 if mode == Mode.DONE else 1.0)
+        assert sens.needs_potential(mode) == sup.needs_potential(mode)
+    assert MACHINES["supervised-sensing"] is MACHINES["supervised"]
 
 
 @pytest.mark.parametrize("doc", ["README.md", "docs/choices.md"])

@@ -26,7 +26,8 @@ from supcov import zenoh_io as zio
 from supcov.zenoh_io import session as zio_session
 
 CHILD = str(Path(__file__).with_name("zenoh_child.py"))
-SPAWN_TIMEOUT = 15.0  # child start (interpreter + zenoh import + connect) on a busy machine
+SPAWN_TIMEOUT = 60.0  # child start (interpreter + zenoh import + connect) on a busy machine (over 15 s seen
+                      # beside CPU hogs); every wait on it ends when its event comes
 
 
 def _get(conf, key):
@@ -298,6 +299,97 @@ def test_two_clients_exchange_in_order_through_router(router):
     asyncio.run(run())
 
 
+def _threads() -> int:
+    """Threads of this process that Zenoh's runtime did not make (its pools are named rx-0, tx-0, app-0, ...):
+    the interpreter's, and an indirect callback's thread each (named after the process, ``python``)."""
+    n = 0
+    for t in os.listdir("/proc/self/task"):
+        try:
+            with open(f"/proc/self/task/{t}/comm") as fh:
+                n += fh.read().strip().startswith("python")
+        except OSError:  # a thread that ended meanwhile
+            pass
+    return n
+
+
+@pytest.mark.timeout(60)
+def test_samples_of_many_keys_arrive_in_put_order_without_a_thread_per_subscription(router):
+    """One sender puts round-robin on 16 keys; the receiver's inbox sees exactly the put order.
+
+    The nodes' callbacks are direct: they run on the link's receiving thread, so samples of
+    different keys keep the order they came in (a tick's guidance before its patch), and 16
+    subscriptions add no thread (zenoh-python's default gave each callback a thread of its own,
+    which reordered a burst across keys and cost a thread hand-over per sample).
+    """
+    keys, rounds = [_key(f"many/{i}") for i in range(16)], 100
+
+    async def run():
+        # direct=True: this test process hosts the router, where nodes default to indirect callbacks.
+        async with zio.ZenohNode(router.client_args()) as a, \
+                zio.ZenohNode(router.client_args(), direct=True) as b:
+            inbox = zio.Inbox()
+            pubs = [a.publisher(k) for k in keys]
+            before = _threads()
+            for k in keys:
+                b.subscribe(k, inbox.on_sample)
+            for p in pubs:
+                assert await p.wait_matched(10), p.key
+            got, sent = await _burst(pubs, inbox, rounds)
+            # Threads are read while every subscription has delivered (an indirect callback's
+            # thread would be alive now).
+            grew = _threads() - before
+            assert got == sent
+            assert grew < len(keys) // 2, f"{grew} threads more for {len(keys)} subscriptions"
+
+    asyncio.run(run())
+
+
+async def _burst(pubs, inbox, rounds: int) -> tuple[list, list]:
+    """Put ``rounds`` rounds of one sample per publisher, in publisher order; (key, payload) as received and
+    as sent."""
+    sent = []
+    for r in range(rounds):
+        for i, p in enumerate(pubs):
+            p.put(bytes([i, r]))
+            sent.append((p.key, bytes([i, r])))
+    got: list[zio.Message] = []
+    while len(got) < len(sent):
+        assert await inbox.wait(10), f"stalled after {len(got)} samples"
+        got += inbox.drain()
+    return [(m.key, m.payload) for m in got], sent
+
+
+@pytest.mark.timeout(60)
+def test_nodes_call_back_directly_unless_their_process_hosts_a_router(router):
+    """Zenoh's receiving threads serve every session of a process: beside a router, no direct callbacks."""
+    assert zio.ZenohNode(router.client_args()).direct is False   # this process opened `router`
+    assert zio.ZenohNode(router.client_args(), direct=True).direct is True
+    probe = ("from supcov.zenoh_io import ZenohArgs, ZenohNode\n"
+             "print(ZenohNode(ZenohArgs(mode='client', connect=['tcp/127.0.0.1:9'])).direct,\n"
+             "      ZenohNode(ZenohArgs(mode='router', listen=['tcp/127.0.0.1:9'])).direct,\n"
+             "      ZenohNode(ZenohArgs(mode='client', connect=['tcp/127.0.0.1:9'])).direct)\n")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60, check=True)
+    assert out.stdout.split() == ["True", "False", "False"]  # a node process; then one that hosts a router
+
+
+@pytest.mark.timeout(60)
+def test_one_wildcard_subscription_on_its_own_thread_keeps_the_order_across_keys(router):
+    """The plain recorder's subscription (direct=False, one wildcard): a burst on 16 keys in put order."""
+    base, rounds = _key("wild"), 100
+
+    async def run():
+        async with zio.ZenohNode(router.client_args()) as a, zio.ZenohNode(router.client_args()) as b:
+            inbox = zio.Inbox()
+            b.subscribe(f"{base}/**", inbox.on_sample, direct=False)
+            pubs = [a.publisher(f"{base}/{i}") for i in range(16)]
+            for p in pubs:
+                assert await p.wait_matched(10), p.key
+            got, sent = await _burst(pubs, inbox, rounds)
+            assert got == sent
+
+    asyncio.run(run())
+
+
 def test_bounded_inbox_keeps_newest_and_counts_drops(router):
     n, cap = 500, 10
     key = _key("bounded")
@@ -345,6 +437,67 @@ def test_bridge_from_many_threads_loses_no_wakeup():
         for tid in range(threads_n):
             assert [i for t, i in got if t == tid] == list(range(per_thread))
         assert bridge.errors == 0 and bridge.dropped == 0
+
+    asyncio.run(run())
+
+
+async def _turns(n: int = 5) -> None:
+    """Let the loop run n iterations: a wake-up handed over with call_soon_threadsafe has run by then."""
+    for _ in range(n):
+        await asyncio.sleep(0)
+
+
+def _from_thread(fn) -> None:
+    t = threading.Thread(target=fn)
+    t.start()
+    t.join(10)
+
+
+@pytest.mark.timeout(30)
+def test_bridge_wakes_a_consumer_only_once_wake_at_waking_items_are_queued():
+    async def run():
+        b: zio.Bridge[int] = zio.Bridge()
+        b.wake_at = 3
+        waiter = asyncio.ensure_future(b.wait(timeout=20))
+        await _turns()
+        _from_thread(lambda: [b.push(i) for i in range(2)])
+        _from_thread(lambda: b.push(99, wakes=False))  # queued, but it never wakes anyone
+        await _turns()
+        assert not waiter.done(), "woken before the third waking item"
+        _from_thread(lambda: b.push(2))
+        assert await asyncio.wait_for(waiter, 10) is True
+        assert b.drain() == [0, 1, 99, 2]  # arrival order, the quiet item in its place
+        # A wait that times out with only non-waking items queued still says something is there.
+        b.push(7, wakes=False)
+        assert await b.wait(timeout=0.05) is True and b.drain() == [7]
+        assert await b.wait(timeout=0.01) is False
+        # The count starts afresh after a drain: 3 more waking items are needed again.
+        b.push(5)
+        assert await b.wait(timeout=0.01) is True  # nothing waited meanwhile: the timeout found one queued
+        assert not b._enough()
+
+    asyncio.run(run())
+
+
+@pytest.mark.timeout(30)
+def test_inbox_quiet_keys_are_handed_over_with_the_next_waking_sample():
+    async def run():
+        inbox = zio.Inbox()
+        inbox.set_quiet(frozenset({"clock"}))
+        waiter = asyncio.ensure_future(inbox.wait(timeout=20))
+        await _turns()
+        _from_thread(lambda: inbox.on_sample("clock", b"1"))
+        await _turns()
+        assert not waiter.done(), "a quiet key woke the consumer"
+        _from_thread(lambda: inbox.on_sample("state", b"2"))
+        assert await asyncio.wait_for(waiter, 10) is True
+        assert [(m.key, m.payload) for m in inbox.drain()] == [("clock", b"1"), ("state", b"2")]
+        # A sample that came quiet and whose key is then made loud wakes the next wait at once.
+        inbox.set_quiet(frozenset({"clock", "guidance"}))
+        inbox.on_sample("guidance", b"3")
+        inbox.set_quiet(frozenset({"clock"}))
+        assert await asyncio.wait_for(inbox.wait(timeout=20), 10) is True   # not after its 20 s timeout
+        assert [m.payload for m in inbox.drain()] == [b"3"]
 
     asyncio.run(run())
 

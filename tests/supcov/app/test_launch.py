@@ -7,8 +7,10 @@ waits on observable events (a file appearing, a clock message, a process exit).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -29,10 +31,24 @@ from supcov.zenoh_io import Inbox, ZenohArgs, ZenohNode, make_config
 
 TINY = str(Path(__file__).resolve().parents[2] / "data" / "tiny.toml")
 CLI = [sys.executable, "-m", "supcov.app.cli"]
+# The test's own Zenoh client: a lease long enough that a starved pytest worker keeps its link. With the
+# 1 s default the router closed it under load and every put until the client's new session was up was
+# lost at the sender (seen: garbage on two keys and part of a third reached nobody, not even the recorder).
+TEST_CLIENT_LEASE_MS = 60_000
 
 
 def run_cli(*args: str, timeout: float) -> subprocess.CompletedProcess:
     return subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=timeout)
+
+
+def _quick_scenario(tmp_path: Path, goal: float = 0.6) -> str:
+    """tiny.toml with a lower goal: 741 ticks (37 s) to 0.6 instead of 2,997 to 0.999 — for the tests whose
+    property needs a run that goes on after their fault, not a whole one."""
+    text = Path(TINY).read_text()
+    text = re.sub(r"(?m)^goal = [0-9.]+", f"goal = {goal}", text)
+    path = tmp_path / "quick.toml"
+    path.write_text(text)
+    return str(path)
 
 
 def wait_for(cond, timeout: float, what: str, step: float = 0.05):
@@ -61,7 +77,8 @@ class LiveRun:
         self.sc = load_scenario(str(self.dir / "scenario.toml"))
         self.ctx = wire.WireContext.from_scenario(self.sc)
         self.inbox = Inbox()
-        self.z = ZenohNode(make_config(ZenohArgs(mode="client", connect=[self.info["router"]]))).start()
+        self.z = ZenohNode(make_config(ZenohArgs(mode="client", connect=[self.info["router"]],
+                                                 lease_ms=TEST_CLIENT_LEASE_MS))).start()
         self.z.subscribe(self.keys.clock(), self.inbox.on_sample)
         self.t = -1.0
 
@@ -156,12 +173,20 @@ def assert_bit_for_bit(mcap: Path) -> None:
 # Timeouts: the launcher's own --timeout ends a run cleanly first; the subprocess timeout and the
 # per-test timeout are each a minute longer, so a failure shows the launcher's message, never a
 # bare pytest-timeout (the 300 s global default is too short for the full scenarios on a loaded machine).
+# Which runs: the shipped default's lockstep run is tests/security/test_secure_run.py's (--secure: the same
+# nodes and barriers over TLS, checked bit for bit the same way; a second, plain run of it here took 3-5 min
+# of a loaded suite). Here the plain bus with two teams exchanging increments and claims: the small two-team
+# test scenario (4 agents, 2,295 ticks), which exercises every path the shipped two-teams does (8 agents,
+# 6,426 ticks: 5.6 times the agent-ticks).
+TWO_TEAMS = str(Path(TINY).with_name("tiny-two-teams.toml"))
+
+
 @pytest.mark.slow
-@pytest.mark.timeout(1000)
-@pytest.mark.parametrize("scenario", ["default", "two-teams"])
+@pytest.mark.timeout(520)
+@pytest.mark.parametrize("scenario", [TWO_TEAMS], ids=["tiny-two-teams"])
 def test_lockstep_run_reproduces_the_engine(tmp_path, scenario):
     out = tmp_path / "run"
-    res = run_cli("run", scenario, "--out", str(out), "--quiet", "--no-figures", "--timeout", "840", timeout=900)
+    res = run_cli("run", scenario, "--out", str(out), "--quiet", "--no-figures", "--timeout", "400", timeout=460)
     assert res.returncode == 0, res.stderr[-3000:]
     assert_bit_for_bit(out / "run.mcap")
     s = json.loads((out / "summary.json").read_text())
@@ -194,7 +219,9 @@ def test_realtime_default_reaches_the_goal(tmp_path):
 
 @pytest.mark.timeout(600)  # startup (60) + 5 s of simulation (120) + the rest of tiny (300)
 def test_sigkilled_agent_is_detected_and_the_run_completes(tmp_path):
-    run = LiveRun(tmp_path, TINY, "--no-restart")
+    # To 0.6, not 0.999: the two agents left took 4,262 ticks to cover the whole of tiny, and what is checked
+    # (the loss noticed, the others going on, the goal reached safely) is all there in the shorter run.
+    run = LiveRun(tmp_path, _quick_scenario(tmp_path), "--no-restart")
     run.wait_sim_time(5.0)
     victim = run.info["children"]["agent/t0/1"]
     killed_at = time.time_ns()
@@ -246,10 +273,10 @@ def hostile_payloads(kind: str, sample) -> list[tuple[str, bytes]]:
 
 def expected_invalid(sc, keys: Keys, sent: dict[str, Counter]) -> dict[str, Counter]:
     """Per reporting process, the invalid counts by kind/reason that garbage ``sent`` (key → reasons) must give:
-    every process decodes what it subscribes to (the run's access plan, supcov.security.acl), but for other
-    processes' stats, which world and supervisors take as heartbeats on arrival without decoding (so garbage
-    there is a sign of life, not an invalid message: a known gap); the recorder decodes only the clock and
-    the stats it watches (it writes the rest undecoded)."""
+    every process decodes what it subscribes to (the run's access plan, supcov.security.acl), other
+    processes' stats included (world and supervisors judge each as a heartbeat: only a valid report of the
+    process the key names is one); the recorder decodes only the clock and the stats it watches (it writes
+    the rest undecoded)."""
     from supcov.security.acl import plan, team_sizes
     from supcov.security.certs import identity_of_node
 
@@ -259,7 +286,7 @@ def expected_invalid(sc, keys: Keys, sent: dict[str, Counter]) -> dict[str, Coun
     out: dict[str, Counter] = {}
     for name in names:
         role, _, rest = name.partition("/")
-        reads = {k for k in rights[identity_of_node(role, rest)].reads if not k.startswith(f"{keys.prefix}/stats/")}
+        reads = set(rights[identity_of_node(role, rest)].reads)
         out[name] = _counts(keys, {k: v for k, v in sent.items() if k in reads})
     watched = {k: v for k, v in sent.items() if k == keys.clock() or k.startswith(f"{keys.prefix}/stats/")}
     out["recorder"] = _counts(keys, watched)
@@ -297,10 +324,19 @@ def test_garbage_on_every_key_only_changes_counters(tmp_path):
                     keys.guidance("t0", i): "guidance", keys.patch("t0", i): "patch"}
     sent: dict[str, Counter] = {}
     for key, kind in targets.items():
-        for reason, payload in hostile_payloads(kind, samples[kind]):
+        # A client sends on a key only once it knows of a subscriber (writer-side filtering, see
+        # tests/security/test_acl_rules.py), and the run's declarations reach this fresh client one by one:
+        # each key's garbage goes out once its publisher is matched, so that all of it is sent.
+        pub = run.z.publisher(key)
+        wait_for(lambda: pub.matched, 120, f"a subscriber of {key} known to the attacking client")
+        payloads = hostile_payloads(kind, samples[kind])
+        if kind == "stats":   # well-formed reports of other processes: no heartbeat of t0/0's, and counted
+            payloads += [("field", wire.encode(dataclasses.replace(samples[kind], role=role, name=name), 5))
+                         for role, name in (("agent", "t0/1"), ("supervisor", "t0"), ("world", ""))]
+        for reason, payload in payloads:
             with pytest.raises(wire.WireError):
                 wire.decode_sample(keys, key, payload, run.ctx)  # really garbage
-            run.z.put(key, payload)
+            pub.put(payload)
             sent.setdefault(key, Counter())[reason] += 1
     code, out, err = run.finish()
     assert code == 0, err[-3000:]
@@ -318,6 +354,8 @@ def test_garbage_on_every_key_only_changes_counters(tmp_path):
         assert Counter(st.invalid_by) == counts, name      # every kind and reason moved by exactly what was sent
         assert st.invalid == sum(counts.values()), name
     assert {k for c in want.values() for k in c} >= {f"{kind}/field" for kind in set(targets.values())}
+    for name in ("world", "supervisor/t0", "recorder"):   # each watches agent t0/0's reports
+        assert want[name]["stats/field"] >= 3, name
     total = Counter()
     for c in want.values():
         total.update(c)

@@ -25,20 +25,11 @@ from supcov.analysis.recording import load_recording
 from supcov.mcap_io import read_records
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_launch import TINY, LiveRun, assert_bit_for_bit, run_cli  # noqa: E402
+from test_launch import TINY, LiveRun, _quick_scenario, assert_bit_for_bit, run_cli  # noqa: E402
 
 
 def _equals_engine(run_dir: Path) -> None:
     assert_bit_for_bit(run_dir / "run.mcap")
-
-
-def _quick_scenario(tmp_path: Path, goal: float = 0.6) -> str:
-    """tiny.toml with a lower goal: a realtime run of a few tens of seconds."""
-    text = Path(TINY).read_text()
-    text = re.sub(r"(?m)^goal = [0-9.]+", f"goal = {goal}", text)
-    path = tmp_path / "quick.toml"
-    path.write_text(text)
-    return str(path)
 
 
 def _log(run: LiveRun, name: str) -> str:
@@ -64,7 +55,9 @@ def cpu_hogs():
 
 @pytest.mark.timeout(300)
 def test_agent_stopped_past_its_lease_is_waited_for_and_lockstep_still_equals_the_engine(tmp_path):
-    run = LiveRun(tmp_path, TINY, "--timeout", "240")
+    # To a covered fraction of 0.6 (741 ticks, not 2,997): the stop is at 5 s, the rest of the run only has
+    # to go on after it.
+    run = LiveRun(tmp_path, _quick_scenario(tmp_path), "--timeout", "240")
     run.wait_sim_time(5.0)
     victim = run.info["children"]["agent/t0/1"]
     os.kill(victim, signal.SIGSTOP)
@@ -154,8 +147,11 @@ def test_required_process_declared_gone_fails_the_run_at_once(tmp_path):
 @pytest.mark.slow
 @pytest.mark.timeout(600)
 def test_lockstep_under_cpu_hogs_equals_the_engine(tmp_path, cpu_hogs):
+    # tiny to a covered fraction of 0.6, not 0.999: every tick is starved the same way, and the hogs (which
+    # slow the whole suite beside this test) run for a fraction of the time.
     out = tmp_path / "run"
-    res = run_cli("run", TINY, "--out", str(out), "--quiet", "--no-figures", "--timeout", "540", timeout=580)
+    res = run_cli("run", _quick_scenario(tmp_path), "--out", str(out), "--quiet", "--no-figures", "--timeout", "540",
+                  timeout=580)
     assert res.returncode == 0, res.stderr[-3000:]
     s = json.loads((out / "summary.json").read_text())
     assert s["lost_agents"] == [] and s["invalid_messages"] == 0
