@@ -133,10 +133,14 @@ def tokens_seen(certs, pub_rules, sub_rules, wait=30.0):
         s = client(router, certs, "sub")
         p = client(router, certs, "pub")
         try:
-            s.liveliness().declare_subscriber("r/alive/**", on, history=True)
-            p.liveliness().declare_token(TOKEN)
-            p.liveliness().declare_token(OK_TOKEN)
-            return seen if ok.wait(wait) else None
+            # Hold every handle until the answer is read: zenoh undeclares a dropped token at once,
+            # so a watcher whose declaration reached the router after that would see nothing
+            # (measured: 1 run in 40 beside CPU hogs, and every run when the tokens came first).
+            held = [s.liveliness().declare_subscriber("r/alive/**", on, history=True),
+                    p.liveliness().declare_token(TOKEN), p.liveliness().declare_token(OK_TOKEN)]
+            found = seen if ok.wait(wait) else None
+            del held
+            return found
         finally:
             p.close()
             s.close()
