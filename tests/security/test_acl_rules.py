@@ -62,8 +62,8 @@ def deliveries(certs, pub_rules, sub_rules, sub_key, n=5):
         s = client(router, certs, "sub")
         p = client(router, certs, "pub")
         try:
-            s.declare_subscriber(sub_key, zenoh.handlers.Callback(on, indirect=False))
-            s.declare_subscriber(SENTINEL, zenoh.handlers.Callback(on, indirect=False))
+            subs = [s.declare_subscriber(key, zenoh.handlers.Callback(on, indirect=False))
+                    for key in (sub_key, SENTINEL)]  # held until the answer is read
             pub, spub = p.declare_publisher(K), p.declare_publisher(SENTINEL)
             s_matched, k_matched = threading.Event(), threading.Event()
             spub.declare_matching_listener(lambda st: st.matching and s_matched.set())
@@ -77,6 +77,7 @@ def deliveries(certs, pub_rules, sub_rules, sub_key, n=5):
                 pub.put(b"x")
             spub.put(b"s")
             assert sentinel.wait(10), "sentinel lost"
+            del subs
             return is_matched, len(got)
         finally:
             p.close()
