@@ -19,6 +19,8 @@ Two things decide the wall time of the suite on 2 cores, neither of them what a 
 
 from __future__ import annotations
 
+import signal
+
 import pytest
 
 SLOW_WEIGHT = 10_000  # a `slow` full run outweighs any timeout (s)
@@ -41,3 +43,13 @@ def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config
     weight = {path: max(_weight(i) for i in group) for path, group in by_file.items()}
     order = sorted(by_file, key=lambda path: -weight[path])
     items[:] = [item for path in order for item in by_file[path]]
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    # A suite started from a background job of a non-interactive shell (`cmd &`, nohup) inherits SIGINT
+    # ignored, and so would every process the tests start: the tests that stop a child with Ctrl-C (SIGINT)
+    # then see it run on (measured: `supcov replay --loop` looping until killed).  Python only installs
+    # its KeyboardInterrupt handler where SIGINT was not ignored, so put it back: children then start
+    # with SIGINT at its default.
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
