@@ -258,7 +258,7 @@ def test_the_same_attacker_gets_through_to_an_insecure_run(tmp_path):
                                 "--router", info["router"], "--report", str(report)],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         assert read_line(att, 120) == "ready"
-        run.communicate(timeout=500)
+        out, err = run.communicate(timeout=500)
     finally:
         if att is not None and att.poll() is None:
             att.send_signal(signal.SIGTERM)
@@ -269,6 +269,7 @@ def test_the_same_attacker_gets_through_to_an_insecure_run(tmp_path):
     r = json.loads(report.read_text())
     assert r["connected"] and r["received_forbidden"], "an outsider reads everything on a plain bus"
     keys = Keys(run=info["run_id"])
+    assert (run_dir / "run.mcap").exists(), f"the plain run left no recording (exit {run.returncode}): {err[-3000:]}"
     forged = [rec.key for rec in read_records(run_dir / "run.mcap")
               if rec.key.startswith(keys.prefix) and _seq(rec.payload) >= FORGED_SEQ]
     assert forged, "no forged message reached the recorder of an insecure run"
