@@ -136,6 +136,15 @@ class RecorderNode:
             elif kind == "stats" and obj.final:
                 self.final_from.add(f"{obj.role}/{obj.name}" if obj.name else obj.role)
 
+    def _world_ended(self) -> bool:
+        """A clock said done and the world's token is gone.  On an insecure bus anyone can put a clock
+        with done on the world's key (a stranger's at tick 0 once ended a recording before the run
+        began); nobody but the world's own session can take its token away."""
+        if not self.world_done:
+            return False
+        self.alive.update()
+        return "world" not in self.alive.present
+
     def _everyone_reported(self) -> bool:
         self.alive.update()
         others = self.alive.present - {"recorder"}
@@ -147,7 +156,7 @@ class RecorderNode:
             # more than the rest of its work on them, see Bridge): they are looked at every half second,
             # so the end of the run is noticed at most that much later.
             self.control.wake_at = math.inf
-            while not stop.is_set() and not self.world_done:
+            while not stop.is_set() and not self._world_ended():
                 await self.control.wait(timeout=0.5)
                 self._handle_control()
             self.control.wake_at = 1   # now each final report may be the last one awaited

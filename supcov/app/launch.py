@@ -283,8 +283,16 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
         write_run_info(run_dir, keys, endpoint, result.pgid, children, **info)
         by_name = {c.name: c for c in children}
 
+        world = by_name.get("world")
+        done_at = None   # monotonic time of the newest clock with done, until the world has ended the run
+
+        def ending() -> bool:
+            """A clock said done and the world may still be on its way out: exits and departures wait."""
+            return done_at is not None and not result.completed and time.monotonic() - done_at < COMPLETION_WAIT
+
         def may_restart(c: Child) -> bool:
-            return c.restarts < max_restarts and c.name != "view" and not result.completed and not stop.is_set()
+            return c.restarts < max_restarts and c.name != "view" and not result.completed and not ending() \
+                and not stop.is_set()
 
         def schedule_restart(c: Child, reason: str) -> None:
             c.restarts += 1
@@ -316,7 +324,8 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
                         if obj.k > k_sim:
                             k_sim, last_tick = obj.k, m.t
                         t_sim = obj.t
-                        result.completed = result.completed or obj.done
+                        if obj.done:
+                            done_at = time.monotonic()
                     elif kind == "stats" and m.key in stats_names:
                         name = stats_names[m.key]
                         watch.stats[name], watch.heard[name] = obj, m.t
@@ -329,6 +338,15 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
                                 write_run_info(run_dir, keys, endpoint, result.pgid, children,
                                                restarts=_public(result.restarts), **info)
                 progress(t_sim, statuses)
+            # The run is over when the world, having said so, has ended: on an insecure bus anyone can
+            # put a clock with done on the world's key, but only the world's own process can exit.
+            if done_at is not None and not result.completed:
+                if world is None or (not world.running and world.restart_at is None and world.proc.returncode == 0):
+                    result.completed = True
+                elif not ending():
+                    print(f"\nsupcov run: a clock with done was seen but the world runs on {COMPLETION_WAIT:g} s "
+                          "later: it was not the world's (forged?); ignored", file=sys.stderr)
+                    done_at = None
             for name in alive.update():
                 c = by_name.get(name) if name in required else None
                 if c is not None and c.running and c.restart_at is None and may_restart(c) and not result.failed \
@@ -341,13 +359,15 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
                     continue
                 if c is not None and (not c.running or c.restart_at is not None) and may_restart(c):
                     continue  # its exit is handled (and it restarted) below
-                if name in required and not result.completed and not result.failed:
+                if name in required and not result.completed and not ending() and not result.failed:
                     result.failed.append(name)
                     print(f"\nsupcov run: {name} is gone at t={t_sim:.2f} s (its session closed or it was silent "
                           f"for {lost_timeout:g} s) although its process may still exist; stopping the run",
                           file=sys.stderr)
             for c in children:
                 if not c.running and not c.reported:
+                    if c.proc.returncode == 0 and ending():
+                        continue   # judged once the world has ended the run, or once the wait for that ran out
                     c.reported = True
                     if result.completed and c.proc.returncode == 0:
                         continue

@@ -41,3 +41,25 @@ def test_a_forged_done_status_that_ends_the_run_is_flagged_not_a_goal(tmp_path):
     assert not s["goal_reached"] and s["t_cover"] is None
     assert any("statuses were recorded twice" in line for line in s["impossible"]), s["impossible"]
     assert "supcov run: IMPOSSIBLE:" in err and "statuses were recorded twice" in err
+
+
+@pytest.mark.timeout(300)
+def test_a_forged_done_clock_mid_run_neither_ends_the_recording_nor_passes_as_the_end(tmp_path):
+    """Before: the launcher took any clock with done on the world's key as the end of the run and the
+    recorder closed its file on it (a stranger's at tick 0 once left no recording at all).  Now the end
+    is a clock with done *and* the world's own exit (launcher) or departure (recorder): the agents and
+    supervisor still believe the forgery (an insecure bus cannot tell it from the world's), so the run
+    fails, with the reason, and the recording holds every tick up to the failure."""
+    from supcov.messages import Clock
+
+    run = Attacker(tmp_path)
+    run.wait_tick(40)
+    k = run.poll()
+    run.put(Clock(t=k * run.dt, k=k, dt=run.dt, done=True), 20)
+    code, out, err = run.finish()
+    assert code == 1, err[-2000:]
+    assert "it was not the world's (forged?)" in err, err[-2000:]
+    s = run.summary()
+    assert not s["goal_reached"]
+    # The recording went on past the forgery: the world's states of later ticks were kept.
+    assert s["sim_time"] >= k * run.dt, (s["sim_time"], k)

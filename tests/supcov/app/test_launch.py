@@ -421,4 +421,6 @@ def test_sigkilled_recorder_loses_at_most_one_flush_interval(tmp_path):
     last = max(r.log_time_ns for r in read_records(path))
     assert 0 <= (killed_at - last) / 1e9 <= 1.0, "more than a second of traffic was lost"
     arr = load_recording(path).log.arrays()
-    assert len(arr.t) > 0 and np.isfinite(arr.p[-1]).all()  # poses up to the last flush, of every agent
+    # Poses up to the last flush, of every agent.  The newest recorded tick may be cut in the middle
+    # (the kill lands between two agents' poses of one tick): the one before it is whole.
+    assert len(arr.t) > 1 and np.isfinite(arr.p[-2]).all()
