@@ -284,7 +284,8 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
         by_name = {c.name: c for c in children}
 
         world = by_name.get("world")
-        done_at = None   # monotonic time of the newest clock with done, until the world has ended the run
+        done_at = None   # monotonic time of the first clock with done, until the world has ended the run
+        departed: set[str] = set()   # processes gone while waiting for the world to end the run
 
         def ending() -> bool:
             """A clock said done and the world may still be on its way out: exits and departures wait."""
@@ -324,7 +325,9 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
                         if obj.k > k_sim:
                             k_sim, last_tick = obj.k, m.t
                         t_sim = obj.t
-                        if obj.done:
+                        if obj.done and done_at is None:
+                            # Not renewed by later ones: a stranger streaming done clocks must not keep the
+                            # launcher waiting (and every exit unjudged) for ever.
                             done_at = time.monotonic()
                     elif kind == "stats" and m.key in stats_names:
                         name = stats_names[m.key]
@@ -347,7 +350,14 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
                     print(f"\nsupcov run: a clock with done was seen but the world runs on {COMPLETION_WAIT:g} s "
                           "later: it was not the world's (forged?); ignored", file=sys.stderr)
                     done_at = None
-            for name in alive.update():
+            gone = alive.update()
+            if ending():
+                departed.update(gone)   # judged once the wait for the world is over, unless the run ended
+                gone = []
+            elif departed:
+                gone = [] if result.completed else sorted(departed) + [n for n in gone if n not in departed]
+                departed.clear()
+            for name in gone:
                 c = by_name.get(name) if name in required else None
                 if c is not None and c.running and c.restart_at is None and may_restart(c) and not result.failed \
                         and time.monotonic() - c.started > REINCARNATION_GRACE:
