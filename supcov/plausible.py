@@ -25,6 +25,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 # Window of a genuine message around the receiver's newest clock, in ticks.  A real message
 # is at most a couple of ticks ahead of the receiver's clock (the clock and a message of the
 # same tick travel on different keys, which Zenoh does not order among themselves).
@@ -138,3 +140,90 @@ class MotionGate:
         k0 = self.last[agent][0]
         if k >= k0:
             self.last[agent] = (k, float(p[0]), float(p[1]))
+
+
+# --- other teams' coverage increments ------------------------------------------------------
+#
+# A supervisor merges its peers' increments of A into its own field, so a rogue peer (with
+# ``--secure``: the holder of that team's supervisor certificate; on a plain bus, anyone)
+# could otherwise add any amount anywhere and end this team's task at once.  A genuine
+# increment holds, per agent that moved since its last pose, one window: the sensing of one
+# segment of Δ s, whose every cell is at most M·Δ (the kernel (1 − d²/R²)² peaks at 1 and the
+# intensity at 1) and whose sum is at most M·Δ·V, V the largest lattice sum of that kernel.
+# An agent's segments are consecutive pieces of its run, so by time t a team of n agents has
+# at most n·t agent-seconds to spend.  Each window is charged the least time it could have
+# taken, and a peer that spends more than it has is refused: what it can still add is what n
+# perfect sensors could have sensed by then (docs/hostile-bus.md).
+
+# Slack on the agent-seconds budget: relative (the sampled lattice maximum of the kernel sum),
+# and in ticks of the peer's clock (a realtime pose may be stamped a tick or two ahead of the
+# supervisor's step).
+BUDGET_REL_SLACK = 0.01
+BUDGET_TICK_SLACK = 20
+
+
+def kernel_lattice_sum(r: float, h: float, samples: int = 16) -> float:
+    """Largest Σ over cell centres of (1 − d²/r²)²₊ for a disc centre anywhere in a cell (r, h in m).
+
+    Sampled on ``samples``² centre offsets within one cell (the sum is periodic in them).
+    """
+    n = int(math.ceil(r / h)) + 2
+    c = (np.arange(-n, n + 1) * h)[None, :]
+    best = 0.0
+    for ox in (np.arange(samples) + 0.5) / samples * h:
+        dx2 = (c - ox) ** 2
+        for oy in (np.arange(samples) + 0.5) / samples * h:
+            g = 1.0 - (dx2 + ((c - oy) ** 2).T) / (r * r)
+            np.maximum(g, 0.0, out=g)
+            best = max(best, float(np.sum(g * g)))
+    return best
+
+
+class IncrementGate:
+    """Judges the peers' coverage increments against what their agents can have sensed.
+
+    ``sizes``: team → number of agents; ``m`` the sensor's peak M (1/s sensing level), ``r`` its
+    radius R (m), ``h`` the grid's cell (m), ``shape`` the grid's (rows, cols), ``dt`` s per tick.
+    """
+
+    def __init__(self, sizes: dict[str, int], m: float, r: float, h: float, shape: tuple[int, int], dt: float):
+        self.sizes, self.m, self.dt = dict(sizes), float(m), float(dt)
+        self.rows, self.cols = int(shape[0]), int(shape[1])
+        self.volume = kernel_lattice_sum(r, h)       # cells, of one agent-second at M = 1
+        self.spent = {team: 0.0 for team in sizes}   # agent-seconds charged to each team so far
+
+    def cost(self, windows) -> float:
+        """Least agent-seconds of sensing the windows need (s); math.inf if no genuine increment has them."""
+        total = 0.0
+        for i0, j0, inc in windows:
+            a = np.asarray(inc, dtype=float)
+            rows, cols = a.shape
+            if i0 < 0 or j0 < 0 or i0 + rows > self.rows or j0 + cols > self.cols:
+                return math.inf
+            if a.size == 0:
+                continue
+            if not np.all(a >= 0.0):
+                return -math.inf
+            total += max(float(a.max()), float(a.sum()) / self.volume) / self.m
+        return total
+
+    def judge(self, team: str, k: int, t: float, windows) -> str | None:
+        """None if ``team``'s increment of tick ``k`` (time ``t`` s) is possible; else the reason."""
+        n = self.sizes.get(team)
+        if n is None:
+            return f"no team {team!r}"
+        if len(windows) > n:
+            return f"{len(windows)} windows, but team {team} has {n} agents (one window per agent and tick)"
+        c = self.cost(windows)
+        if c == math.inf:
+            return "a window reaches outside the grid"
+        if c == -math.inf:
+            return "negative sensing"
+        have = n * (max(t, 0.0) * (1.0 + BUDGET_REL_SLACK) + BUDGET_TICK_SLACK * self.dt)
+        if self.spent[team] + c > have:
+            return (f"claims {self.spent[team] + c:.2f} agent-seconds of sensing by t={t:.2f} s; "
+                    f"{n} agents have at most {have:.2f}")
+        return None
+
+    def accept(self, team: str, windows) -> None:
+        self.spent[team] += self.cost(windows)

@@ -18,7 +18,7 @@ from collections import deque
 from supcov import wire
 from supcov.node import (Alive, NodeConfig, Out, Runtime, Stall, Ticker, add_node_arguments, agent_name,
                          node_config_from_namespace, load_checkpoint, pump, run_role, supervisor_name)
-from supcov.plausible import MotionGate, max_control_point_speed
+from supcov.plausible import IncrementGate, MotionGate, max_control_point_speed
 from supcov.scenario import Scenario, initial_poses
 from supcov.unicycle import control_point
 from supcov.zenoh_io import Inbox, Message, ZenohNode
@@ -31,6 +31,11 @@ def motion_gate(sc: Scenario, seed: int, team: str) -> MotionGate:
     start = {i: tuple(cps[n]) for n, (tm, i) in enumerate(sc.agent_ids()) if tm == team}
     rb = sc.robot
     return MotionGate(start, max_control_point_speed(rb.v_max, rb.omega_max, rb.look_ahead), sc.run.dt)
+
+
+def increment_gate(sc: Scenario, grid) -> IncrementGate:
+    """The gate on the peers' coverage increments: no more sensing than their agents can have done."""
+    return IncrementGate({t.name: t.size for t in sc.teams}, sc.sensor.M, sc.sensor.R, grid.h, grid.shape, sc.run.dt)
 
 
 class PeerTicks:
@@ -83,6 +88,7 @@ class SupervisorNode:
         self.recent: dict[str, deque[bytes]] = {}   # own coverage/claims payloads, republished to a returning peer
         self.clock_t, self.clock_k, self.over = 0.0, 0, False
         self.motion = motion_gate(sc, rt.seed, team)
+        self.increments = increment_gate(sc, rt.grid)
         self.k = 0                 # lockstep: the next tick to step
         self._exchange_keys = {keys.coverage(team), keys.claims(team)}
         self.store = rt.state_dir()
@@ -133,7 +139,7 @@ class SupervisorNode:
         self._since_snapshot = 0
         self.store.save_with_journal(self.rt.checkpoint(
             self.out, core=self.core, pose_k=self.pose_k, peer_k=self.peer_k, clock=(self.clock_t, self.clock_k),
-            over=self.over, motion=self.motion, k=self.k, t=self.rt.t,
+            over=self.over, motion=self.motion, increments=self.increments, k=self.k, t=self.rt.t,
             recent={key: list(d) for key, d in self.recent.items()}))
 
     def _restore(self) -> bool:
@@ -144,6 +150,7 @@ class SupervisorNode:
         self.core, self.pose_k, self.peer_k = st["core"], st["pose_k"], st["peer_k"]
         self.handlers = self.core.inputs(self.rt.keys)
         (self.clock_t, self.clock_k), self.over, self.motion = st["clock"], st["over"], st["motion"]
+        self.increments = st.get("increments") or increment_gate(self.rt.sc, self.rt.grid)
         self.k, self.rt.t = st["k"], st["t"]
         self._wall = st["wall"]
         self.recent = {key: deque(d, maxlen=self.RECENT) for key, d in st["recent"].items()}
@@ -198,9 +205,18 @@ class SupervisorNode:
             self.motion.accept(obj.agent, obj.k, (obj.p[0], obj.p[1]))
             self.pose_k[obj.agent] = obj.k
         elif kind in ("coverage", "claims"):
+            if kind == "coverage":
+                # More sensing than the peer's agents can have done (a rogue peer, or a forgery on its
+                # key) is refused before its tick counts as arrived, so the genuine one is still merged.
+                why = self.increments.judge(obj.team, obj.k, obj.t, obj.windows)
+                if why is not None:
+                    self.rt.refuse(key, why)
+                    return False
             if not self.peer_k[obj.team][kind].add(obj.k):
                 self.rt.dropped += 1  # one already merged (a peer's repeat): merging it twice would count it twice
                 return False
+            if kind == "coverage":
+                self.increments.accept(obj.team, obj.windows)
         self.handlers[key](obj)
         return True
 

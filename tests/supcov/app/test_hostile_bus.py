@@ -40,10 +40,10 @@ FORGED_SEQ = 10 ** 12   # sequence numbers of the attacker's messages (the run's
 class Attacker:
     """A `supcov run` in the background and an outside Zenoh client on its router."""
 
-    def __init__(self, tmp_path: Path, *args: str):
+    def __init__(self, tmp_path: Path, *args: str, scenario: str = TINY):
         self.dir = tmp_path / "run"
         self.proc: subprocess.Popen
-        self.proc = subprocess.Popen([*CLI, "run", TINY, *args, "--out", str(self.dir), "--quiet", "--no-figures"],
+        self.proc = subprocess.Popen([*CLI, "run", scenario, *args, "--out", str(self.dir), "--quiet", "--no-figures"],
                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                      start_new_session=True)
         info_path = self.dir / "run.json"
