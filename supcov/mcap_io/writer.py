@@ -14,6 +14,7 @@ import logging
 import math
 import os
 import queue
+import shutil
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -46,7 +47,7 @@ class RecorderStats:
     messages_written: int   # messages handed to the MCAP writer (after a writer error: that reached the file)
     payload_bytes: int      # payload bytes handed to the writer
     messages_durable: int   # of those, flushed to the file (survive a SIGKILL of the recorder)
-    dropped: int            # not recorded: queue full, after finish(), too many keys, lost to a writer error
+    dropped: int            # not recorded: queue full, disk low, after finish(), too many keys, lost to a writer error
     queued: int             # accepted, waiting for the writer thread
     channels: int
     flushes: int
@@ -78,6 +79,13 @@ class McapRecorder:
         written included); beyond this :meth:`write` drops and counts too.  The message
         bound alone let a flood of large payloads (up to the wire's 64 MiB each) hold
         100,000 × 64 MiB in memory.
+    :param min_free_bytes: free space (bytes) the recording leaves on its file system:
+        once less is free (checked when the file is created and after every flush, on the
+        writer thread), :meth:`write` drops and counts every further message, and an error is
+        logged.  The recorder records every key of the run, garbage included, so without it a
+        flood on an insecure bus is written until the disk is full, for every process of the
+        machine.  Above ``max_queue_bytes`` so what is queued when the check trips still fits.
+        0: no bound.
     :param fsync: ``os.fsync`` after each flush, so flushed data also survives a
         power loss (a SIGKILL only needs the flush).
     :param on_flush: called on the writer thread after each flush with a
@@ -97,6 +105,7 @@ class McapRecorder:
         chunk_size: int = 1024 * 1024,
         max_queue: int = 100_000,
         max_queue_bytes: int = 256 * 1024 * 1024,
+        min_free_bytes: int = 512 * 1024 * 1024,
         fsync: bool = True,
         overwrite: bool = False,
         on_flush: Callable[[FlushInfo], None] | None = None,
@@ -115,6 +124,8 @@ class McapRecorder:
             raise ValueError(f"max_queue must be an int > 0, got {max_queue!r}")
         if not isinstance(max_queue_bytes, int) or max_queue_bytes <= 0:
             raise ValueError(f"max_queue_bytes must be an int > 0, got {max_queue_bytes!r}")
+        if not isinstance(min_free_bytes, int) or min_free_bytes < 0:
+            raise ValueError(f"min_free_bytes must be an int >= 0, got {min_free_bytes!r}")
         if not hasattr(Writer, "flush"):
             # Writer.flush() (close the open chunk on demand) is what bounds the crash loss in time.
             raise ImportError("supcov.mcap_io needs mcap>=1.6 (mcap.writer.Writer.flush)")
@@ -130,6 +141,11 @@ class McapRecorder:
 
         self._queue: queue.Queue = queue.Queue(maxsize=max_queue)
         self.max_queue_bytes = max_queue_bytes
+        self.min_free_bytes = min_free_bytes
+        # Set (once, for good) by the writer thread when the disk gets low; write() reads it (a
+        # stale read only lets a message or two more into the bounded queue).
+        self._disk_low = False
+        self._since_check = 0   # payload bytes added since the last disk check (writer thread)
         # Payload bytes queued = accepted − written.  Each counter has one writer (write() under
         # self._lock, the writer thread), so neither needs a lock of the other side; a stale read of
         # _bytes_done only makes write() more cautious.
@@ -190,6 +206,7 @@ class McapRecorder:
             raise
         self._file, self._writer = fh, writer
         self._file_bytes = fh.tell()
+        self._check_disk()
         self._state = _RUNNING
         # Daemon: a forgotten finish() must not hang interpreter exit; the file then stays
         # unfinished but recoverable.
@@ -221,7 +238,7 @@ class McapRecorder:
         with self._lock:
             if self._state == _NEW:
                 raise RuntimeError("McapRecorder.write() before start()")
-            if self._state != _RUNNING or self._error is not None:
+            if self._state != _RUNNING or self._error is not None or self._disk_low:
                 self._dropped += 1
                 return False
             if self._bytes_accepted - self._bytes_done + len(payload) > self.max_queue_bytes:
@@ -365,6 +382,11 @@ class McapRecorder:
                            sequence=int(seq) & _U32)
         self._written += 1
         self._payload_bytes += len(payload)
+        # Chunks reach the file as they fill, not only at flushes: check the disk every so often in
+        # between too, so what lands after the check trips is at most this plus the queue's bound.
+        self._since_check += len(payload)
+        if self._since_check >= self.DISK_CHECK_BYTES:
+            self._check_disk()
 
     def _flush(self) -> None:
         assert self._writer is not None and self._file is not None
@@ -374,12 +396,28 @@ class McapRecorder:
         self._durable = self._written
         self._flushes += 1
         self._file_bytes = self._file.tell()
+        self._check_disk()
         if self.on_flush is not None:
             info = FlushInfo(self._durable, self._file_bytes, time.monotonic() - t0, self._flushes)
             try:
                 self.on_flush(info)
             except Exception:  # noqa: BLE001 - a bad callback must not stop the recording
                 log.exception("MCAP recorder on_flush callback failed")
+
+    DISK_CHECK_BYTES = 64 * 1024 * 1024
+
+    def _check_disk(self) -> None:
+        self._since_check = 0
+        if self.min_free_bytes <= 0 or self._disk_low:
+            return
+        try:
+            free = shutil.disk_usage(self.path.parent).free
+        except OSError:
+            return  # cannot tell: keep recording (a full disk still ends in a writer error, counted)
+        if free < self.min_free_bytes:
+            self._disk_low = True
+            log.error("MCAP recorder %s: only %d MiB free on its disk (it keeps %d MiB free): recording stopped, "
+                      "every further message is dropped and counted", self.path, free >> 20, self.min_free_bytes >> 20)
 
     def _finish_file(self) -> None:
         writer, fh = self._writer, self._file

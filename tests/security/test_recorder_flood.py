@@ -42,3 +42,35 @@ def test_queued_payload_bytes_are_bounded_and_the_excess_is_dropped_and_counted(
     assert accepted == [True, True] + [False] * 7
     assert stats.dropped == 7 and stats.error is None
     assert len(list(read_records(path))) == 3
+
+
+@pytest.mark.timeout(60)
+def test_a_recording_stops_before_the_disk_is_full_and_counts_what_it_drops(tmp_path):
+    """Before: every payload the recorder accepted was written, so a flood on an insecure bus filled the disk
+    of every process on the machine.  Now the recorder keeps ``min_free_bytes`` free: with more asked than
+    the disk has, it stops at its next check — here after the first flush — and the file still finishes."""
+    import shutil
+
+    total = shutil.disk_usage(tmp_path).total
+    flushed = threading.Event()
+    path = tmp_path / "disk.mcap"
+    rec = McapRecorder(path, {"supcov": {"run_id": "disk"}}, fsync=False, flush_interval_s=0.05,
+                       on_flush=lambda info: flushed.set())
+    rec.start()
+    try:
+        assert rec.write("supcov/disk/x", b"first", 1)
+        rec.min_free_bytes = total + 1   # the disk is now "low", as it would be after a flood
+        assert flushed.wait(30), "no flush"
+        later = [rec.write("supcov/disk/x", b"x" * 100, 2 + n) for n in range(5)]
+    finally:
+        stats = rec.finish()
+    assert later == [False] * 5
+    assert stats.dropped == 5 and stats.finished and stats.error is None
+    assert [r.payload for r in read_records(path)] == [b"first"]
+
+    # Low at the start already: nothing is taken, and the file is still a valid, finished recording.
+    path2 = tmp_path / "full.mcap"
+    with McapRecorder(path2, {"supcov": {"run_id": "disk"}}, fsync=False, min_free_bytes=total + 1) as rec2:
+        assert not rec2.write("supcov/disk/x", b"x", 1)
+    assert rec2.stats.dropped == 1 and rec2.stats.finished
+    assert list(read_records(path2)) == []
