@@ -20,7 +20,9 @@ else is literal.  A pattern matches the recorded key, or the key relative to the
 prefix ``<root>/<run>/`` (so ``agent/**`` and ``supcov/<run>/agent/**`` mean the same).
 ``--regex`` is a Python regular expression searched (``re.search``) in the recorded key.
 A key is replayed when it matches a ``--topics`` pattern or the ``--regex`` (either, if
-both are given; everything if neither is) and no ``--exclude`` pattern.
+both are given; everything if neither is) and no ``--exclude`` pattern.  A recorded key
+with wildcards (or one that is no key at all) is never sent, whatever the selection: the
+recording names its keys itself, and a put on ``supcov/**`` reaches every run on the router.
 
 Liveliness tokens are not in a recording, and nodes wait for their peers' tokens before they
 start; ``--announce`` declares the tokens of the recorded processes whose traffic is replayed
@@ -142,6 +144,13 @@ def _glob(pattern: str, what: str) -> re.Pattern[str]:
         raise ValueError(f"{what} {e}") from None
 
 
+def is_literal_key(key: str) -> bool:
+    """True if ``key`` names one key: non-empty chunks without Zenoh's wildcards (``*``, ``**``, ``$*``) or
+    its reserved ``#`` and ``?``.  A recording names its keys itself: a put on ``supcov/**`` is delivered to
+    every subscriber of every run on the router (measured), so a crafted recording must not get one out."""
+    return bool(key) and all(chunk and not any(c in chunk for c in "*$#?") for chunk in key.split("/"))
+
+
 def remap_key(key: str, old_prefix: str, new_prefix: str) -> str:
     """``<root>/<old>/rest`` → ``<root>/<new>/rest``; other keys unchanged."""
     return new_prefix + key[len(old_prefix):] if key.startswith(old_prefix) else key
@@ -233,6 +242,7 @@ class SelectStats:
     filtered: int = 0
     selected: int = 0
     not_remapped: int = 0     # keys outside <root>/<run>/ left as they were despite --run-id
+    not_literal: int = 0      # on a recorded key with wildcards (or not a key at all): never published
     start_ns: int | None = None   # first log time of the recording
 
 
@@ -249,6 +259,9 @@ def select(src: Source, opts: ReplayOptions, stats: SelectStats | None = None) -
             stats.start_ns = rec.log_time_ns
         if rec.log_time_ns - stats.start_ns < offset_ns:
             stats.before_offset += 1
+            continue
+        if not is_literal_key(rec.key):
+            stats.not_literal += 1
             continue
         if rec.key not in decided:
             out = rec.key if filt(rec.key) else None
@@ -490,6 +503,8 @@ def describe(res: ReplayResult, opts: ReplayOptions) -> str:
     state = "interrupted after" if res.interrupted else "replayed"
     if s.not_remapped:
         skipped.append(f"{s.not_remapped} sent on keys outside the run's prefix, not remapped")
+    if s.not_literal:
+        skipped.append(f"{s.not_literal} on recorded keys with wildcards, not sent")
     extra = f" (per pass: {', '.join(skipped)})" if skipped else ""
     return (f"supcov replay: {state} {res.published} messages on {len(res.keys)} keys{loops} "
             f"over {res.wall_s:.2f} s at rate {opts.rate:g}{extra}{clock}; "

@@ -109,3 +109,26 @@ def test_a_recording_whose_scenario_declares_a_huge_grid_is_one_line(good, tmp_p
         assert len(lines) == 1 and "grid cells" in lines[0] and "4,194,304" in lines[0], (args[0], err)
     rc, out, err = run_cli("info", str(f))   # info describes the file, and says what is wrong with its scenario
     assert rc == 0 and "metadata TOML does not parse" in out and "grid cells" in out
+
+
+def test_a_recording_with_wildcard_keys_gets_none_of_them_out_of_a_replay(tmp_path):
+    """Before: `supcov replay` published every recorded key as it was, wildcards included, and a put on
+    ``supcov/**`` reaches every subscriber of every run on the router (measured with a second run's clock
+    subscriber).  A crafted recording could so inject into every run sharing a router; now such keys are
+    never sent, and the final line counts them."""
+    from supcov.app.replay import ReplayOptions, ReplayResult, Source, describe, is_literal_key, select
+
+    path = tmp_path / "hostile.mcap"
+    meta = {"supcov": {"run_id": "r1", "root": "supcov"}}
+    hostile = ["supcov/**", "supcov/*/clock", "supcov/r1/$*", "**", "supcov//clock", "supcov/r1/clock#", "/supcov"]
+    with McapRecorder(path, meta, fsync=False) as rec:
+        rec.write("supcov/r1/clock", b"genuine", 1)
+        for n, key in enumerate(hostile):
+            rec.write(key, b"hostile", 2 + n)
+    assert is_literal_key("supcov/r1/agent/t0/1/pose") and not any(is_literal_key(k) for k in hostile)
+    for opts in (ReplayOptions(), ReplayOptions(run_id="r2")):
+        res = ReplayResult()
+        sent = [(s.key, s.record.payload) for s in select(Source.open(path), opts, res.last)]
+        assert sent == [("supcov/r1/clock" if opts.run_id is None else "supcov/r2/clock", b"genuine")]
+        assert res.last.not_literal == len(hostile)
+        assert f"{len(hostile)} on recorded keys with wildcards, not sent" in describe(res, opts)
