@@ -20,7 +20,7 @@ import pytest
 
 from supcov.app.engine import Engine
 from supcov.mcap_io import read_records
-from supcov.messages import CoverageIncrement, Status
+from supcov.messages import CoverageIncrement
 from supcov.plausible import IncrementGate, kernel_lattice_sum
 from supcov.scenario import load_scenario, make_grid
 from supcov import wire
@@ -103,4 +103,6 @@ def test_a_forged_all_covered_increment_of_another_team_does_not_end_this_team(t
     s = run.summary()
     assert not s["goal_reached"]
     assert code == 1
-    assert "agent-seconds" in err or s["implausible_messages"] > 0
+    log = (run.dir / "logs" / "supervisor-t0.log").read_text()
+    assert "agent-seconds" in log, log[-3000:]
+    assert s["implausible_messages"] >= 10   # the ten forgeries, each refused (and counted) by t0's supervisor
