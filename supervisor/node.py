@@ -49,8 +49,11 @@ class PeerTicks:
         self.mark = -1
         self.ahead: set[int] = set()
 
+    def has(self, k: int) -> bool:
+        return k <= self.mark or k in self.ahead
+
     def add(self, k: int) -> bool:
-        if k <= self.mark or k in self.ahead:
+        if self.has(k):
             return False
         self.ahead.add(k)
         while self.mark + 1 in self.ahead:
@@ -205,6 +208,10 @@ class SupervisorNode:
             self.motion.accept(obj.agent, obj.k, (obj.p[0], obj.p[1]))
             self.pose_k[obj.agent] = obj.k
         elif kind in ("coverage", "claims"):
+            ticks = self.peer_k[obj.team][kind]
+            if ticks.has(obj.k):
+                self.rt.dropped += 1  # one already merged (a peer's repeat): merging it twice would count it twice
+                return False
             if kind == "coverage":
                 # More sensing than the peer's agents can have done (a rogue peer, or a forgery on its
                 # key) is refused before its tick counts as arrived, so the genuine one is still merged.
@@ -212,11 +219,8 @@ class SupervisorNode:
                 if why is not None:
                     self.rt.refuse(key, why)
                     return False
-            if not self.peer_k[obj.team][kind].add(obj.k):
-                self.rt.dropped += 1  # one already merged (a peer's repeat): merging it twice would count it twice
-                return False
-            if kind == "coverage":
                 self.increments.accept(obj.team, obj.windows)
+            ticks.add(obj.k)
         self.handlers[key](obj)
         return True
 
