@@ -612,7 +612,8 @@ def register(sub) -> argparse.ArgumentParser:
         "spacing divided by --rate, so a supervisor, recorder or viewer can run against recorded traffic. "
         f"Connects as a client to a router at tcp/{LOOPBACK}:{DEFAULT_PORT} unless told otherwise (--connect); "
         "with no router there it says how to start one. With --listen ENDPOINT (and no --mode) the replay is "
-        "the router itself: the others connect to ENDPOINT (give them time with --delay S). Exit status 0 when "
+        "the router itself: the others connect to ENDPOINT (give them time with --delay S). A recorded key with "
+        "wildcards is never sent (it would reach every run on the router). Exit status 0 when "
         "done, 2 on bad input, 1 if Zenoh fails or no router answers, 130 on Ctrl-C.")
     add_arguments(p)
     p.set_defaults(func=run_from_args)
