@@ -86,11 +86,18 @@ def test_a_forged_all_covered_increment_of_another_team_does_not_end_this_team(t
     run = Attacker(tmp_path, scenario=str(sc_file))
     grid = make_grid(run.sc)
     run.wait_tick(10)
-    k = run.poll()
-    # Ahead of the genuine increments of those ticks (a tick's first increment is the one merged).
-    for kk in range(k + 2, k + 12):
-        run.put(CoverageIncrement(t=kk * run.dt, k=kk, team="t1", windows=[(0, 0, np.full(grid.shape, 10.0))]))
+    k = first = run.poll()
+    log_path = run.dir / "logs" / "supervisor-t0.log"
+    # Ahead of the genuine increments of the coming ticks (a tick's first increment is the one merged; a
+    # forgery after it is dropped as a repeat), again for the newest tick until t0's supervisor has judged one.
+    deadline = time.monotonic() + 120
+    while run.proc.poll() is None and time.monotonic() < deadline and "agent-seconds" not in log_path.read_text():
+        for kk in range(k + 2, k + 6):
+            run.put(CoverageIncrement(t=kk * run.dt, k=kk, team="t1", windows=[(0, 0, np.full(grid.shape, 10.0))]))
+        time.sleep(0.05)  # pacing of the forgeries, not a synchronisation
+        k = max(k, run.poll())
     code, out, err = run.finish()
+    k = first
     statuses = []
     ctx = wire.WireContext.from_scenario(run.sc)
     for rec in read_records(run.dir / "run.mcap"):
@@ -103,6 +110,8 @@ def test_a_forged_all_covered_increment_of_another_team_does_not_end_this_team(t
     s = run.summary()
     assert not s["goal_reached"]
     assert code == 1
+    # At least one forgery landed ahead of the genuine increment of its tick and was judged and refused (one
+    # landing after it is dropped as a repeat, unjudged): without that, the test would prove nothing.
     log = (run.dir / "logs" / "supervisor-t0.log").read_text()
     assert "agent-seconds" in log, log[-3000:]
-    assert s["implausible_messages"] >= 10   # the ten forgeries, each refused (and counted) by t0's supervisor
+    assert s["implausible_messages"] >= 1
