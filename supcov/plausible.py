@@ -182,8 +182,9 @@ def kernel_lattice_sum(r: float, h: float, samples: int = 16) -> float:
 class IncrementGate:
     """Judges the peers' coverage increments against what their agents can have sensed.
 
-    ``sizes``: team → number of agents; ``m`` the sensor's peak M (1/s sensing level), ``r`` its
-    radius R (m), ``h`` the grid's cell (m), ``shape`` the grid's (rows, cols), ``dt`` s per tick.
+    ``sizes``: team → number of agents; ``m`` the sensor's peak M (one agent adds at most M·Δ to a
+    cell's A in Δ s), ``r`` its radius R (m), ``h`` the grid's cell (m), ``shape`` the grid's
+    (rows, cols), ``dt`` s per tick.
     """
 
     def __init__(self, sizes: dict[str, int], m: float, r: float, h: float, shape: tuple[int, int], dt: float):
