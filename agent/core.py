@@ -13,12 +13,12 @@ from collections import deque
 import numpy as np
 
 from supcov import control
-from supcov.field import CoverageField, coverage_gradient, normalised_potential, segment_increment
+from supcov import strategy as strategies
+from supcov.field import CoverageField, coverage_gradient, normalised_potential, segment_increment, uniform_value
 from supcov.grid import Grid, Window
 from supcov.keys import Keys
 from supcov.messages import AgentCmd, AgentPose, AgentState, Guidance, Patch, SupervisorPose
 from supcov.scenario import Scenario
-from supcov.strategy import needs_potential, weights
 from supcov.transition import Mode
 from supcov.unicycle import feedback_linearise, saturate
 
@@ -49,6 +49,10 @@ class AgentCore:
         self._last: tuple[float, np.ndarray, float] | None = None  # (t, p, sense) of the previous pose
         self._history: deque[tuple[float, np.ndarray, float, float, np.ndarray, float]] = deque()
         self.patch_k = -1
+        self._rules = strategies.get(strategy)
+        # φ as coverage_gradient takes it: one float on a uniform grid (no per-tick slice of φ).
+        uniform = uniform_value(phi)
+        self._phi_w = phi if uniform is None else uniform
 
     # --- inputs -----------------------------------------------------------
     def inputs(self, keys: Keys) -> dict:
@@ -102,25 +106,26 @@ class AgentCore:
         c, s = math.cos(st.theta), math.sin(st.theta)
         p = np.array([st.x + L * c, st.y + L * s])
         g = self.guidance
-        w_cov, sense = weights(self.strategy, g.mode, g.t_switch, st.t, sc.transition.tau_gamma,
-                               sc.transition.shape)
-        self._sense_own_segment(st.t, p, sense)
+        t = st.t
+        rules = self._rules
+        w_cov, sense = rules.weights(g.mode, g.t_switch, t, sc.transition.tau_gamma, sc.transition.shape)
+        self._sense_own_segment(t, p, sense)
 
         gains = sc.gains
-        if w_cov > 0.0 or needs_potential(self.strategy, g.mode):
-            grad, ell = coverage_gradient(self.grid, self.field.a, self.phi, p, sc.sensor.M, sc.sensor.R,
-                                          sc.coverage)
-            lhat = normalised_potential(ell, sc.sensor.M, sc.sensor.R, sc.coverage)
+        if w_cov > 0.0 or rules.needs_potential(g.mode):
+            M, R = sc.sensor.M, sc.sensor.R
+            grad, ell = coverage_gradient(self.grid, self.field.a, self._phi_w, p, M, R, sc.coverage)
+            lhat = normalised_potential(ell, M, R, sc.coverage)
             u_cov = gains.k_c * grad
         else:
             lhat, u_cov = math.nan, _ZERO2  # not evaluated: weight 0 and not needed (see needs_potential)
         if g.reference is not None and w_cov < 1.0:
-            pd, vd = g.reference.at(st.t)
+            pd, vd = g.reference.at(t)
             u_track = control.tracking(p, pd, vd, gains.k_t)
         else:
             u_track = _ZERO2  # weight 0 in the blend, or nothing to track
         others = st.neighbours
-        ps = self.supervisor_position(st.t)
+        ps = self.supervisor_position(t)
         if self.physical_supervisor and ps is not None:
             others = np.vstack([others, ps[None, :]]) if len(others) else ps[None, :]
         if len(others):
@@ -139,9 +144,9 @@ class AgentCore:
             u = control.blend(w_cov, u_cov, u_track, u_avoid, u_prox)
         v, omega = feedback_linearise(u, st.theta, L)
         v, omega = saturate(v, omega, sc.robot.v_max, sc.robot.omega_max)
-        pose = AgentPose(t=st.t, k=st.k, team=self.team, agent=self.agent, p=p, theta=st.theta, mode=g.mode,
+        pose = AgentPose(t=t, k=st.k, team=self.team, agent=self.agent, p=p, theta=st.theta, mode=g.mode,
                          gamma=w_cov, sense=sense, u=u, lhat=lhat)
-        return pose, AgentCmd(t=st.t, k=st.k, team=self.team, agent=self.agent, v=v, omega=omega)
+        return pose, AgentCmd(t=t, k=st.k, team=self.team, agent=self.agent, v=v, omega=omega)
 
     def _sense_own_segment(self, t: float, p: np.ndarray, sense: float) -> None:
         """Add own sensing since the previous pose to the local copy of A."""
@@ -149,7 +154,8 @@ class AgentCore:
             ta, pa, sa = self._last
             win, inc = segment_increment(self.grid, pa, p, sa, sense, t - ta, self.sc.sensor.M, self.sc.sensor.R)
             if inc is not None:
-                self.field.a[win.index] += inc
+                view = self.field.a[win.index]
+                view += inc
             self._history.append((ta, pa, sa, t, p, sense))
             while self._history and self._history[0][3] < t - _HISTORY_SECONDS:
                 self._history.popleft()

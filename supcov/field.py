@@ -55,17 +55,22 @@ def q_of_a(a: np.ndarray, cp: CoverageParams) -> np.ndarray:
 
 def _deficit(a: np.ndarray, cp: CoverageParams) -> tuple[np.ndarray, np.ndarray]:
     """(max(0, C* − Q), E) with E = exp(−k* A), so that C** − Q = C** E; fresh arrays."""
-    e = np.exp(-cp.k_star * a)
-    d = cp.c_max * e
+    e = np.multiply(a, -cp.k_star)  # −k* A, then E in place: one allocation fewer on the hot path
+    np.exp(e, out=e)
+    d = np.multiply(e, cp.c_max)
     d -= cp.c_max - cp.c_star
     np.maximum(d, 0.0, out=d)
     return d, e
 
 
 def error_density(a: np.ndarray, cp: CoverageParams) -> np.ndarray:
-    """h(C* − Q) = max(0, C* − Q)³, the integrand of e before φ."""
-    d, _ = _deficit(a, cp)
-    out = d * d
+    """h(C* − Q) = max(0, C* − Q)³, the integrand of e before φ (a fresh array)."""
+    d = np.multiply(a, -cp.k_star)  # the same operations as _deficit, in one buffer: no E kept
+    np.exp(d, out=d)
+    d *= cp.c_max
+    d -= cp.c_max - cp.c_star
+    np.maximum(d, 0.0, out=d)
+    out = np.multiply(d, d)
     out *= d
     return out
 
@@ -81,7 +86,7 @@ def _clipped_paraboloid(grid: Grid, win: Window, x: float, y: float,
     """max(0, R² − ‖p̃ − (x, y)‖²) on the window's cell centres (a fresh array), and the offsets dx, dy."""
     dx = grid.xc[win.j0:win.j1] - x
     dy = grid.yc[win.i0:win.i1] - y
-    g = np.subtract.outer(r2 - dy * dy, dx * dx)
+    g = (r2 - dy * dy)[:, None] - dx * dx
     np.maximum(g, 0.0, out=g)
     return g, dx, dy
 
@@ -131,12 +136,14 @@ def _segment_increment(grid: Grid, x0: float, y0: float, x1: float, y1: float, s
     return win, inc
 
 
-def coverage_gradient(grid: Grid, a: np.ndarray, phi: np.ndarray, p: np.ndarray,
+def coverage_gradient(grid: Grid, a: np.ndarray, phi: np.ndarray | float, p: np.ndarray,
                       m: float, r: float, cp: CoverageParams) -> tuple[np.ndarray, float]:
     """∇_p ℓ_i and ℓ_i at control point ``p`` (method §4).
 
     ℓ_i = ∫ W S̃_i φ dp̃ is what agent i would remove from e per second at full power;
     its gradient is ∫ W (4M/R⁴) max(0, R² − d²)(p̃ − p) φ dp̃, so ū_i = k_c ∇_p ℓ_i.
+    ``phi`` is the (ny, nx) importance field, or one float when φ is that value on the whole
+    grid (see :func:`uniform_value`; a φ of 1 then costs nothing, and the result is the same to the bit).
     Returns ``(grad, ell)`` with grad in (error units)/(m·s) and ell in (error units)/s.
     """
     x, y = float(p[0]), float(p[1])
@@ -144,16 +151,26 @@ def coverage_gradient(grid: Grid, a: np.ndarray, phi: np.ndarray, p: np.ndarray,
     if win.empty:
         return np.zeros(2), 0.0
     g, dx, dy = _clipped_paraboloid(grid, win, x, y, r * r)
-    d, e = _deficit(a[win.index], cp)  # W = 3 k* C** · d² E
+    idx = win.index
+    d, e = _deficit(a[idx], cp)  # W = 3 k* C** · d² E
     d *= d
     d *= e
-    d *= phi[win.index]
+    if isinstance(phi, np.ndarray):
+        d *= phi[idx]
+    elif phi != 1.0:
+        d *= phi
     d *= g  # (W φ g) / (3 k* C**)
     w_scale = 3.0 * cp.k_star * cp.c_max * grid.cell_area * m / r ** 4
     ell = float(np.vdot(d, g)) * w_scale
-    gx = float((d @ dx).sum())
-    gy = float((dy @ d).sum())
-    return np.array([gx, gy]) * (4.0 * w_scale), ell
+    gx = float(np.add.reduce(d @ dx))
+    gy = float(np.add.reduce(dy @ d))
+    return np.array([gx * (4.0 * w_scale), gy * (4.0 * w_scale)]), ell
+
+
+def uniform_value(phi: np.ndarray) -> float | None:
+    """φ's one value if it is the same in every cell (a box domain without bumps), else None."""
+    first = float(phi.flat[0]) if phi.size else 1.0
+    return first if bool((phi == first).all()) else None
 
 
 def normalised_potential(ell: float, m: float, r: float, cp: CoverageParams) -> float:
@@ -184,6 +201,7 @@ class CoverageField:
         self.phi_total = float(phi.sum()) * grid.cell_area  # ∫ φ, m²
         if track:
             self._phi_area = phi * grid.cell_area
+            self._phi_area_value = uniform_value(self._phi_area)  # φ h² if the same everywhere, else None
             self.load(self.a)
 
     @property
@@ -200,8 +218,8 @@ class CoverageField:
         """A[win] += inc, keeping the statistics in step."""
         if win.empty:
             return
-        idx = win.index
-        self.a[idx] += inc
+        view = self.a[win.index]
+        view += inc  # in place: no write-back of the window
         if self.track:
             self._refresh(win)
 
@@ -230,19 +248,20 @@ class CoverageField:
         idx = win.index
         a = self.a[idx]
         new_term = error_density(a, self.cp)
-        new_term *= self._phi_area[idx]      # h(C* − Q) φ h²
+        # h(C* − Q) φ h²; on a uniform φ the product with one float is the same, to the bit, as with the array
+        new_term *= self._phi_area[idx] if self._phi_area_value is None else self._phi_area_value
         old_term = self._term[idx]
         # A only grows, so the window's error only falls; the clamp keeps e non-increasing to the bit.
-        decrease = float(old_term.sum()) - float(new_term.sum())
+        decrease = float(np.add.reduce(old_term, None)) - float(np.add.reduce(new_term, None))
         if decrease > 0.0:
             self.e = max(0.0, self.e - decrease)
         old_term[...] = new_term
-        fresh = a >= self.a_star
-        fresh &= ~self._covered[idx]
+        covered = self._covered[idx]
+        fresh = np.greater(a >= self.a_star, covered)  # reached A* now and not before: covered & ~was
         if fresh.any():
             self.covered_weight += float(self._phi_area[idx][fresh].sum())
             self._uncovered_count -= int(np.count_nonzero(fresh))
-            self._covered[idx] |= fresh
+            covered |= fresh
 
     def recompute(self) -> tuple[float, float]:
         """Full-grid e and covered fraction from A (a check, O(grid))."""

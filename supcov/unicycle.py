@@ -45,22 +45,29 @@ def saturate(v: float, omega: float, v_max: float, omega_max: float) -> tuple[fl
     return v * scale, omega * scale
 
 
+_TWO_PI = 2.0 * math.pi
+
+
 def integrate_arc(state: np.ndarray, cmd: np.ndarray, dt: float) -> np.ndarray:
     """Exact integration of ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω for constant (v, ω) over ``dt`` s.
 
     ``state`` (N, 3), ``cmd`` (N, 2); returns the new (N, 3) state (θ wrapped to [−π, π)).
     Along the arc the displacement is v·dt·sinc(ω dt/2) in the direction θ + ω dt/2,
     which is exact for every ω, including ω = 0.
+
+    Robot by robot in Python floats: a team has a handful of robots, and two dozen numpy calls
+    on (N,) arrays cost several times more than the arithmetic up to N ≈ 30; at N = 100 the
+    loop costs ~0.1 ms a tick, a few per cent of the agents' own work.  The operations are
+    the element-wise ones of the array form (``math`` and numpy call the same libm here).
     """
-    th = state[:, 2]
-    half = 0.5 * dt * cmd[:, 1]
-    # sin(x)/x, = 1 at x = 0 (np.sinc would do, but costs several times more per call).
-    sinc = np.divide(np.sin(half), half, out=np.ones_like(half), where=half != 0.0)
-    chord = cmd[:, 0] * dt * sinc
-    mid = th + half
-    out = np.empty_like(state)
-    out[:, 0] = state[:, 0] + chord * np.cos(mid)
-    out[:, 1] = state[:, 1] + chord * np.sin(mid)
-    wrapped = np.mod(mid + half + np.pi, 2.0 * np.pi) - np.pi
-    out[:, 2] = np.where(wrapped >= np.pi, wrapped - 2.0 * np.pi, wrapped)  # rounding can land on +π
-    return out
+    rows = []
+    for (x, y, th), (v, w) in zip(state.tolist(), cmd.tolist()):
+        half = 0.5 * dt * w
+        # sin(x)/x, = 1 at x = 0.
+        chord = v * dt * (math.sin(half) / half if half != 0.0 else 1.0)
+        mid = th + half
+        wrapped = (mid + half + math.pi) % _TWO_PI - math.pi
+        if wrapped >= math.pi:  # rounding can land on +π
+            wrapped -= _TWO_PI
+        rows.append((x + chord * math.cos(mid), y + chord * math.sin(mid), wrapped))
+    return np.array(rows, dtype=float).reshape(state.shape)

@@ -30,6 +30,28 @@ from supervisor.core import SupervisorCore
 from world.core import WorldCore
 
 
+class _KeyCache:
+    """The run's :class:`Keys`, each key string built once: a tick publishes about 6 per agent."""
+
+    def __init__(self, keys: Keys):
+        self._keys = keys
+
+    def __getattr__(self, name: str):
+        make = getattr(self._keys, name)
+        if not callable(make):
+            return make
+        memo: dict[tuple, str] = {}
+
+        def cached(*args):
+            key = memo.get(args)
+            if key is None:
+                key = memo[args] = make(*args)
+            return key
+
+        setattr(self, name, cached)  # later look-ups skip __getattr__
+        return cached
+
+
 @dataclass
 class EngineResult:
     log: RunLog
@@ -48,7 +70,7 @@ class Engine:
     def __init__(self, sc: Scenario, *, seed: int | None = None, strategy: str = "supervised", run_id: str = "sim"):
         self.sc, self.strategy = sc, strategy
         self.seed = run_seed(sc, seed)
-        self.keys = Keys(run=run_id)
+        self.keys = _KeyCache(Keys(run=run_id))
         grid = make_grid(sc)
         phi = make_importance(sc, grid)
         self.bus = Bus()
@@ -63,6 +85,9 @@ class Engine:
         for s in self.supervisors:
             self.bus.wire(s.inputs(self.keys))
         self.bus.wire(self.world.inputs(self.keys))
+        # Per agent, in the world's order (the agents are built in it): its state, pose and command keys.
+        self._agent_keys = [(self.keys.state(a.team, a.agent), self.keys.pose(a.team, a.agent),
+                             self.keys.cmd(a.team, a.agent)) for a in self.agents]
         self.events: list[str] = []
         self._status: dict[str, Status] = {}
         for s in self.supervisors:
@@ -96,11 +121,11 @@ class Engine:
     def tick(self) -> None:
         keys, bus, world = self.keys, self.bus, self.world
         bus.publish(keys.clock(), world.clock())
-        for st, agent in zip(world.sense(), self.agents):
-            bus.publish(keys.state(st.team, st.agent), st)
+        for st, agent, (state_key, pose_key, cmd_key) in zip(world.sense(), self.agents, self._agent_keys):
+            bus.publish(state_key, st)
             pose, cmd = agent.step(st)
-            bus.publish(keys.pose(pose.team, pose.agent), pose)
-            bus.publish(keys.cmd(cmd.team, cmd.agent), cmd)
+            bus.publish(pose_key, pose)
+            bus.publish(cmd_key, cmd)
         t, k = world.t, world.k
         for s in self.supervisors:
             out = s.step(t, k)
