@@ -75,10 +75,15 @@ class AgentCore:
             return
         self.patch_k = msg.k
         rows, cols = msg.a.shape
-        win = Window(msg.i0, msg.i0 + rows, msg.j0, msg.j0 + cols).intersect(self.grid.full)
+        i0, j0, grid = msg.i0, msg.j0, self.grid
+        if i0 >= 0 and j0 >= 0 and i0 + rows <= grid.ny and j0 + cols <= grid.nx:
+            win, values = Window(i0, i0 + rows, j0, j0 + cols), msg.a  # inside the grid (every genuine patch)
+        else:
+            win = Window(i0, i0 + rows, j0, j0 + cols).intersect(grid.full)
+            values = msg.a[win.i0 - i0:win.i1 - i0, win.j0 - j0:win.j1 - j0]
         if win.empty:
             return
-        self.field.set(win, msg.a[win.i0 - msg.i0:win.i1 - msg.i0, win.j0 - msg.j0:win.j1 - msg.j0])
+        self.field.set(win, values)
         while self._history and self._history[0][3] <= msg.epoch:
             self._history.popleft()
         for ta, pa, sa, tb, pb, sb in self._history:

@@ -132,7 +132,7 @@ def _segment_increment(grid: Grid, x0: float, y0: float, x1: float, y1: float, s
         else:
             inc += g
     if inc is not None:
-        inc.flags.writeable = False
+        inc.setflags(write=False)
     return win, inc
 
 
