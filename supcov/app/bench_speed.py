@@ -2,7 +2,9 @@
 
 Two measurements side by side in one run, medians over ``repeat`` runs:
 
-1. the full ``default`` scenario: simulated seconds per wall second (the target is ≥ 100);
+1. the full ``default`` scenario: simulated seconds per wall second (the target is ≥ 100), and per
+   CPU second of this process (on a shared host the wall time also counts the other users' turns
+   on the cores; the CPU time does not);
 2. the same 4 agents for a fixed number of ticks on square domains of side 40, 80 and 160 m
    (grids of 25,600 to 409,600 cells): wall time per tick and its ratio to the 40 m domain.
    Ticks cost about the same whatever the grid size, because sensing, e and the covered
@@ -48,12 +50,17 @@ def host_reference_us() -> float:
 def run_speed_bench(repeat: int = 3, ticks: int = 2000) -> int:
     print(f"host reference: np.exp on a 33×33 window takes {host_reference_us():.2f} µs")
     sc = load_scenario("default")
-    factors = []
+    factors, cpu_factors = [], []
     for _ in range(repeat):
+        cpu0 = time.process_time()
         res = Engine(sc).run()
+        cpu = time.process_time() - cpu0
         factors.append(res.ticks * sc.run.dt / res.wall_time)
+        cpu_factors.append(res.ticks * sc.run.dt / cpu)
     print(f"default, full run ({res.ticks} ticks): {statistics.median(factors):.0f}× real time "
           f"(median of {repeat}; runs: {', '.join(f'{f:.0f}' for f in factors)})")
+    print(f"default, per CPU second of this process: {statistics.median(cpu_factors):.0f}× "
+          f"(median of {repeat}; runs: {', '.join(f'{f:.0f}' for f in cpu_factors)})")
     rows = []
     for side in (40.0, 80.0, 160.0):
         s = parse_scenario(_scaled_default(side), origin=f"default scaled to {side:g} m")

@@ -51,6 +51,9 @@ def test_bench_speed_prints_the_real_time_factor_and_each_domain_against_the_40_
     m = re.fullmatch(rf"default, full run \((\d+) ticks\): ({NUMBER})× real time \(median of 1; runs: ({NUMBER})\)",
                      lines[1])
     assert m and int(m[1]) > 0 and float(m[2]) > 0 and m[2] == m[3], lines[1]
+    m = re.fullmatch(rf"default, per CPU second of this process: ({NUMBER})× \(median of 1; runs: ({NUMBER})\)",
+                     lines[2])
+    assert m and float(m[1]) > 0 and m[1] == m[2], lines[2]
     head = lines.index(next(line for line in lines if line.split()[:1] == ["domain"]))
     assert lines[head].split()[:5] == ["domain", "cells", "µs/tick", "×", "40"] and "(40 ticks" in lines[head]
     rows = [line.split() for line in lines[head + 1:] if line.strip()]
