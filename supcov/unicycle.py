@@ -58,7 +58,10 @@ def integrate_arc(state: np.ndarray, cmd: np.ndarray, dt: float) -> np.ndarray:
     Robot by robot in Python floats: a team has a handful of robots, and two dozen numpy calls
     on (N,) arrays cost several times more than the arithmetic up to N ≈ 30; at N = 100 the
     loop costs ~0.1 ms a tick, a few per cent of the agents' own work.  The operations are
-    the element-wise ones of the array form (``math`` and numpy call the same libm here).
+    the element-wise ones of the numpy form this replaced, in the same order; on the project's
+    machines the two agree to the bit (random states, ω = 0 included: numpy's float64 sin and
+    cos are libm's there).  Either way the world process runs this same function, so lockstep
+    equals ``supcov sim``.
     """
     rows = []
     for (x, y, th), (v, w) in zip(state.tolist(), cmd.tolist()):
