@@ -26,6 +26,11 @@ the agents: an agent is sent only to cells no other agent is nearer to, while an
 deployment's minimum-jerk reference for a peak speed of the robot's v_max instead of the
 scenario's ``policy.v_ref`` (:attr:`Planner.peak`); the reference stays minimum-jerk, so the
 scheme is still the paper's.
+
+``richest`` (ours, docs/choices.md) has swift's dwell rule and references but scores targets by the
+sensing still owed within 2R of them per second of deployment instead of by nearness, and lands on the
+edge of that uncovered ground. It is slower than ``swift`` on the shipped scenarios (docs/choices.md
+says by how much and why); it stays a named option for that comparison.
 """
 
 from __future__ import annotations
@@ -37,6 +42,7 @@ import numpy as np
 
 from supcov.field import CoverageParams
 from supcov.grid import Grid
+from supcov.reference import MINJERK_PEAK
 
 
 @dataclass
@@ -51,6 +57,11 @@ class PlanContext:
     p: np.ndarray            # position of the agent being deployed, m
     claimed: np.ndarray      # (n, 2) targets of other agents (own team and peers), m
     covering: np.ndarray     # (m, 2) other agents that are covering, m
+    # What a deployment costs, for planners that weigh ground against travel (``richest``): the
+    # reference's peak speed (m/s), its shortest duration (s) and the two γ ramps around it (s).
+    v_peak: float = 1.0
+    t_min: float = 0.0
+    t_ramps: float = 0.0
 
 
 def project_to_disk(c: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:
@@ -144,6 +155,74 @@ def partition(ctx: PlanContext) -> np.ndarray | None:
     return _nearest_of(ctx, [away & mine, unclaimed & mine, away, unclaimed, anything & mine, anything])
 
 
+def disk_sums(grid: Grid, values: np.ndarray, radius: float) -> np.ndarray:
+    """For every cell, the sum of ``values`` over the cells whose centres lie within ``radius`` (m) of its centre.
+
+    A linear convolution with the disc's cell mask, done by FFT on a zero-padded grid (no wrap-around),
+    so it costs O(cells · log cells) whatever the radius. Round-off is ~1e-12 of the total.
+    """
+    k = int(np.floor(radius / grid.h))
+    off = np.arange(-k, k + 1) * grid.h
+    disc = (off[:, None] ** 2 + off[None, :] ** 2 <= radius * radius + 1e-12).astype(float)
+    ny, nx = values.shape
+    shape = (ny + 2 * k, nx + 2 * k)
+    full = np.fft.irfft2(np.fft.rfft2(values, shape) * np.fft.rfft2(disc, shape), shape)
+    return full[k:k + ny, k:k + nx]
+
+
+# Planner ``richest``: the radius (in units of R) of the ground a target is worth, and the radius
+# (units of R) within which a candidate must have covered ground to count as the uncovered region's edge.
+REACH = 2.0
+FRONTIER = 0.5
+
+
+def richest(ctx: PlanContext) -> np.ndarray | None:
+    """Planner ``richest``: the edge of the most uncovered ground within reach per second of deployment.
+
+    Each candidate cell (as for ``nearest``: uncovered, within r_p + R/2 of the supervisor) proposes
+    its projection onto B(p_s, r_p) as a target. Its worth is the sensing still owed, φ·(A* − A)·h²
+    summed (m²·s) within ``REACH``·R of that target, leaving out ground within R of other agents'
+    targets and of covering agents (theirs to sense); its cost is the deployment's duration in s: the
+    two γ ramps plus the minimum-jerk reference's max(t_min, 1.875 d / v_peak). The highest worth/cost
+    wins (ties: the nearer, then row-major). Candidates go in nearest's cascade (2R from claims and
+    covering agents, then from claims, then any; so a claimed disc is overlapped only when nothing else
+    is left), and within each level first those on the edge of the uncovered ground (a covered cell
+    within ``FRONTIER``·R): in the middle of a uniformly uncovered region the coverage law's gradient
+    balances to zero, on its edge it points into the region.
+    """
+    candidates = _candidates(ctx)
+    if not candidates.any():
+        return None
+    grid = ctx.grid
+    owed = np.where(candidates, ctx.phi * (ctx.cp.a_star - ctx.a), 0.0) * grid.cell_area
+    taken = _within(grid, np.vstack([ctx.claimed, ctx.covering]), ctx.R, owed.shape)
+    worth = disk_sums(grid, np.where(taken, 0.0, owed), REACH * ctx.R)
+    levels = _exclusions(ctx, candidates)
+    if FRONTIER > 0:
+        done = (ctx.phi > 0) & (ctx.a >= ctx.cp.a_star)
+        edge = disk_sums(grid, done.astype(float), FRONTIER * ctx.R) > 0.5
+        levels = [lv & edge for lv in levels[:-1]] + levels
+    for keep in levels:
+        ii, jj = np.nonzero(keep)
+        if not len(ii):
+            continue
+        pts = np.stack([grid.xc[jj], grid.yc[ii]], axis=1)
+        d = pts - ctx.ps
+        n = np.hypot(d[:, 0], d[:, 1])
+        scale = np.where(n > ctx.r_p, ctx.r_p / np.maximum(n, 1e-300), 1.0)
+        targets = ctx.ps + d * scale[:, None]           # projected onto B(p_s, r_p)
+        ti = np.clip(((targets[:, 1] - grid.y0) / grid.h).astype(int), 0, grid.ny - 1)
+        tj = np.clip(((targets[:, 0] - grid.x0) / grid.h).astype(int), 0, grid.nx - 1)
+        dist = np.hypot(targets[:, 0] - ctx.p[0], targets[:, 1] - ctx.p[1])
+        cost = ctx.t_ramps + np.maximum(ctx.t_min, MINJERK_PEAK * dist / ctx.v_peak)
+        score = worth[ti, tj] / np.maximum(cost, 1e-9)
+        # Ties (equal worth and cost, e.g. a uniformly uncovered field) go to the nearest, then row-major.
+        best = int(np.lexsort((dist, -score))[0])
+        return targets[best]
+    return None
+
+
+
 @dataclass(frozen=True)
 class Planner:
     """Where to deploy a stuck agent, and how long to let it dwell before that."""
@@ -165,6 +244,8 @@ REGISTRY: dict[str, Planner] = {p.name: p for p in (
     Planner("partition", "the nearest uncovered cell no other agent is nearer to, dwelling like dwell",
             partition, 0.5),
     Planner("swift", "partition's targets, deployments whose reference peaks at v_max", partition, 0.5, peak=1.0),
+    Planner("richest", "the edge of the most uncovered ground within 2R per second of travel, swift's references",
+            richest, 0.5, peak=1.0),
 )}
 NAMES: tuple[str, ...] = tuple(REGISTRY)
 

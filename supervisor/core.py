@@ -213,7 +213,8 @@ class SupervisorCore:
                 covering.extend(older[-1].covering)
         ctx = PlanContext(grid=self.grid, a=self.field.a, phi=self.phi, cp=self.sc.coverage, R=self.sc.sensor.R,
                           r_p=self.sc.proximity.r_p, ps=self.position, p=tr.last[1],
-                          claimed=np.asarray(claimed).reshape(-1, 2), covering=np.asarray(covering).reshape(-1, 2))
+                          claimed=np.asarray(claimed).reshape(-1, 2), covering=np.asarray(covering).reshape(-1, 2),
+                          v_peak=self.v_deploy, t_min=self.sc.policy.t_min, t_ramps=2 * self.sc.transition.tau_gamma)
         return self.planner.choose(ctx)
 
     # --- messages ---------------------------------------------------------------

@@ -464,9 +464,9 @@ def test_dwell_planner_keeps_an_agent_while_uncovered_ground_is_within_reach():
         assert (Mode.TO_TRACKING in modes) == (not with_speck)
 
 
-@pytest.mark.parametrize("planner", ["swift", "partition", "nearest"])
+@pytest.mark.parametrize("planner", ["swift", "richest", "partition", "nearest"])
 def test_deployment_reference_peaks_at_the_planners_speed(planner):
-    """`swift`'s minimum-jerk reference peaks at v_max, the paper's planners' at v_ref, and never beyond."""
+    """`swift`'s and `richest`'s minimum-jerk references peak at v_max, the paper's planners' at v_ref, and never beyond."""
     from supcov.planners import REGISTRY as PLANNERS
 
     peak = PLANNERS[planner].peak * SC.robot.v_max or PO.v_ref
@@ -483,6 +483,26 @@ def test_deployment_reference_peaks_at_the_planners_speed(planner):
     assert float(np.hypot(*(np.asarray(ref.p1) - p))) > 8.0
     speeds = [float(np.hypot(*ref.at(t)[1])) for t in np.linspace(ref.t0, ref.t_end, 2001)]
     assert max(speeds) <= peak + 1e-9 and max(speeds) == pytest.approx(peak, rel=1e-3)
+
+
+def test_the_supervisor_tells_the_planner_what_a_deployment_costs():
+    """The planner's PlanContext carries the deployment's peak speed, t_min and the two γ ramps (s)."""
+    import dataclasses
+
+    seen = []
+    sup = make(SC.with_policy(planner="richest"))
+    sup.planner = dataclasses.replace(sup.planner, choose=lambda c: seen.append(c) or None)
+    sup.field.load(covered_except((np.array([12.0, 33.0]), 1.0)))
+    p = np.array([12.0, 21.0])
+    for k in range(3 * int(round(PO.tau_stuck / DT))):
+        sup.on_pose(pose(0, k, p, lhat=0.0, sense=0.0))
+        sup.step(k * DT, k)
+        if seen:
+            break
+    assert seen
+    c = seen[0]
+    assert (c.v_peak, c.t_min, c.t_ramps) == (SC.robot.v_max, PO.t_min, 2 * SC.transition.tau_gamma)
+    assert SC.robot.v_max != PO.v_ref and PO.t_min > 0 and SC.transition.tau_gamma > 0   # the check can tell
 
 
 # --- the lawnmower baseline ----------------------------------------------------------------

@@ -11,8 +11,9 @@ from hypothesis import strategies as st
 
 from supcov.field import CoverageParams
 from supcov.grid import Grid
+from supcov import planners
 from supcov.planners import REGISTRY as PLANNERS
-from supcov.planners import PlanContext, nearest, partition, project_to_disk
+from supcov.planners import PlanContext, disk_sums, nearest, partition, project_to_disk, richest
 from supcov.transition import Mode
 
 CP = CoverageParams()
@@ -22,11 +23,11 @@ R = 4.0
 NONE = np.zeros((0, 2))
 
 
-def ctx(a, phi=None, p=(20.0, 20.0), ps=(20.0, 20.0), r_p=26.5, claimed=NONE, covering=NONE):
+def ctx(a, phi=None, p=(20.0, 20.0), ps=(20.0, 20.0), r_p=26.5, claimed=NONE, covering=NONE, **cost):
     return PlanContext(grid=GRID, a=a, phi=np.ones(GRID.shape) if phi is None else phi, cp=CP, R=R, r_p=r_p,
                        ps=np.asarray(ps, dtype=float), p=np.asarray(p, dtype=float),
                        claimed=np.asarray(claimed, dtype=float).reshape(-1, 2),
-                       covering=np.asarray(covering, dtype=float).reshape(-1, 2))
+                       covering=np.asarray(covering, dtype=float).reshape(-1, 2), **cost)
 
 
 def field_with_uncovered(mask):
@@ -158,9 +159,10 @@ def test_registry():
 
 # --- planners `partition` and `swift` (the same targets) -------------------------------
 
-# Planners whose targets are partition's (swift changes only the reference's speed): the property
-# tests below run on each through the registry, so a planner that stops using them is caught.
-SHARE_PLANNERS = ["partition", "swift"]
+# Planners whose targets must serve uncovered ground from within r_p and keep off claimed discs while
+# other ground is left: partition, swift (partition's targets) and richest. The property tests below
+# run on each through the registry, so a planner that stops meeting them is caught.
+SHARE_PLANNERS = ["partition", "swift", "richest"]
 
 
 def test_swift_takes_partitions_targets_and_dwells_like_it():
@@ -245,6 +247,98 @@ def test_partition_takes_the_nearest_cell_of_its_share():
     share = mask & (d_me <= d_other) & (d_other > 2 * R)
     assert share.any()
     assert np.linalg.norm(target - p) == pytest.approx(d_me[share].min(), abs=1e-9)
+
+
+# --- planner `richest` ------------------------------------------------------------------
+
+COST = dict(v_peak=1.0, t_min=2.0, t_ramps=2.0)   # the shipped scenarios' deployment: v_max, t_min, 2 τ_γ
+
+
+def test_richest_dwells_and_deploys_like_swift():
+    assert PLANNERS["richest"].choose is richest
+    assert PLANNERS["richest"].dwell == PLANNERS["swift"].dwell and PLANNERS["richest"].peak == 1.0
+
+
+def test_richest_passes_a_sliver_for_a_large_uncovered_region():
+    """A sliver 3 m away against a 5 m-radius region 14 m away: nearest takes the sliver, richest lands inside the region."""
+    sliver, region = ((17.0, 20.0), 0.5), ((20.0, 6.0), 5.0)
+    a = field_with_uncovered(blobs(sliver, region))
+    c = ctx(a, p=(20.0, 20.0), **COST)
+    assert np.linalg.norm(nearest(c) - sliver[0]) <= sliver[1]
+    t = richest(c)
+    # On the region's ground, at its edge (covered ground within FRONTIER·R: the coverage law has a
+    # one-sided gradient to follow there, where the middle of a uniform region would balance it).
+    assert np.linalg.norm(t - region[0]) <= region[1]
+    assert region[1] - planners.FRONTIER * R - GRID.h <= np.linalg.norm(t - region[0])
+
+
+def test_richest_takes_the_nearer_of_two_equal_regions():
+    """Equal worth, so the one that costs less travel."""
+    west, east = ((6.0, 20.0), 4.5), ((36.0, 20.0), 4.5)
+    a = field_with_uncovered(blobs(west, east))
+    t = richest(ctx(a, p=(26.0, 20.0), **COST))
+    assert np.linalg.norm(t - east[0]) <= east[1]
+
+
+def test_richest_leaves_ground_a_covering_agent_will_sense():
+    """Two equal regions equally far: the one with a covering agent in it is that agent's to finish."""
+    west, east = ((8.0, 20.0), 4.5), ((32.0, 20.0), 4.5)
+    a = field_with_uncovered(blobs(west, east))
+    # Without the covering agent, ties go to the first cell in row-major order: the west region's.
+    assert np.linalg.norm(richest(ctx(a, p=(20.0, 20.0), **COST)) - west[0]) <= west[1]
+    t = richest(ctx(a, p=(20.0, 20.0), covering=[[9.0, 20.0]], **COST))
+    assert np.linalg.norm(t - east[0]) <= east[1]
+
+
+def test_disk_sums_match_a_direct_sum():
+    rng = np.random.default_rng(3)
+    g = Grid(0.0, 0.0, 8.0, 6.0, 0.5)
+    v = rng.random(g.shape)
+    got = disk_sums(g, v, 1.7)
+    cc = g.centres()
+    for i, j in [(0, 0), (5, 7), (11, 15), (3, 0)]:
+        near = ((cc - cc[i, j]) ** 2).sum(-1) <= 1.7 ** 2
+        assert got[i, j] == pytest.approx(v[near].sum(), rel=1e-9)
+
+
+@settings(max_examples=25, deadline=None, database=None)
+@given(seed=st.integers(0, 2 ** 31 - 1), density=st.floats(0.002, 0.05), r_p=st.floats(8.0, 30.0),
+       holes=st.booleans())
+def test_richest_scores_every_candidate_by_owed_sensing_per_second(seed, density, r_p, holes):
+    """No candidate target has more owed sensing within REACH·R per second of deployment than the chosen one.
+
+    Candidates: uncovered cells within r_p + R/2 of p_s, projected onto B(p_s, r_p); those with covered
+    ground within FRONTIER·R (the edge of the uncovered region) first. Checked cell by cell, without the FFT.
+    """
+    rng = np.random.default_rng(seed)
+    mask = rng.random(GRID.shape) < density
+    if holes:   # uncovered blobs in covered ground, plus a wholly uncovered half: interior cells are not on the edge
+        mask |= C[:, :, 0] < 12.0
+    a = np.where(mask, rng.uniform(0.0, CP.a_star, GRID.shape), 1.01 * CP.a_star)   # partly covered cells too
+    ps, p = rng.uniform(10.0, 30.0, 2), rng.uniform(0.0, 40.0, 2)
+    target = richest(ctx(a, p=p, ps=ps, r_p=r_p, **COST))
+    cand = mask & (((C - ps) ** 2).sum(-1) <= (r_p + R / 2) ** 2)
+    if not cand.any():
+        assert target is None
+        return
+    owed = np.where(cand, CP.a_star - a, 0.0) * GRID.cell_area
+    reach, edge_r = planners.REACH * R, planners.FRONTIER * R
+    covered = C[~mask]
+
+    def score(t):
+        i, j = GRID.cell_of(*t)
+        centre = np.array([GRID.xc[j], GRID.yc[i]])
+        worth = owed[((C - centre) ** 2).sum(-1) <= reach * reach + 1e-12].sum()
+        return worth / (COST["t_ramps"] + max(COST["t_min"], 1.875 * np.linalg.norm(t - p) / COST["v_peak"]))
+
+    cells = list(zip(*np.nonzero(cand)))
+    edge = [(i, j) for i, j in cells if (((covered - C[i, j]) ** 2).sum(-1) <= edge_r * edge_r + 1e-12).any()]
+    best = score(target)
+    ti, tj = GRID.cell_of(*target)
+    for i, j in edge or cells:
+        assert score(project_to_disk(C[i, j], ps, r_p)) <= best * (1 + 1e-9) + 1e-12
+    # The target itself is one of those candidates' projections.
+    assert any(np.allclose(project_to_disk(C[i, j], ps, r_p), target) for i, j in edge or cells)
 
 
 @functools.lru_cache(maxsize=None)
