@@ -1,7 +1,7 @@
 """The agent process: one robot's controller as a thin asyncio shell over :class:`AgentCore`.
 
-It listens to its own state, its supervisor's guidance, patches and pose, and
-the clock; for every state it publishes pose then command.  Lockstep: state(k) is
+It listens to its own state, its supervisor's guidance (which carries the
+supervisor's pose) and patches, and the clock; for every state it publishes pose then command.  Lockstep: state(k) is
 answered once the guidance of tick k−1 has arrived.  Realtime: the newest state is
 answered at once with whatever guidance is at hand; older pending states are
 dropped (and counted).
@@ -15,8 +15,10 @@ import math
 import time
 from collections import deque
 
+import numpy as np
+
 from agent.core import AgentCore
-from supcov.messages import AgentState
+from supcov.messages import AgentState, SupervisorPose
 from supcov.node import (NodeConfig, Out, Runtime, Stall, add_node_arguments, agent_name, node_config_from_namespace,
                          load_checkpoint, pump, run_role)
 from supcov.zenoh_io import Inbox, Message, ZenohNode
@@ -32,6 +34,15 @@ SELF_PAUSE = 2.0
 GUIDANCE_TIMEOUT = 1.0
 
 
+def node_inputs(core: AgentCore, keys) -> dict:
+    """Key → handler of what an agent process subscribes to besides its state and the clock.
+
+    The core's inputs less the supervisor's pose, which comes inside every guidance (see
+    supervisor.node) rather than on its own key: one message a tick fewer to receive and decode.
+    """
+    return {key: h for key, h in core.inputs(keys).items() if key != keys.supervisor_pose(core.team)}
+
+
 class AgentNode:
     def __init__(self, rt: Runtime, z: ZenohNode, team: str, agent: int, guidance_timeout: float = GUIDANCE_TIMEOUT):
         self.rt, keys = rt, rt.keys
@@ -39,7 +50,7 @@ class AgentNode:
             raise SystemExit(f"supcov agent: no agent {team}/{agent} in scenario {rt.sc.name!r}")
         self.core = AgentCore(rt.sc, team, agent, rt.cfg.strategy, rt.grid, rt.phi)
         self.inbox = Inbox()
-        self.handlers = self.core.inputs(keys)
+        self.handlers = node_inputs(self.core, keys)
         for key in (*self.handlers, keys.state(team, agent), keys.clock()):
             z.subscribe(key, self.inbox.on_sample)
         # Wake-ups (see Bridge): only a state makes the agent step, so the clock (it comes just before the
@@ -83,6 +94,10 @@ class AgentNode:
             self.rt.t, self.rt.k = obj.t, obj.k
             self.over = self.over or obj.done
         else:
+            if kind == "guidance" and obj.sup_p is not None:
+                # Before the guidance itself, as the engine hands them over (pose, patches, guidance).
+                self.core.on_supervisor_pose(SupervisorPose(t=obj.t, k=obj.k, team=obj.team, p=np.array(obj.sup_p),
+                                                            v=np.array(obj.sup_v)))
             self.handlers[m.key](obj)
             if kind == "patch" and self.core.patch_k == obj.k:
                 self.last_patch = obj

@@ -82,6 +82,11 @@ class Guidance:
     t_switch: float                          # s, when ``mode`` was entered
     reference: MinJerk | Polyline | None     # the trajectory to track, if any
     patch_k: int                             # tick of the newest patch sent to this agent (-1: none yet)
+    # The supervisor's pose of the same tick, carried on the wire with the guidance so that an agent
+    # needs no supervisor_pose message of its own (one message a tick fewer).  The supervisor node
+    # attaches it; None where nothing did (the in-process engine hands the pose over by itself).
+    sup_p: tuple[float, float] | None = None  # position, m
+    sup_v: tuple[float, float] | None = None  # velocity, m/s
 
 
 @dataclass(slots=True)

@@ -44,7 +44,7 @@ from supcov.reference import MinJerk, Polyline
 from supcov.scenario import Scenario, make_grid
 from supcov.transition import Mode
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2   # 2: guidance carries the supervisor's pose (sp, sv)
 
 # Limits on what a payload may make the decoder build.
 MAX_PAYLOAD = 64 * 1024 * 1024   # bytes of one payload
@@ -387,6 +387,23 @@ def _vec2(name: str, unit: str, attr: str | None = None) -> _Field:
                   lambda v, where, st: np.array(_get_vec2(v, where)))
 
 
+def _sup_pose(name: str, unit: str, attr: str, first: bool) -> _Field:
+    """Half of the supervisor pose a guidance carries (``sp`` then ``sv``): a point, or nil for none.
+
+    Both halves are nil or neither: a position without its velocity (or the reverse) is refused.
+    """
+    def enc(x, where):
+        return None if x is None else _put_vec2(x, where)
+
+    def dec(v, where, st):
+        if first:
+            st.got["sp"] = v is None
+        elif st.got["sp"] != (v is None):
+            raise WireError(f"{where.rsplit('.', 1)[0]}.sp and {where}: must both be points or both nil")
+        return None if v is None else _get_vec2(v, where)
+    return _Field(name, attr, "[x,y]?", unit, enc, dec)
+
+
 def _points(name: str, unit: str, max_rows: Callable[[_Dec], int], attr: str | None = None) -> _Field:
     """An (n, 2) array of points, n ≤ max_rows(state)."""
     return _Field(name, attr or name, "f8[n,2]", unit, lambda x, where: _put_array(x, where, 2, 2),
@@ -560,7 +577,8 @@ _SPECS: tuple[_Spec, ...] = (
         _T, _K, _team(), _agent(), _float("speed", "m/s", attr="v"), _float("omega", "rad/s"))),
     _Spec("guidance", Guidance, ("team", "agent"), (
         _T_OR_NEVER, _K, _team(), _agent(), _mode(), _float_or_nil("t_sw", "s", "t_switch", -math.inf),
-        _ref(), _int("patch_k", -1, K_MAX, unit="tick"))),
+        _ref(), _int("patch_k", -1, K_MAX, unit="tick"), _sup_pose("sp", "m", "sup_p", True),
+        _sup_pose("sv", "m/s", "sup_v", False))),
     _Spec("patch", Patch, ("team", "agent"), (
         _T, _K, _team(), _agent(), _float("epoch", "s"), _cell("i0", 0), _cell("j0", 1), _patch_values())),
     _Spec("supervisor_pose", SupervisorPose, ("team",), (

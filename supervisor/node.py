@@ -11,11 +11,13 @@ and the planner works with the others.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import math
 import time
 from collections import deque
 
 from supcov import wire
+from supcov.messages import Guidance, SupervisorPose
 from supcov.node import (Alive, NodeConfig, Out, Runtime, Stall, Ticker, add_node_arguments, agent_name,
                          node_config_from_namespace, load_checkpoint, pump, run_role, supervisor_name)
 from supcov.plausible import MotionGate, max_control_point_speed
@@ -88,6 +90,7 @@ class SupervisorNode:
         self.store = rt.state_dir()
         self._replaying = False
         self._since_snapshot = 0
+        self._pose: SupervisorPose | None = None   # the pose of the tick being published
         z.declare_token(keys.alive(*supervisor_name(team).split("/")))
 
     def _out(self, key: str) -> Out:
@@ -97,6 +100,12 @@ class SupervisorNode:
         return out
 
     def _send(self, key: str, msg) -> None:
+        if isinstance(msg, SupervisorPose):
+            self._pose = msg  # the core hands its pose over first: every guidance of the tick carries it
+        elif isinstance(msg, Guidance) and self._pose is not None and self._pose.k == msg.k:
+            # The agent takes the supervisor's pose from its guidance and needs no pose message of its own.
+            msg = dataclasses.replace(msg, sup_p=(self._pose.p[0], self._pose.p[1]),
+                                      sup_v=(self._pose.v[0], self._pose.v[1]))
         out = self._out(key)
         if self._replaying:
             out.replay(msg)  # re-deriving the outputs of a journalled step: nothing is put

@@ -16,6 +16,7 @@ from supcov import wire
 from supcov.analysis.log import RunLog
 from supcov.keys import DEFAULT_ROOT, Keys
 from supcov.mcap_io import FileOrderReader, read_metadata
+from supcov.mcap_io.metadata import check_wire_schema
 from supcov.messages import NodeStats, Status
 from supcov.plausible import Clockwatch, tick_rate
 from supcov.scenario import Scenario, parse_scenario, resolve_run, run_seed
@@ -92,6 +93,7 @@ def scenario_from_metadata(path: Path, meta: dict[str, dict[str, str]]) -> tuple
     """The recorded scenario (with the run's planner) and the run's keys."""
     if "scenario" not in meta or "toml" not in meta["scenario"]:
         raise ValueError(f"{path}: no scenario metadata; not a supcov recording")
+    check_wire_schema(path, meta)
     sc = parse_scenario(meta["scenario"]["toml"], origin=f"{path} (metadata)")
     info = meta.get("supcov", {})
     sc = resolve_run(sc, planner=info.get("planner") or None).scenario

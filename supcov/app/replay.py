@@ -57,6 +57,7 @@ import zenoh
 
 from supcov.keys import DEFAULT_ROOT, Keys, check_segment
 from supcov.mcap_io import McapError, Record, read_metadata, read_records
+from supcov.mcap_io.metadata import check_wire_schema
 from supcov.scenario import parse_scenario
 from supcov.zenoh_io import (DEFAULT_PORT, LOOPBACK, ZenohConfigError, ZenohIOError, ZenohNode, add_zenoh_arguments,
                              make_config, zenoh_args_from_namespace)
@@ -195,6 +196,7 @@ class Source:
         """Read the metadata (raises FileNotFoundError / McapError for a missing or non-MCAP file)."""
         p = Path(path)
         meta = read_metadata(p)
+        check_wire_schema(p, meta)  # payloads of another schema would only be refused by every listener
         info = meta.get("supcov", {})
         return cls(p, info.get("root") or DEFAULT_ROOT, info.get("run_id") or None,
                    meta.get("scenario", {}).get("toml"))

@@ -14,6 +14,7 @@ from importlib import metadata as _importlib_metadata
 from mcap.records import Metadata
 
 from supcov import __version__ as _SUPCOV_VERSION
+from supcov.wire import SCHEMA_VERSION
 
 def run_metadata(
     *,
@@ -42,6 +43,8 @@ def run_metadata(
         "mode": mode,
         "seed": "" if seed is None else str(seed),
         "supcov_version": _SUPCOV_VERSION,
+        # The payloads' schema (supcov.wire): a reader of another version refuses the file, naming both.
+        "wire_schema": str(SCHEMA_VERSION),
         "zenoh_version": version("eclipse-zenoh"),
         "mcap_version": version("mcap"),
         "numpy_version": version("numpy"),
@@ -55,6 +58,21 @@ def run_metadata(
     if scenario_toml is not None:
         out["scenario"] = {"toml": scenario_toml}
     return out
+
+
+def check_wire_schema(path: object, meta: dict[str, dict[str, str]]) -> None:
+    """Refuse, with one ValueError naming both versions, a recording whose payloads this codec cannot read.
+
+    A recording names its schema in its metadata (``wire_schema``); recordings made before the field
+    existed are of schema 1.  Without the check such a file would load as nothing but undecodable messages.
+    """
+    if "supcov" not in meta:
+        return  # not a supcov recording at all: the caller says so
+    got = meta["supcov"].get("wire_schema", "1")
+    if got != str(SCHEMA_VERSION):
+        raise ValueError(f"{path}: recorded with wire schema version {got}, but this supcov reads version "
+                         f"{SCHEMA_VERSION} only; read it with the supcov that recorded it "
+                         f"(supcov_version {meta['supcov'].get('supcov_version', 'unknown')})")
 
 
 def check_metadata(metadata: Mapping[str, Mapping[str, str]]) -> dict[str, dict[str, str]]:

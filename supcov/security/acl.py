@@ -96,8 +96,8 @@ def plan(teams: list[tuple[str, int]], keys: Keys) -> dict[str, Rights]:
         for i in range(n):
             ag = Rights(identity("agent", t, i), token=keys.alive("agent", t, i))
             ag.publishes = [keys.pose(t, i), keys.cmd(t, i), keys.stats("agent", f"{t}/{i}")]
-            ag.reads = [keys.guidance(t, i), keys.patch(t, i), keys.supervisor_pose(t), keys.state(t, i),
-                        keys.clock()]
+            # The supervisor's pose reaches an agent inside its guidance: the pose key is not the agent's to read.
+            ag.reads = [keys.guidance(t, i), keys.patch(t, i), keys.state(t, i), keys.clock()]
             out[ag.name] = ag
 
     rec = Rights(identity("recorder"), token=keys.alive("recorder"), watches=alive_all)

@@ -7,6 +7,7 @@ import pytest
 import zenoh
 
 from agent.core import AgentCore
+from agent.node import node_inputs
 from supcov import wire
 from supcov.keys import Keys
 from supcov.scenario import load_scenario, make_grid, make_importance
@@ -69,8 +70,9 @@ def test_each_identity_publishes_only_its_own_keys(scenario):
 def test_reads_are_only_what_each_role_needs():
     sc = load_scenario("two-teams")
     rights = plan(team_sizes(sc), KEYS)
-    assert set(rights["agent-a-1"].reads) == {KEYS.guidance("a", 1), KEYS.patch("a", 1), KEYS.supervisor_pose("a"),
-                                             KEYS.state("a", 1), KEYS.clock()}
+    # The supervisor's pose comes inside the guidance: an agent reads no supervisor_pose key.
+    assert set(rights["agent-a-1"].reads) == {KEYS.guidance("a", 1), KEYS.patch("a", 1), KEYS.state("a", 1),
+                                             KEYS.clock()}
     # Stats are heartbeats: a watcher reads those of the processes whose tokens it judges.
     agent_stats = {KEYS.stats("agent", f"{t}/{i}") for t, i in sc.agent_ids()}
     assert set(rights["supervisor-a"].reads) == {*(KEYS.pose("a", i) for i in range(4)), KEYS.coverage("b"),
@@ -94,7 +96,7 @@ def test_the_plan_is_what_the_cores_subscribe_to():
     phi = make_importance(sc, grid)
     rights = plan(team_sizes(sc), KEYS)
     ag = AgentCore(sc, "b", 2, "supervised", grid, phi)
-    assert set(ag.inputs(KEYS)) | {KEYS.state("b", 2), KEYS.clock()} == set(rights["agent-b-2"].reads)
+    assert set(node_inputs(ag, KEYS)) | {KEYS.state("b", 2), KEYS.clock()} == set(rights["agent-b-2"].reads)
     sup = SupervisorCore(sc, "b", "supervised", grid, phi, peers=[t.name for t in sc.teams])
     heartbeats = {KEYS.stats("agent", f"b/{i}") for i in range(sc.team("b").size)} | {KEYS.stats("supervisor", "a")}
     assert set(sup.inputs(KEYS)) | {KEYS.clock()} | heartbeats == set(rights["supervisor-b"].reads)

@@ -55,9 +55,10 @@ def samples() -> list:
         Guidance(t=-math.inf, k=-1, team="red", agent=0, mode=Mode.COVERAGE, t_switch=-math.inf, reference=None,
                  patch_k=-1),
         Guidance(t=-0.05, k=-1, team="red", agent=2, mode=Mode.COVERAGE, t_switch=-math.inf, reference=None,
-                 patch_k=-1),
+                 patch_k=-1, sup_p=(20.0, 20.0), sup_v=(0.0, 0.0)),
         Guidance(t=3.0, k=60, team="red", agent=1, mode=Mode.TO_TRACKING, t_switch=2.95,
-                 reference=MinJerk(p0=(1.0, 2.0), p1=(3.0, 4.1), t0=3.95, duration=7.5), patch_k=55),
+                 reference=MinJerk(p0=(1.0, 2.0), p1=(3.0, 4.1), t0=3.95, duration=7.5), patch_k=55,
+                 sup_p=(20.25, 19.5), sup_v=(0.1, -1 / 3)),
         Guidance(t=3.0, k=60, team="blue-2", agent=0, mode=Mode.TRACKING, t_switch=0.1,
                  reference=Polyline(points=((0.0, 0.0), (10.0, 0.0), (10.0, 1.5)), t0=0.1, speed=0.6), patch_k=60),
         Guidance(t=9.0, k=180, team="blue-2", agent=1, mode=Mode.DONE, t_switch=8.0,
@@ -149,7 +150,7 @@ def test_round_trip_is_exact(msg):
 def test_envelope_fields_and_order():
     m = raw(SAMPLES[0])
     assert list(m)[:5] == ["v", "type", "t", "k", "seq"]
-    assert m["v"] == wire.SCHEMA_VERSION == 1 and m["type"] == "clock" and m["seq"] == 7
+    assert m["v"] == wire.SCHEMA_VERSION == 2 and m["type"] == "clock" and m["seq"] == 7
 
 
 def test_modes_and_references_come_back_typed():
@@ -546,7 +547,7 @@ def test_out_of_range_and_unknown_ids(kind, changes, needle):
     reject(kind, _mutate(FIRST[kind], **changes), needle)
 
 
-@pytest.mark.parametrize("version, word", [(0, "older"), (2, "newer"), (-5, "older"), (2 ** 40, "newer")])
+@pytest.mark.parametrize("version, word", [(0, "older"), (1, "older"), (3, "newer"), (-5, "older"), (2 ** 40, "newer")])
 def test_schema_version_mismatch(version, word):
     err = reject("pose", _mutate(FIRST["pose"], v=version), "pose.v", "schema version", word)
     assert str(version) in str(err)
@@ -567,7 +568,7 @@ def test_missing_version_and_fields():
 
 def test_other_version_is_rejected_before_its_fields_are_looked_at():
     m = raw(FIRST["pose"])
-    m["v"], m["new_field"] = 2, 1.0
+    m["v"], m["new_field"] = wire.SCHEMA_VERSION + 1, 1.0
     reject("pose", pack(m), "newer")
 
 
@@ -700,3 +701,15 @@ def test_error_messages_stay_short():
     err = reject("cmd", pack(m), "cmd.team")
     assert len(str(err)) < 200
     assert wire._what(_Colour.RED) == "a _Colour"
+
+
+def test_guidance_carries_the_supervisor_pose_whole_or_not_at_all():
+    """sp and sv travel together: a position without its velocity (or the reverse) is refused, both nil is none."""
+    g = SAMPLES[9]
+    assert isinstance(g, Guidance) and g.sup_p is not None
+    back, _ = wire.decode("guidance", wire.encode(g, 3), CTX)
+    assert back.sup_p == g.sup_p and back.sup_v == g.sup_v and type(back.sup_p) is tuple
+    for name in ("sp", "sv"):
+        reject("guidance", _mutate(g, **{name: None}), "guidance.sp and guidance.sv", "both")
+    none, _ = wire.decode("guidance", _mutate(g, sp=None, sv=None), CTX)
+    assert none.sup_p is None and none.sup_v is None

@@ -282,3 +282,26 @@ def test_realtime_coverage_the_poses_do_not_explain_is_flagged(single, tmp_path,
     code, err = _report_err(bad, tmp_path / "cov", capsys)
     assert (code == 1) == flagged
     assert ("above what its recorded poses explain" in err) == flagged
+
+
+def test_a_recording_of_an_older_wire_schema_is_refused_naming_its_version(single, tmp_path, capsys):
+    """A recording made before schema 2 (no wire_schema in its metadata, payloads of v = 1) is one clear error
+    for every reader, not a report of nothing but undecodable messages."""
+    import msgpack
+
+    from supcov.app.replay import Source
+
+    path, _ = single
+    meta = read_metadata(path)
+    meta.pop("recorder", None)
+    assert meta["supcov"].pop("wire_schema") == str(wire.SCHEMA_VERSION) == "2"
+    old = tmp_path / "old.mcap"
+    write_mcap(old, meta, [(r.key, msgpack.packb({**msgpack.unpackb(r.payload), "v": 1}))
+                           for r in read_records(path)])
+    code, err = _report_err(old, tmp_path / "o", capsys)
+    assert code == 2 and "wire schema version 1" in err and "reads version 2 only" in err, err
+    assert len(err.strip().splitlines()) <= 2 and "Traceback" not in err   # "reading ...", then the error
+    with pytest.raises(ValueError, match="wire schema version 1"):
+        load_recording(old)
+    with pytest.raises(ValueError, match="wire schema version 1"):
+        Source.open(old)
