@@ -1,7 +1,8 @@
 """The agent process: one robot's controller as a thin asyncio shell over :class:`AgentCore`.
 
 It listens to its own state, its supervisor's guidance (which carries the
-supervisor's pose) and patches, and the clock; for every state it publishes pose then command.  Lockstep: state(k) is
+supervisor's pose and, on the ticks that have one, the agent's patch), and the
+clock; for every state it publishes pose then command.  Lockstep: state(k) is
 answered once the guidance of tick k−1 has arrived.  Realtime: the newest state is
 answered at once with whatever guidance is at hand; older pending states are
 dropped (and counted).
@@ -93,14 +94,22 @@ class AgentNode:
         elif kind == "clock":
             self.rt.t, self.rt.k = obj.t, obj.k
             self.over = self.over or obj.done
-        else:
-            if kind == "guidance" and obj.sup_p is not None:
-                # Before the guidance itself, as the engine hands them over (pose, patches, guidance).
+        elif kind == "guidance":
+            # What rides on it first, in the order the engine hands them over: pose, patch, guidance.
+            if obj.sup_p is not None:
                 self.core.on_supervisor_pose(SupervisorPose(t=obj.t, k=obj.k, team=obj.team, p=np.array(obj.sup_p),
                                                             v=np.array(obj.sup_v)))
+            if obj.patch is not None:
+                patch, obj.patch = obj.patch, None   # the core keeps the guidance: not its 10 kB patch too
+                self._take_patch(patch)
             self.handlers[m.key](obj)
-            if kind == "patch" and self.core.patch_k == obj.k:
-                self.last_patch = obj
+        else:
+            self._take_patch(obj)
+
+    def _take_patch(self, p) -> None:
+        self.core.on_patch(p)
+        if self.core.patch_k == p.k:
+            self.last_patch = p
 
     # --- checkpoint -------------------------------------------------------------
     def _save(self) -> None:

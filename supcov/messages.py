@@ -82,11 +82,12 @@ class Guidance:
     t_switch: float                          # s, when ``mode`` was entered
     reference: MinJerk | Polyline | None     # the trajectory to track, if any
     patch_k: int                             # tick of the newest patch sent to this agent (-1: none yet)
-    # The supervisor's pose of the same tick, carried on the wire with the guidance so that an agent
-    # needs no supervisor_pose message of its own (one message a tick fewer).  The supervisor node
-    # attaches it; None where nothing did (the in-process engine hands the pose over by itself).
-    sup_p: tuple[float, float] | None = None  # position, m
-    sup_v: tuple[float, float] | None = None  # velocity, m/s
+    # What the supervisor node attaches on the wire so that an agent gets its tick in one message (see
+    # docs/messages.md): its pose of the same tick, and the agent's patch when this tick has one.  None
+    # where nothing did (the in-process engine hands the pose and the patches over as messages of their own).
+    sup_p: tuple[float, float] | None = None  # supervisor position, m
+    sup_v: tuple[float, float] | None = None  # supervisor velocity, m/s
+    patch: Patch | None = None                # the agent's patch of this tick (same t, k, team, agent)
 
 
 @dataclass(slots=True)

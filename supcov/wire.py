@@ -44,7 +44,7 @@ from supcov.reference import MinJerk, Polyline
 from supcov.scenario import Scenario, make_grid
 from supcov.transition import Mode
 
-SCHEMA_VERSION = 2   # 2: guidance carries the supervisor's pose (sp, sv)
+SCHEMA_VERSION = 2   # 2: guidance carries the supervisor's pose (sp, sv) and the agent's patch
 
 # Limits on what a payload may make the decoder build.
 MAX_PAYLOAD = 64 * 1024 * 1024   # bytes of one payload
@@ -404,6 +404,40 @@ def _sup_pose(name: str, unit: str, attr: str, first: bool) -> _Field:
     return _Field(name, attr, "[x,y]?", unit, enc, dec)
 
 
+_PATCH_KEYS = frozenset({"epoch", "i0", "j0", "a"})
+
+
+def _attached_patch() -> _Field:
+    """The agent's patch of the guidance's tick, nil for none: the fields of a patch message but its envelope.
+
+    Decoded as (epoch, i0, j0, a); :func:`_finish_guidance` makes it a Patch of the guidance's t, k, team
+    and agent, so an attached patch cannot claim another tick or agent than the guidance it rides on.
+    """
+    def enc(p, where):
+        if p is None:
+            return None
+        if not isinstance(p, Patch):
+            raise WireError(f"{where}: must be a Patch or None, got {_what(p)}")
+        return {"epoch": _put_float(p.epoch, f"{where}.epoch"), "i0": _put_int(p.i0, f"{where}.i0", 0, SEQ_MAX),
+                "j0": _put_int(p.j0, f"{where}.j0", 0, SEQ_MAX), "a": _put_array(p.a, f"{where}.a", 2)}
+
+    def dec(v, where, st):
+        if v is None:
+            return None
+        if type(v) is not dict:
+            raise WireError(f"{where}: must be a map or nil, got {_what(v)}")
+        _check_keys(v, _PATCH_KEYS, where)
+        epoch = _get_float(v["epoch"], f"{where}.epoch")
+        return (epoch, *_get_block(v["i0"], v["j0"], v["a"], where, st.ctx))
+    return _Field("patch", "patch", "patch?", "-", enc, dec)
+
+
+def _finish_guidance(g: Guidance) -> None:
+    if g.patch is not None:
+        epoch, i0, j0, a = g.patch
+        g.patch = Patch(t=g.t, k=g.k, team=g.team, agent=g.agent, epoch=epoch, i0=i0, j0=j0, a=a)
+
+
 def _points(name: str, unit: str, max_rows: Callable[[_Dec], int], attr: str | None = None) -> _Field:
     """An (n, 2) array of points, n ≤ max_rows(state)."""
     return _Field(name, attr or name, "f8[n,2]", unit, lambda x, where: _put_array(x, where, 2, 2),
@@ -548,6 +582,7 @@ class _Spec:
     fields: tuple[_Field, ...]  # t and k first
     # Fields added since a schema version: their wire value when a payload (an older recording) lacks them.
     optional: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
+    finish: Callable[[Any], None] | None = None  # completes a decoded message from its own fields
     keys: frozenset = field(init=False)  # every wire field, envelope included
     paths: tuple[str, ...] = field(init=False)  # "kind.field" of each field, for messages
 
@@ -578,7 +613,7 @@ _SPECS: tuple[_Spec, ...] = (
     _Spec("guidance", Guidance, ("team", "agent"), (
         _T_OR_NEVER, _K, _team(), _agent(), _mode(), _float_or_nil("t_sw", "s", "t_switch", -math.inf),
         _ref(), _int("patch_k", -1, K_MAX, unit="tick"), _sup_pose("sp", "m", "sup_p", True),
-        _sup_pose("sv", "m/s", "sup_v", False))),
+        _sup_pose("sv", "m/s", "sup_v", False), _attached_patch()), finish=_finish_guidance),
     _Spec("patch", Patch, ("team", "agent"), (
         _T, _K, _team(), _agent(), _float("epoch", "s"), _cell("i0", 0), _cell("j0", 1), _patch_values())),
     _Spec("supervisor_pose", SupervisorPose, ("team",), (
@@ -716,7 +751,10 @@ def _decode_map(spec: _Spec, m: Any, ctx: WireContext) -> tuple[Any, int]:
     seq = _get_int(m["seq"], f"{kind}.seq", 0, SEQ_MAX)
     st = _Dec(ctx)
     values = {f.attr: f.dec(m[f.name], where, st) for f, where in zip(spec.fields, spec.paths)}
-    return spec.cls(**values), seq
+    obj = spec.cls(**values)
+    if spec.finish is not None:
+        spec.finish(obj)
+    return obj, seq
 
 
 def _spec_of_kind(kind: str) -> _Spec:

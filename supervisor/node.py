@@ -17,13 +17,13 @@ import time
 from collections import deque
 
 from supcov import wire
-from supcov.messages import Guidance, SupervisorPose
+from supcov.messages import Guidance, Patch, SupervisorPose
 from supcov.node import (Alive, NodeConfig, Out, Runtime, Stall, Ticker, add_node_arguments, agent_name,
                          node_config_from_namespace, load_checkpoint, pump, run_role, supervisor_name)
 from supcov.plausible import MotionGate, max_control_point_speed
 from supcov.scenario import Scenario, initial_poses
 from supcov.unicycle import control_point
-from supcov.zenoh_io import Inbox, Message, ZenohNode
+from supcov.zenoh_io import Inbox, Message, ZenohIOError, ZenohNode
 from supervisor.core import SupervisorCore
 
 
@@ -91,6 +91,8 @@ class SupervisorNode:
         self._replaying = False
         self._since_snapshot = 0
         self._pose: SupervisorPose | None = None   # the pose of the tick being published
+        self._held: dict[int, Patch] = {}           # patches of the tick being published, until their guidance
+        self.patch_payloads: dict[int, bytes] = {}  # per agent, the newest guidance payload that carried a patch
         z.declare_token(keys.alive(*supervisor_name(team).split("/")))
 
     def _out(self, key: str) -> Out:
@@ -99,13 +101,56 @@ class SupervisorNode:
             out = self.out[key] = Out(self.z, key)
         return out
 
+    # --- one message per agent and tick: the pose and the patch ride on the guidance ------------------
+    # The core hands its outputs over in one fixed order (pose, patches, guidance, ...): the pose and each
+    # agent's patch are held and attached to that agent's guidance of the same tick, so an agent receives
+    # one message from its supervisor a tick instead of three.  The pose still goes out on its own key
+    # (the recorder and the view read it there); a patch that finds no guidance goes out on its own key.
+    def _publish(self, out) -> None:
+        self._held.clear()
+        out.publish(self._send, self.rt.keys)
+        for agent, p in sorted(self._held.items()):
+            self._put(self.rt.keys.patch(self.team, agent), p)
+        self._held.clear()
+
     def _send(self, key: str, msg) -> None:
         if isinstance(msg, SupervisorPose):
-            self._pose = msg  # the core hands its pose over first: every guidance of the tick carries it
-        elif isinstance(msg, Guidance) and self._pose is not None and self._pose.k == msg.k:
-            # The agent takes the supervisor's pose from its guidance and needs no pose message of its own.
-            msg = dataclasses.replace(msg, sup_p=(self._pose.p[0], self._pose.p[1]),
-                                      sup_v=(self._pose.v[0], self._pose.v[1]))
+            self._pose = msg
+        elif isinstance(msg, Patch):
+            self._held[msg.agent] = msg
+            return
+        elif isinstance(msg, Guidance):
+            pose, patch = self._pose, self._held.pop(msg.agent, None)
+            if patch is not None and patch.k != msg.k:
+                self._put(self.rt.keys.patch(self.team, patch.agent), patch)
+                patch = None
+            if pose is not None and pose.k == msg.k:
+                msg = dataclasses.replace(msg, sup_p=(pose.p[0], pose.p[1]), sup_v=(pose.v[0], pose.v[1]), patch=patch)
+            elif patch is not None:
+                msg = dataclasses.replace(msg, patch=patch)
+            self._put(key, msg)
+            if patch is not None:
+                # Put again first when the agent comes back (see _republish): a later guidance without a
+                # patch would not bring it this one.
+                self.patch_payloads[msg.agent] = self.out[key].pub.last
+            return
+        self._put(key, msg)
+
+    def _republish(self) -> None:
+        """Every latest output again, and first each agent's newest patch-carrying guidance if it is older."""
+        keys = self.rt.keys
+        for agent, payload in sorted(self.patch_payloads.items()):
+            out = self.out.get(keys.guidance(self.team, agent))
+            if out is not None and out.pub.last != payload:
+                newest = out.pub.last
+                try:
+                    out.pub.put(payload)
+                except ZenohIOError as e:
+                    self.rt.log.warning("republishing a patch on %s failed: %s", out.pub.key, e)
+                out.pub.last = newest   # the newest guidance stays the one to republish
+        self.z.republish()
+
+    def _put(self, key: str, msg) -> None:
         out = self._out(key)
         if self._replaying:
             out.replay(msg)  # re-deriving the outputs of a journalled step: nothing is put
@@ -143,7 +188,7 @@ class SupervisorNode:
         self.store.save_with_journal(self.rt.checkpoint(
             self.out, core=self.core, pose_k=self.pose_k, peer_k=self.peer_k, clock=(self.clock_t, self.clock_k),
             over=self.over, motion=self.motion, k=self.k, t=self.rt.t,
-            recent={key: list(d) for key, d in self.recent.items()}))
+            recent={key: list(d) for key, d in self.recent.items()}, patch_payloads=dict(self.patch_payloads)))
 
     def _restore(self) -> bool:
         st = load_checkpoint(self.store, "supervisor")
@@ -156,6 +201,7 @@ class SupervisorNode:
         self.k, self.rt.t = st["k"], st["t"]
         self._wall = st["wall"]
         self.recent = {key: deque(d, maxlen=self.RECENT) for key, d in st["recent"].items()}
+        self.patch_payloads = dict(st["patch_payloads"])
         self.rt.restore_checkpoint(st, self._out)
         n_in = n_steps = 0
         self._replaying = True
@@ -234,7 +280,7 @@ class SupervisorNode:
                                         self.team, i, t)
         if returned:
             # What it (or a peer) missed while away: every latest output again (receivers drop exact repeats).
-            self.z.republish()
+            self._republish()
             if any(n.startswith("supervisor/") for n in returned):
                 self._republish_exchange()
 
@@ -266,12 +312,12 @@ class SupervisorNode:
                 if tr.lost and agent_name(self.team, i) in self.alive.present:
                     self._journal("readmit", i, self.clock_t)
                     self.core.readmit(i, self.clock_t)
-            self.z.republish()  # the restored tick's outputs (receivers drop those they already have)
+            self._republish()  # the restored tick's outputs (receivers drop those they already have)
             self.rt.resumed_at(self.k)
         else:
             if not await self.alive.wait_for(names, cfg.startup_timeout, stop):
                 return 0 if stop.is_set() else 3
-            self.core.initial().publish(self._send, self.rt.keys)
+            self._publish(self.core.initial())
             if self.store is not None:
                 self._snapshot()
         if cfg.mode == "lockstep":
@@ -289,7 +335,7 @@ class SupervisorNode:
         if not self._replaying:
             for e in out.events:
                 self.rt.log.info("%s", e)
-        out.publish(self._send, self.rt.keys)
+        self._publish(out)
         if self.store is not None and not self._replaying:
             self._since_snapshot += 1
             if self._since_snapshot >= self.SNAPSHOT_TICKS or self.store.journal_bytes > self.SNAPSHOT_BYTES:

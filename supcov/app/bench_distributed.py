@@ -132,6 +132,7 @@ class RunResult:
     cpu: float = math.nan            # s of CPU (user + system) of the launcher and all it started
     per_role: dict = field(default_factory=dict)  # role → CPU ms per tick (median, max), peak RSS and private MB
     secure: bool = False
+    messages: dict = field(default_factory=dict)  # messages per tick: published, and received per process kind
 
     @property
     def rate(self) -> float:
@@ -142,8 +143,27 @@ class RunResult:
         return self.ticks - self.recorded
 
 
-def _read_run(mcap: Path) -> tuple[list[tuple[int, int, bool]], dict]:
-    """(log_time_ns, k, done) of every clock message, and the newest stats per process."""
+def message_counts(counts: dict[str, int], ticks: int, sc, keys) -> dict[str, float]:
+    """Messages per tick of a run from its recording's count per key: ``published`` (every message of the
+    run, which the recorder receives too) and, per process kind, what one process of it receives (the mean
+    over the processes of the kind), from the exact keys each subscribes to (the ACL plan, which a test holds
+    equal to the nodes' subscriptions)."""
+    from supcov.security.acl import plan, team_sizes
+
+    if ticks < 1:
+        return {}
+    out = {"published": sum(counts.values()) / ticks}
+    by_kind: dict[str, list[float]] = {}
+    for name, rights in plan(team_sizes(sc), keys).items():
+        kind = name.split("-", 1)[0]
+        if kind in ("agent", "world", "supervisor"):
+            by_kind.setdefault(kind, []).append(sum(counts.get(k, 0) for k in rights.reads) / ticks)
+    out.update({kind: statistics.fmean(v) for kind, v in by_kind.items()})
+    return out
+
+
+def _read_run(mcap: Path) -> tuple[list[tuple[int, int, bool]], dict, dict]:
+    """(log_time_ns, k, done) of every clock message, the newest stats per process and messages per tick."""
     from supcov import wire
     from supcov.keys import DEFAULT_ROOT, Keys
     from supcov.mcap_io import read_metadata, read_records
@@ -154,8 +174,9 @@ def _read_run(mcap: Path) -> tuple[list[tuple[int, int, bool]], dict]:
     sc = parse_scenario(meta["scenario"]["toml"], origin=str(mcap))
     ctx = wire.WireContext.from_scenario(sc)
     clock_key, stats_prefix = keys.clock(), keys.stats("")
-    clocks, stats = [], {}
+    clocks, stats, counts = [], {}, {}
     for r in read_records(mcap):
+        counts[r.key] = counts.get(r.key, 0) + 1
         if r.key == clock_key:
             _, obj, _ = wire.decode_sample(keys, r.key, r.payload, ctx)
             clocks.append((r.log_time_ns, obj.k, bool(obj.done)))
@@ -165,7 +186,8 @@ def _read_run(mcap: Path) -> tuple[list[tuple[int, int, bool]], dict]:
             except wire.WireError:
                 continue
             stats[f"{obj.role}/{obj.name}" if obj.name else obj.role] = obj
-    return clocks, stats
+    ticks = len({k for _, k, done in clocks if not done})
+    return clocks, stats, message_counts(counts, ticks, sc, keys)
 
 
 # --------------------------------------------------------------------------- CPU and memory per process
@@ -366,7 +388,7 @@ def run_distributed_once(scenario: Path, n: int, mode: str, out: Path, timeout: 
         res.error = f"no recording (see {out.parent / (out.name + '.log')} and {out / 'logs'})"
         return res
     try:
-        clocks, stats = _read_run(mcap)
+        clocks, stats, res.messages = _read_run(mcap)
     except Exception as exc:  # a benchmark reports, it does not crash on one bad run
         res.error = f"cannot read {mcap}: {exc}"
         return res
@@ -485,6 +507,17 @@ def format_tables(lock: dict[int, dict], real: dict[int, dict], repeat: int, rea
         lines.append("  world: one miss per live agent whose cmd(k) had not arrived when period k ended, plus one per "
                      "period the world overran; supervisor: its own overruns; late cmd % = world misses / (ticks·N);\n"
                      "  unrecorded = clock ticks absent from the recording (the recorder missed them)")
+    counted = [(f"{mode} N={n}", r["messages"]) for mode, rows in (("lockstep", lock), ("realtime", real))
+               for n, r in sorted(rows.items()) if r.get("messages")]
+    if counted:
+        lines.append("")
+        lines.append("messages per tick, from the recording: published = every message of the run (the recorder "
+                     "receives each); per kind = what one process of it receives (mean over the kind)")
+        lines.append(f"{'run':>14} {'published':>9} {'agent':>6} {'world':>6} {'supervisor':>10}")
+        for name, m in counted:
+            lines.append(f"{name:>14} {_f(m.get('published', math.nan), '.1f'):>9} "
+                         f"{_f(m.get('agent', math.nan), '.2f'):>6} {_f(m.get('world', math.nan), '.1f'):>6} "
+                         f"{_f(m.get('supervisor', math.nan), '.1f'):>10}")
     if per_role:
         lines.append("")
         lines.append("CPU and memory per process kind (read from /proc every 0.25 s; CPU = user + system of all its "
@@ -531,7 +564,13 @@ def _lockstep_row(n: int, k: int, dist: list[RunResult], inproc: list[dict], den
             "median_ratio": dm / im if im else math.nan, "startup": _med(r.startup for r in dist),
             "shutdown": _med(r.shutdown for r in dist), "wall": _med(r.wall for r in dist),
             "misses": max(r.deadline_misses for r in dist), "lost": max(len(r.lost) for r in dist),
-            "unrecorded": max(r.missing for r in dist)}
+            "unrecorded": max(r.missing for r in dist), "messages": _med_messages(dist)}
+
+
+def _med_messages(runs: list[RunResult]) -> dict:
+    """Messages per tick (see :func:`message_counts`), median over the runs that have them."""
+    names = {name for r in runs for name in r.messages}
+    return {name: _med(r.messages[name] for r in runs if name in r.messages) for name in sorted(names)}
 
 
 def _merge_roles(runs: list[RunResult]) -> dict:
@@ -624,7 +663,7 @@ def run_distributed_bench(agents: list[int] | None = None, repeat: int = 2, real
         real[n] = {"ticks": r.ticks, "rate": r.rate, "fraction": r.rate * DT, "span": r.span,
                    "misses": r.deadline_misses, "per_second": r.deadline_misses / r.span if r.span > 0 else math.nan,
                    "late_pct": world_misses / (r.ticks * n) if r.ticks else math.nan, "by_role": r.misses_by_role,
-                   "startup": r.startup, "lost": len(r.lost), "unrecorded": r.missing}
+                   "startup": r.startup, "lost": len(r.lost), "unrecorded": r.missing, "messages": r.messages}
     sec: dict[int, dict] = {}
     for n, k in secure_plan.items():
         runs: dict[bool, list[RunResult]] = {False: [], True: []}

@@ -52,7 +52,7 @@ def run_once(scenario: Path, out: Path, view: bool, timeout: float) -> dict:
         client.join(timeout=30)
     res = {"status": status, "wall": time.time() - t0, "rate": float("nan"), **watched}
     if (out / "run.mcap").exists():
-        clocks, _ = _read_run(out / "run.mcap")
+        clocks, _, _ = _read_run(out / "run.mcap")
         ticks: dict[int, int] = {}
         for t_ns, k, done in clocks:
             if not done:

@@ -182,18 +182,22 @@ class Consistency:
 
 
 def _patch_stream(rec: Recording, cons: Consistency) -> Iterator[Patch]:
-    """The recorded patches, decoded: a second pass over the file, patch channels only, in file order
-    (``check`` reorders them by tick).  Undecodable ones are counted in ``cons``."""
+    """The recorded patches, decoded: a second pass over the file, patch and guidance channels only (a
+    supervisor node sends a patch inside the agent's guidance of its tick), in file order (``check``
+    reorders them by tick).  Undecodable ones are counted in ``cons``."""
     sc, keys = rec.scenario, rec.keys
     ctx = wire.WireContext.from_scenario(sc)
-    topics = {keys.patch(team, i) for team, i in sc.agent_ids()}
+    topics = {k for team, i in sc.agent_ids() for k in (keys.patch(team, i), keys.guidance(team, i))}
     for key, payload, _ in FileOrderReader(rec.path, topics.__contains__):
         try:
-            _, obj, _ = wire.decode_sample(keys, key, payload, ctx)
+            kind, obj, _ = wire.decode_sample(keys, key, payload, ctx)
         except wire.WireError:
             cons.undecodable_patches += 1
             continue
-        yield obj
+        if kind == "patch":
+            yield obj
+        elif obj.patch is not None:
+            yield obj.patch
 
 
 def _status_ticks(rec: Recording, n_checks: int) -> dict[str, dict[int, object]]:

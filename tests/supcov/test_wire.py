@@ -57,8 +57,9 @@ def samples() -> list:
         Guidance(t=-0.05, k=-1, team="red", agent=2, mode=Mode.COVERAGE, t_switch=-math.inf, reference=None,
                  patch_k=-1, sup_p=(20.0, 20.0), sup_v=(0.0, 0.0)),
         Guidance(t=3.0, k=60, team="red", agent=1, mode=Mode.TO_TRACKING, t_switch=2.95,
-                 reference=MinJerk(p0=(1.0, 2.0), p1=(3.0, 4.1), t0=3.95, duration=7.5), patch_k=55,
-                 sup_p=(20.25, 19.5), sup_v=(0.1, -1 / 3)),
+                 reference=MinJerk(p0=(1.0, 2.0), p1=(3.0, 4.1), t0=3.95, duration=7.5), patch_k=60,
+                 sup_p=(20.25, 19.5), sup_v=(0.1, -1 / 3),
+                 patch=Patch(t=3.0, k=60, team="red", agent=1, epoch=2.95, i0=3, j0=50, a=_field((7, 10), 4))),
         Guidance(t=3.0, k=60, team="blue-2", agent=0, mode=Mode.TRACKING, t_switch=0.1,
                  reference=Polyline(points=((0.0, 0.0), (10.0, 0.0), (10.0, 1.5)), t0=0.1, speed=0.6), patch_k=60),
         Guidance(t=9.0, k=180, team="blue-2", agent=1, mode=Mode.DONE, t_switch=8.0,
@@ -713,3 +714,25 @@ def test_guidance_carries_the_supervisor_pose_whole_or_not_at_all():
         reject("guidance", _mutate(g, **{name: None}), "guidance.sp and guidance.sv", "both")
     none, _ = wire.decode("guidance", _mutate(g, sp=None, sv=None), CTX)
     assert none.sup_p is None and none.sup_v is None
+
+
+def test_a_patch_rides_on_its_guidance_and_is_checked_like_a_patch_message():
+    """The attached patch decodes to a Patch of the guidance's own tick and agent, bit for bit, and gets the
+    checks of a patch message: inside the grid, finite, no field missing or extra."""
+    g = SAMPLES[9]
+    back, _ = wire.decode("guidance", wire.encode(g, 3), CTX)
+    assert_same(back.patch, g.patch, "patch")
+    assert (back.patch.t, back.patch.k, back.patch.team, back.patch.agent) == (g.t, g.k, g.team, g.agent)
+    m = raw(g)
+    assert sorted(m["patch"]) == ["a", "epoch", "i0", "j0"]
+    reject("guidance", pack(dict(m, patch=dict(m["patch"], j0=NX - 5))), "guidance.patch.a", "shape")
+    reject("guidance", pack(dict(m, patch=dict(m["patch"], i0=NY + 1))), "guidance.patch.i0")
+    reject("guidance", pack(dict(m, patch={k: v for k, v in m["patch"].items() if k != "epoch"})),
+           "guidance.patch", "missing field 'epoch'")
+    reject("guidance", pack(dict(m, patch=dict(m["patch"], k=60))), "guidance.patch", "unexpected field")
+    reject("guidance", pack(dict(m, patch=dict(m["patch"], epoch=math.inf))), "guidance.patch.epoch", "finite")
+    nan = np.array(g.patch.a)
+    nan[0, 0] = np.nan
+    reject("guidance", pack(dict(m, patch=dict(m["patch"], a=dict(m["patch"]["a"], data=nan.tobytes())))),
+           "guidance.patch.a", "NaN")
+    assert wire.decode("guidance", pack(dict(m, patch=None)), CTX)[0].patch is None
