@@ -507,15 +507,15 @@ def format_tables(lock: dict[int, dict], real: dict[int, dict], repeat: int, rea
         lines.append("  world: one miss per live agent whose cmd(k) had not arrived when period k ended, plus one per "
                      "period the world overran; supervisor: its own overruns; late cmd % = world misses / (ticks·N);\n"
                      "  unrecorded = clock ticks absent from the recording (the recorder missed them)")
-    counted = [(f"{mode} N={n}", r["messages"]) for mode, rows in (("lockstep", lock), ("realtime", real))
+    counted = [(mode, n, r["messages"]) for mode, rows in (("lockstep", lock), ("realtime", real))
                for n, r in sorted(rows.items()) if r.get("messages")]
     if counted:
         lines.append("")
         lines.append("messages per tick, from the recording: published = every message of the run (the recorder "
                      "receives each); per kind = what one process of it receives (mean over the kind)")
-        lines.append(f"{'run':>14} {'published':>9} {'agent':>6} {'world':>6} {'supervisor':>10}")
-        for name, m in counted:
-            lines.append(f"{name:>14} {_f(m.get('published', math.nan), '.1f'):>9} "
+        lines.append(f"{'mode':<8} {'agents':>6} {'published':>9} {'agent':>6} {'world':>6} {'supervisor':>10}")
+        for mode, n, m in counted:
+            lines.append(f"{mode:<8} {n:>6} {_f(m.get('published', math.nan), '.1f'):>9} "
                          f"{_f(m.get('agent', math.nan), '.2f'):>6} {_f(m.get('world', math.nan), '.1f'):>6} "
                          f"{_f(m.get('supervisor', math.nan), '.1f'):>10}")
     if per_role:

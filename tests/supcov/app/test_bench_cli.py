@@ -97,6 +97,15 @@ def test_bench_distributed_lockstep_table_follows_from_its_runs(tmp_path):
         assert 0 < value(cpu)[0] <= value(top)[0] + value(top)[1], (kind, cpu, top)
         assert share.endswith("%") and value(rss)[0] > 0 and value(private)[0] > 0 and int(threads) > 0
         assert_ratio(share[:-1], cpu, "1000", scale=rate * 100)
+    # Messages per tick, counted in the recording: an agent hears the clock, its state and one guidance (which
+    # carries its supervisor's pose and its patch) a tick, plus the supervisor's one guidance before tick 0.
+    head = next(i for i, line in enumerate(lines) if line.split()[:3] == ["mode", "agents", "published"])
+    mode, n, published, agent, world, supervisor = lines[head + 1].split()
+    assert (mode, n) == ("lockstep", "1") and 3.0 <= float(agent) < 3.1, lines[head + 1]
+    assert data["lockstep"]["1"]["messages"]["agent"] == pytest.approx(float(agent), abs=0.01)
+    # Published: clock, state, pose, cmd, the supervisor's pose, guidance and status a tick, and each process's
+    # stats every wall second (more of them per tick the slower the loaded machine runs).
+    assert float(published) >= 7.0 and float(world) >= 2.0 and float(supervisor) >= 2.0, lines[head + 1]
 
 
 @pytest.mark.timeout(300)

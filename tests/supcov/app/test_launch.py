@@ -26,6 +26,7 @@ from supcov import wire
 from supcov.analysis.recording import load_recording
 from supcov.app.engine import Engine
 from supcov.keys import Keys
+from supcov.mcap_io import read_records
 from supcov.scenario import load_scenario
 from supcov.zenoh_io import Inbox, ZenohArgs, ZenohNode, make_config
 
@@ -189,9 +190,36 @@ def test_lockstep_run_reproduces_the_engine(tmp_path, scenario):
     res = run_cli("run", scenario, "--out", str(out), "--quiet", "--no-figures", "--timeout", "400", timeout=460)
     assert res.returncode == 0, res.stderr[-3000:]
     assert_bit_for_bit(out / "run.mcap")
+    assert_one_supervisor_message_per_agent_and_tick(out / "run.mcap")
     s = json.loads((out / "summary.json").read_text())
     assert s["mode"] == "lockstep" and s["goal_reached"] and s["collision_free"] and s["proximity_kept"]
     assert s["invalid_messages"] == 0 and s["lost_agents"] == []
+
+
+def assert_one_supervisor_message_per_agent_and_tick(mcap: Path) -> None:
+    """What an agent hears from its supervisor is one guidance a tick, carrying the supervisor's pose of that
+    tick (bit for bit the one on the pose key) and the agent's patch: nothing is sent on the patch keys."""
+    rec = load_recording(mcap)
+    ctx = wire.WireContext.from_scenario(rec.scenario)
+    poses, guidance, patches = {}, [], 0
+    for r in read_records(mcap):
+        info = wire.kind_of_key(rec.keys, r.key)
+        if info is None or info.kind not in ("guidance", "patch", "supervisor_pose"):
+            continue
+        _, obj, _ = wire.decode_sample(rec.keys, r.key, r.payload, ctx)
+        if info.kind == "supervisor_pose":
+            poses[obj.team, obj.k] = obj
+        elif info.kind == "guidance":
+            guidance.append(obj)
+        else:
+            patches += 1
+    assert patches == 0, f"{patches} patches sent on their own keys"
+    assert guidance and all(g.sup_p is not None for g in guidance)
+    for g in guidance:
+        pose = poses[g.team, g.k]
+        assert (g.sup_p, g.sup_v) == ((pose.p[0], pose.p[1]), (pose.v[0], pose.v[1])), (g.team, g.agent, g.k)
+        assert g.patch is None or (g.patch.k, g.patch.agent) == (g.k, g.agent)
+    assert any(g.patch is not None for g in guidance)
 
 
 # ---------------------------------------------------------------------------

@@ -305,3 +305,8 @@ def test_a_recording_of_an_older_wire_schema_is_refused_naming_its_version(singl
         load_recording(old)
     with pytest.raises(ValueError, match="wire schema version 1"):
         Source.open(old)
+    from supcov.analysis.foxglove import export_foxglove
+
+    with pytest.raises(ValueError, match="wire schema version 1"):
+        export_foxglove(old, tmp_path / "x.mcap")
+    assert not (tmp_path / "x.mcap").exists()
