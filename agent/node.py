@@ -99,8 +99,10 @@ class AgentNode:
             if obj.sup_p is not None:
                 self.core.on_supervisor_pose(SupervisorPose(t=obj.t, k=obj.k, team=obj.team, p=np.array(obj.sup_p),
                                                             v=np.array(obj.sup_v)))
-            if obj.patch is not None:
-                patch, obj.patch = obj.patch, None   # the core keeps the guidance: not its 10 kB patch too
+            patch, obj.patch = obj.patch, None   # the core keeps the guidance: not its 10 kB patch too
+            if patch is not None and patch.k > self.core.patch_k:
+                # A patch it has already (an older guidance put again to a returning agent) is left alone:
+                # each patch is taken once, as in the engine.
                 self._take_patch(patch)
             self.handlers[m.key](obj)
         else:

@@ -20,7 +20,7 @@ from supcov import wire
 from supcov.messages import Guidance, Patch, SupervisorPose
 from supcov.node import (Alive, NodeConfig, Out, Runtime, Stall, Ticker, add_node_arguments, agent_name,
                          node_config_from_namespace, load_checkpoint, pump, run_role, supervisor_name)
-from supcov.plausible import MotionGate, max_control_point_speed
+from supcov.plausible import BEHIND_TICKS, MotionGate, max_control_point_speed
 from supcov.scenario import Scenario, initial_poses
 from supcov.unicycle import control_point
 from supcov.zenoh_io import Inbox, Message, ZenohIOError, ZenohNode
@@ -92,7 +92,10 @@ class SupervisorNode:
         self._since_snapshot = 0
         self._pose: SupervisorPose | None = None   # the pose of the tick being published
         self._held: dict[int, Patch] = {}           # patches of the tick being published, until their guidance
-        self.patch_payloads: dict[int, bytes] = {}  # per agent, the newest guidance payload that carried a patch
+        # Per agent, (tick, payload) of the newest guidance that carried a patch, and the patch tick its
+        # newest guidance names (patch_k).
+        self.patch_payloads: dict[int, tuple[int, bytes]] = {}
+        self.named_patch: dict[int, int] = {}
         z.declare_token(keys.alive(*supervisor_name(team).split("/")))
 
     def _out(self, key: str) -> Out:
@@ -129,18 +132,25 @@ class SupervisorNode:
             elif patch is not None:
                 msg = dataclasses.replace(msg, patch=patch)
             self._put(key, msg)
+            self.named_patch[msg.agent] = msg.patch_k
             if patch is not None:
                 # Put again first when the agent comes back (see _republish): a later guidance without a
                 # patch would not bring it this one.
-                self.patch_payloads[msg.agent] = self.out[key].pub.last
+                self.patch_payloads[msg.agent] = (msg.k, self.out[key].pub.last)
             return
         self._put(key, msg)
 
     def _republish(self) -> None:
-        """Every latest output again, and first each agent's newest patch-carrying guidance if it is older."""
+        """Every latest output again, and first each agent's newest patch-carrying guidance if it is older,
+        while the newest guidance still names its patch (an agent in lockstep waits for that patch).
+
+        Not once it is too old to be believed (plausible.BEHIND_TICKS: receivers would refuse and count it);
+        an agent that has the patch already takes the older guidance as stale and leaves its patch alone."""
         keys = self.rt.keys
-        for agent, payload in sorted(self.patch_payloads.items()):
+        for agent, (k, payload) in sorted(self.patch_payloads.items()):
             out = self.out.get(keys.guidance(self.team, agent))
+            if self.named_patch.get(agent) != k or self.k - k > BEHIND_TICKS // 2:
+                continue
             if out is not None and out.pub.last != payload:
                 newest = out.pub.last
                 try:
@@ -188,7 +198,8 @@ class SupervisorNode:
         self.store.save_with_journal(self.rt.checkpoint(
             self.out, core=self.core, pose_k=self.pose_k, peer_k=self.peer_k, clock=(self.clock_t, self.clock_k),
             over=self.over, motion=self.motion, k=self.k, t=self.rt.t,
-            recent={key: list(d) for key, d in self.recent.items()}, patch_payloads=dict(self.patch_payloads)))
+            recent={key: list(d) for key, d in self.recent.items()}, patch_payloads=dict(self.patch_payloads),
+            named_patch=dict(self.named_patch)))
 
     def _restore(self) -> bool:
         st = load_checkpoint(self.store, "supervisor")
@@ -201,7 +212,7 @@ class SupervisorNode:
         self.k, self.rt.t = st["k"], st["t"]
         self._wall = st["wall"]
         self.recent = {key: deque(d, maxlen=self.RECENT) for key, d in st["recent"].items()}
-        self.patch_payloads = dict(st["patch_payloads"])
+        self.patch_payloads, self.named_patch = dict(st["patch_payloads"]), dict(st["named_patch"])
         self.rt.restore_checkpoint(st, self._out)
         n_in = n_steps = 0
         self._replaying = True

@@ -282,7 +282,7 @@ def hostile_payloads(kind: str, sample) -> list[tuple[str, bytes]]:
     # 0xc1 is the one byte msgpack never uses: junk that cannot start a valid payload, whatever follows.
     out = [("undecodable", b"\xc1" + rng.bytes(n)) for n in (0, 6, 199)] + [("undecodable", b"")]
     out += [("undecodable", msgpack.packb(x)) for x in ([1, 2, 3], 42, "pose", None)]
-    out.append(("type", msgpack.packb({"v": 1})))
+    out.append(("type", msgpack.packb({"v": wire.SCHEMA_VERSION})))
     out.append(("version", msgpack.packb({**good, "v": 0})))                     # an old schema version
     out.append(("type", msgpack.packb({**good, "type": "teleport"})))
     out.append(("field", msgpack.packb({**good, "t": float("nan")})))
@@ -381,7 +381,12 @@ def test_garbage_on_every_key_only_changes_counters(tmp_path):
         assert st.dropped == 0, (name, st)
         assert Counter(st.invalid_by) == counts, name      # every kind and reason moved by exactly what was sent
         assert st.invalid == sum(counts.values()), name
-    assert {k for c in want.values() for k in c} >= {f"{kind}/field" for kind in set(targets.values())}
+    # Every kind is decoded by some process but the supervisor's pose: since wire schema 2 agents take it from
+    # their guidance and only the recorder (which writes it undecoded) and a view subscribe to its key, so the
+    # garbage sent there must move no counter at all (the exact counts above say so).
+    decoded = set(targets.values()) - {"supervisor_pose"}
+    assert {k for c in want.values() for k in c} >= {f"{kind}/field" for kind in decoded}
+    assert not any(k.startswith("supervisor_pose/") for c in want.values() for k in c)
     for name in ("world", "supervisor/t0", "recorder"):   # each watches agent t0/0's reports
         assert want[name]["stats/field"] >= 3, name
     total = Counter()
