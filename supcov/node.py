@@ -444,9 +444,15 @@ class Runtime:
 
         A clock (and an agent's own state, which the world sends with the clock) that passes
         advances the watch.  Stats are judged only for their time and for being too far
-        ahead: a frozen process's report is old but still true.
+        ahead: a frozen process's report is old but still true, and one of tick 0 (made before
+        the run's first tick) is true at any receiver.
         """
         now = time.monotonic() if now is None else now
+        if kind == "stats" and obj.k == 0 and obj.t == 0.0:
+            # A report made before the run's first tick (every process counts from tick 0) is true at any
+            # receiver, also at the world before it has published tick 0 (its watch allows nothing ahead):
+            # refusing it counted every process that came up a second before the world as implausible.
+            return True
         if kind == "clock" and obj.dt != self.watch.dt:
             self.refuse(key, f"clock dt {obj.dt!r} s is not the scenario's {self.watch.dt!r} s")
             return False

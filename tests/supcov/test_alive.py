@@ -220,3 +220,14 @@ def test_heartbeats_need_a_judge():
     with pytest.raises(TypeError, match="judge"):
         Alive(FakeNode(), Keys(run="r"), ["agent/t0/0"])
     Alive(FakeNode(), Keys(run="r"))          # no heartbeats (the recorder): nothing to judge
+
+
+def test_a_report_from_before_the_first_tick_is_a_heartbeat_even_at_a_world_with_no_clock_yet():
+    """Processes report from their start (tick 0); the world publishes tick 0 only once every process is up
+    and allows no tick ahead of its own clock: a report of tick 0 is still true there, tick 1 is not."""
+    rt = runtime()
+    rt.watch.ahead, rt.watch.rate = 0, 0.0           # as the world sets its watch (world/node.py)
+    keys = rt.keys
+    key = keys.stats("agent", "t0/0")
+    assert rt.heartbeat(key, report("agent/t0/0", k=0)) and rt.implausible == 0
+    assert not rt.heartbeat(key, report("agent/t0/0", k=1)) and rt.implausible == 1
