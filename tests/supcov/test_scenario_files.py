@@ -142,6 +142,9 @@ def test_sim_the_launcher_the_roles_and_a_recording_resolve_the_same_run(tmp_pat
     for child in children:
         argv = child.argv
         assert argv[argv.index("--seed") + 1] == str(want.seed) and argv[argv.index("--planner") + 1] == "dwell"
+    from supcov.wire import SCHEMA_VERSION
+
     sc, _ = scenario_from_metadata(tmp_path / "x.mcap", {"scenario": {"toml": want.scenario.source},
-                                                           "supcov": {"planner": "dwell", "seed": "0"}})
+                                                           "supcov": {"planner": "dwell", "seed": "0",
+                                                                      "wire_schema": str(SCHEMA_VERSION)}})
     assert sc == want.scenario
