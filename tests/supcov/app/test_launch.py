@@ -26,6 +26,7 @@ from supcov import wire
 from supcov.analysis.recording import load_recording
 from supcov.app.engine import Engine
 from supcov.keys import Keys
+from supcov.mcap_io import read_records
 from supcov.scenario import load_scenario
 from supcov.zenoh_io import Inbox, ZenohArgs, ZenohNode, make_config
 
@@ -189,9 +190,36 @@ def test_lockstep_run_reproduces_the_engine(tmp_path, scenario):
     res = run_cli("run", scenario, "--out", str(out), "--quiet", "--no-figures", "--timeout", "400", timeout=460)
     assert res.returncode == 0, res.stderr[-3000:]
     assert_bit_for_bit(out / "run.mcap")
+    assert_one_supervisor_message_per_agent_and_tick(out / "run.mcap")
     s = json.loads((out / "summary.json").read_text())
     assert s["mode"] == "lockstep" and s["goal_reached"] and s["collision_free"] and s["proximity_kept"]
     assert s["invalid_messages"] == 0 and s["lost_agents"] == []
+
+
+def assert_one_supervisor_message_per_agent_and_tick(mcap: Path) -> None:
+    """What an agent hears from its supervisor is one guidance a tick, carrying the supervisor's pose of that
+    tick (bit for bit the one on the pose key) and the agent's patch: nothing is sent on the patch keys."""
+    rec = load_recording(mcap)
+    ctx = wire.WireContext.from_scenario(rec.scenario)
+    poses, guidance, patches = {}, [], 0
+    for r in read_records(mcap):
+        info = wire.kind_of_key(rec.keys, r.key)
+        if info is None or info.kind not in ("guidance", "patch", "supervisor_pose"):
+            continue
+        _, obj, _ = wire.decode_sample(rec.keys, r.key, r.payload, ctx)
+        if info.kind == "supervisor_pose":
+            poses[obj.team, obj.k] = obj
+        elif info.kind == "guidance":
+            guidance.append(obj)
+        else:
+            patches += 1
+    assert patches == 0, f"{patches} patches sent on their own keys"
+    assert guidance and all(g.sup_p is not None for g in guidance)
+    for g in guidance:
+        pose = poses[g.team, g.k]
+        assert (g.sup_p, g.sup_v) == ((pose.p[0], pose.p[1]), (pose.v[0], pose.v[1])), (g.team, g.agent, g.k)
+        assert g.patch is None or (g.patch.k, g.patch.agent) == (g.k, g.agent)
+    assert any(g.patch is not None for g in guidance)
 
 
 # ---------------------------------------------------------------------------
@@ -254,7 +282,7 @@ def hostile_payloads(kind: str, sample) -> list[tuple[str, bytes]]:
     # 0xc1 is the one byte msgpack never uses: junk that cannot start a valid payload, whatever follows.
     out = [("undecodable", b"\xc1" + rng.bytes(n)) for n in (0, 6, 199)] + [("undecodable", b"")]
     out += [("undecodable", msgpack.packb(x)) for x in ([1, 2, 3], 42, "pose", None)]
-    out.append(("type", msgpack.packb({"v": 1})))
+    out.append(("type", msgpack.packb({"v": wire.SCHEMA_VERSION})))
     out.append(("version", msgpack.packb({**good, "v": 0})))                     # an old schema version
     out.append(("type", msgpack.packb({**good, "type": "teleport"})))
     out.append(("field", msgpack.packb({**good, "t": float("nan")})))
@@ -353,7 +381,12 @@ def test_garbage_on_every_key_only_changes_counters(tmp_path):
         assert st.dropped == 0, (name, st)
         assert Counter(st.invalid_by) == counts, name      # every kind and reason moved by exactly what was sent
         assert st.invalid == sum(counts.values()), name
-    assert {k for c in want.values() for k in c} >= {f"{kind}/field" for kind in set(targets.values())}
+    # Every kind is decoded by some process but the supervisor's pose: since wire schema 2 agents take it from
+    # their guidance and only the recorder (which writes it undecoded) and a view subscribe to its key, so the
+    # garbage sent there must move no counter at all (the exact counts above say so).
+    decoded = set(targets.values()) - {"supervisor_pose"}
+    assert {k for c in want.values() for k in c} >= {f"{kind}/field" for kind in decoded}
+    assert not any(k.startswith("supervisor_pose/") for c in want.values() for k in c)
     for name in ("world", "supervisor/t0", "recorder"):   # each watches agent t0/0's reports
         assert want[name]["stats/field"] >= 3, name
     total = Counter()
