@@ -17,6 +17,7 @@ import pytest
 
 from supcov.app.cli import main
 from supcov.mcap_io import McapRecorder, read_metadata, read_records
+from supcov.wire import SCHEMA_VERSION
 
 REPO = Path(__file__).resolve().parents[2]
 TINY = str(REPO / "tests" / "data" / "tiny.toml")
@@ -119,7 +120,7 @@ def test_a_recording_with_wildcard_keys_gets_none_of_them_out_of_a_replay(tmp_pa
     from supcov.app.replay import ReplayOptions, ReplayResult, Source, describe, is_literal_key, select
 
     path = tmp_path / "hostile.mcap"
-    meta = {"supcov": {"run_id": "r1", "root": "supcov"}}
+    meta = {"supcov": {"run_id": "r1", "root": "supcov", "wire_schema": str(SCHEMA_VERSION)}}  # a crafter names the schema
     hostile = ["supcov/**", "supcov/*/clock", "supcov/r1/$*", "**", "supcov//clock", "supcov/r1/clock#", "/supcov"]
     with McapRecorder(path, meta, fsync=False) as rec:
         rec.write("supcov/r1/clock", b"genuine", 1)
