@@ -141,6 +141,12 @@ class ViewNode:
         if got is None:
             return
         kind, obj = got
+        if isinstance(obj, Clock) and self.rt.watch.since is None and key == self.rt.keys.clock():
+            # The view joins a run at whatever tick it is at (`supcov view` mid-run; `run --view` starts it
+            # beside the others, and nobody waits for it): its first clock is its yardstick, or else a view
+            # that joined after tick AHEAD_TICKS would refuse everything for ever (seen: 17,840 samples,
+            # nothing drawn). It controls nothing, so a forged first clock can only spoil its picture.
+            self.rt.watch.saw_clock(obj.k, time.monotonic())
         if not self.rt.plausible(key, kind, obj):
             return
         if isinstance(obj, Clock):

@@ -93,3 +93,15 @@ def test_once_the_world_is_done_a_lull_ends_the_partial_tick(monkeypatch):
     _lulls(node, monkeypatch, lambda: _feed(node, *[_pose(1, i) for i in range(3)], _status(1), _pose(2, 0),
                                             Clock(t=0.1, k=2, dt=0.05, done=True)))
     assert node.done_k == 2 and not node.ticks
+
+
+def test_a_view_that_joins_a_run_mid_way_draws_from_the_first_whole_tick_it_sees(monkeypatch):
+    """Before: a view whose first clock was past the plausibility window of a receiver with no clock yet
+    (tick 20) refused every message for the rest of the run and drew nothing."""
+    node = _node()
+    k = 5000
+    _lulls(node, monkeypatch,
+           lambda: _feed(node, Clock(t=k * 0.05, k=k, dt=0.05), *[_pose(k, i) for i in range(3)], _status(k),
+                         Clock(t=(k + 1) * 0.05, k=k + 1, dt=0.05), *[_pose(k + 1, i) for i in range(3)],
+                         _status(k + 1)))
+    assert node.done_k == k + 1 and node.rt.implausible == 0
