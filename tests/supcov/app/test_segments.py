@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -369,6 +370,9 @@ def _wait(cond, timeout: float = WAIT_S) -> bool:
 
 # Fields only the launcher knows (its own wall clock, the processes it watched), or that differ by design.
 LAUNCHER_ONLY = {"wall_time", "realtime_factor", "launcher_lost", "failed", "interrupted", "restarts", "summary_by"}
+# Counters of one run's transport, not of the method: a lockstep node that sees no progress for a second
+# puts its outputs again, and its receivers drop the repeats (seen in CI: one drop in one of two runs).
+RUN_SPECIFIC = {"dropped_messages"}
 
 
 @pytest.mark.timeout(400)
@@ -427,7 +431,17 @@ def test_report_writes_the_summary_of_a_run_whose_launcher_was_sigkilled(tmp_pat
     got = json.loads((killed / "summary.json").read_text())
     want = json.loads((normal / "summary.json").read_text())
     assert got["summary_by"] == rpt.SUMMARY_BY
-    assert {k: v for k, v in got.items() if k not in LAUNCHER_ONLY} == \
+    assert {k: v for k, v in got.items() if k not in LAUNCHER_ONLY | RUN_SPECIFIC} == \
+        {k: v for k, v in want.items() if k not in LAUNCHER_ONLY | RUN_SPECIFIC}
+    # The transport's counters too are the launcher's own, where both read the same run.
+    again = tmp_path / "normal-again"
+    shutil.copytree(normal, again)
+    (again / "summary.json").unlink()
+    res = subprocess.run([*CLI, "report", str(again), "--no-animation", "--quiet"], capture_output=True,
+                         text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    rebuilt = json.loads((again / "summary.json").read_text())
+    assert {k: v for k, v in rebuilt.items() if k not in LAUNCHER_ONLY} == \
         {k: v for k, v in want.items() if k not in LAUNCHER_ONLY}
     assert got["goal_reached"] and got["ticks"] > 0
     for png in ("trajectories.png", "error.png", "gamma.png", "distances.png"):
