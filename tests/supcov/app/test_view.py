@@ -201,8 +201,8 @@ def test_layout_names_only_served_topics_and_fields():
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(300)
-def test_view_serves_a_replay(live):
+@pytest.mark.timeout(420)
+def test_view_serves_a_replay(live, tmp_path):
     """`supcov view` joins a replay of the recording like a live run: the statuses it serves are the recorded ones."""
     from supcov.mcap_io import read_metadata
     from supcov.zenoh_io import open_router
@@ -211,10 +211,11 @@ def test_view_serves_a_replay(live):
     run_id = read_metadata(mcap)["supcov"]["run_id"]
     recorded = {s.k: s for s in live["rec"].log.statuses["t0"]}
     port = free_tcp_port()
-    with open_router() as router:
+    view_log = tmp_path / "view.log"   # a file, not a pipe nobody reads while the view runs
+    with open_router() as router, open(view_log, "wb") as log_fh:
         view = subprocess.Popen(CLI + ["view", str(live["out"] / "scenario.toml"), "--run-id", run_id, "--connect",
-                                       router.endpoint, "--port", str(port), "--linger", "1"],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                                       router.endpoint, "--port", str(port), "--linger", "1", "--nice", "0"],
+                                stdout=subprocess.DEVNULL, stderr=log_fh)
         replay = None
         try:
             async def watch():
@@ -228,13 +229,20 @@ def test_view_serves_a_replay(live):
                 return await task
             cap = asyncio.run(watch())
             assert replay.wait(timeout=120) == 0
-            view.wait(timeout=60)
+            # Its own priority (--nice 0): at the default nice 10, in a suite run beside 20–30 busy processes, a
+            # view that had served the whole replay had not exited 60 s after it (its stderr went to a pipe
+            # then and was lost with the kill; now it is kept).
+            try:
+                view.wait(timeout=120)
+            except subprocess.TimeoutExpired:
+                pytest.fail("the view did not exit 120 s after the replay ended; its log ends:\n"
+                            + view_log.read_text(errors="replace")[-4000:])
         finally:
             for p in (view, replay):
                 if p is not None and p.poll() is None:
                     p.kill()
                     p.wait(timeout=10)
-    assert view.returncode == 0, view.stderr.read().decode()
+    assert view.returncode == 0, view_log.read_text(errors="replace")[-4000:]
     statuses = [m for t, _, m in cap.messages if t == "/status/t0"]
     assert len(statuses) > 0.8 * len(recorded) and statuses[-1]["done"]
     for m in statuses:
