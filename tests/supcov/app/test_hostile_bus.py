@@ -13,6 +13,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -29,7 +30,7 @@ from supcov.transition import Mode
 from supcov.zenoh_io import Inbox, ZenohArgs, ZenohNode, make_config
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_launch import TEST_CLIENT_LEASE_MS, assert_bit_for_bit, wait_for  # noqa: E402  (one bounded poll)
+from test_launch import TEST_CLIENT_LEASE_MS, assert_bit_for_bit, spooled, wait_for  # noqa: E402  (one bounded poll)
 
 TINY = str(Path(__file__).resolve().parents[2] / "data" / "tiny.toml")
 CLI = [sys.executable, "-m", "supcov.app.cli"]
@@ -41,10 +42,13 @@ class Attacker:
     """A `supcov run` in the background and an outside Zenoh client on its router."""
 
     def __init__(self, tmp_path: Path, *args: str, scenario: str = TINY):
+        # Files, not pipes: nobody reads the launcher's output until it ends, and a full pipe would block it
+        # (and the router it holds) mid-run.
+        self._out, self._err = tempfile.TemporaryFile("w+"), tempfile.TemporaryFile("w+")
         self.dir = tmp_path / "run"
         self.proc: subprocess.Popen
         self.proc = subprocess.Popen([*CLI, "run", scenario, *args, "--out", str(self.dir), "--quiet", "--no-figures"],
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                     stdout=self._out, stderr=self._err, text=True,
                                      start_new_session=True)
         info_path = self.dir / "run.json"
         self.info = wait_for(lambda: info_path.exists() and json.loads(info_path.read_text() or "null"),
@@ -101,18 +105,18 @@ class Attacker:
 
     def finish(self, timeout: float = 300) -> tuple[int, str, str]:
         try:
-            out, err = self.proc.communicate(timeout=timeout)
+            self.proc.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
             self.proc.send_signal(signal.SIGINT)      # the launcher stops its children ...
             try:
-                self.proc.communicate(timeout=30)
+                self.proc.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 os.killpg(self.proc.pid, signal.SIGKILL)  # ... or the whole session goes
-                self.proc.communicate()
+                self.proc.wait()
             raise
         finally:
             self.z.close()
-        return self.proc.returncode, out, err
+        return self.proc.returncode, spooled(self._out), spooled(self._err)
 
     def summary(self) -> dict:
         return json.loads((self.dir / "summary.json").read_text())

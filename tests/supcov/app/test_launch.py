@@ -14,6 +14,7 @@ import re
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections import Counter
 from pathlib import Path
@@ -63,13 +64,22 @@ def wait_for(cond, timeout: float, what: str, step: float = 0.05):
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
+def spooled(fh) -> str:
+    """All that a child process has written to the file ``fh`` (its stdout or stderr instead of a pipe)."""
+    fh.seek(0)
+    return fh.read()
+
+
 class LiveRun:
     """A `supcov run` in the background, with a Zenoh client on its router once it is up."""
 
     def __init__(self, tmp_path: Path, *args: str):
+        # Files, not pipes: nobody reads the launcher's output until it ends, and a full pipe would block it
+        # (and the router it holds) mid-run.
+        self._out, self._err = tempfile.TemporaryFile("w+"), tempfile.TemporaryFile("w+")
         self.dir = tmp_path / "run"
         self.proc = subprocess.Popen([*CLI, "run", *args, "--out", str(self.dir), "--quiet", "--no-figures"],
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                     stdout=self._out, stderr=self._err, text=True,
                                      start_new_session=True)
         info_path = self.dir / "run.json"
         self.info = wait_for(lambda: info_path.exists() and json.loads(info_path.read_text() or "null"),
@@ -94,10 +104,10 @@ class LiveRun:
 
     def finish(self, timeout: float = 300) -> tuple[int, str, str]:
         try:
-            out, err = self.proc.communicate(timeout=timeout)
+            self.proc.wait(timeout=timeout)
         finally:
             self.z.close()
-        return self.proc.returncode, out, err
+        return self.proc.returncode, spooled(self._out), spooled(self._err)
 
     def summary(self) -> dict:
         return json.loads((self.dir / "summary.json").read_text())

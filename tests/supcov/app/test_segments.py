@@ -390,7 +390,7 @@ def test_report_writes_the_summary_of_a_run_whose_launcher_was_sigkilled(tmp_pat
 
     killed = tmp_path / "killed"
     proc = subprocess.Popen([*CLI, "run", str(quick), "--out", str(killed), "--quiet", "--no-figures",
-                             "--timeout", "300"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                             "--timeout", "300"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
     info = None
     try:
