@@ -443,6 +443,11 @@ def replay(path: str | Path, opts: ReplayOptions, zenoh_args=None, *, quiet: boo
             keys = Keys(run=opts.run_id or src.run_id, root=src.root) if names else None
             for name in names:
                 node.declare_token(keys.alive(*name))
+            if names:
+                # Wait until the router has answered a query sent after the declarations, i.e. has taken them,
+                # so that subscribers learn of the tokens before their holders' first message (without it, seen
+                # once under load: a token reached a subscriber one message late).
+                flush(node, keys.clock().rsplit("/", 1)[0] + "/flush")
             player = Player(node, src, opts, progress=None if quiet else say)
             try:
                 player.run()
