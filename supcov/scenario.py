@@ -317,7 +317,22 @@ class ScenarioFile:
     shadowed: bool = False  # an earlier directory has a file of the same name: the name does not find this one
 
     def read_text(self) -> str:
-        return self.resource.read_text(encoding="utf-8")
+        return read_scenario_text(self.resource, self.location)
+
+
+def read_scenario_text(resource: Any, origin: str) -> str:
+    """The text of a scenario file; ScenarioError naming ``origin`` if it cannot be read as UTF-8 text.
+
+    A binary file, a file in another encoding or one the user may not read would otherwise end every
+    command that takes a scenario (sim, run, view, certs, acl, ...) in a traceback.
+    """
+    try:
+        return resource.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{origin}: not a text file in UTF-8 (byte {exc.start} is 0x{exc.object[exc.start]:02x}); "
+                            "a scenario is a TOML text file") from None
+    except OSError as exc:
+        raise ScenarioError(f"{origin}: cannot be read: {exc.strerror or exc}") from None
 
 
 def scenario_dirs() -> list[Path]:
@@ -375,7 +390,8 @@ def resolve_scenario_path(name_or_path: str) -> Path:
     if _is_path(name_or_path):
         p = Path(name_or_path)
         if not p.is_file():
-            raise ScenarioError(f"scenario file {name_or_path} does not exist")
+            what = "is not a file" if p.exists() else "does not exist"
+            raise ScenarioError(f"scenario file {name_or_path} {what}")
         return p
     return Path(find_scenario(name_or_path).location)
 
@@ -384,7 +400,7 @@ def load_scenario(name_or_path: str = "default") -> Scenario:
     """A scenario by name (see :func:`scenario_files`) or by path to a .toml file."""
     if _is_path(name_or_path):
         path = resolve_scenario_path(name_or_path)
-        return parse_scenario(path.read_text(encoding="utf-8"), origin=str(path))
+        return parse_scenario(read_scenario_text(path, str(path)), origin=str(path))
     f = find_scenario(name_or_path)
     return parse_scenario(f.read_text(), origin=f.location)
 
