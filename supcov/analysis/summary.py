@@ -90,11 +90,31 @@ def poses_off_world(sc: Scenario, arr: RunArrays, tol: float = POSE_WORLD_TOL) -
     return int(np.count_nonzero(seen & ~(d <= tol)))
 
 
+def goal_lower_bound(sc: Scenario, t_lb: float) -> float:
+    """Least time (s) in which the goal can be reached: T_LB for the least area that holds the goal's φ-weight.
+
+    T_LB (``t_lb``, s) is for all of φ > 0; a goal below 1 is met by covering the cells of highest φ first,
+    so its bound scales with their share of that area.  With ``e_goal`` > 0 the task may also end on the
+    error, for which this gives no bound: 0.
+    """
+    if sc.run.e_goal > 0:
+        return 0.0
+    phi = make_importance(sc, make_grid(sc))
+    w = np.sort(phi[phi > 0].ravel())[::-1]
+    if not w.size:
+        return 0.0
+    # Cells needed: the first n of the heaviest whose weight reaches goal·Σφ (rounding: the goal's own test).
+    need = int(np.searchsorted(np.cumsum(w), sc.run.goal * float(w.sum()) * (1.0 - 1e-12))) + 1
+    return t_lb * min(need, w.size) / w.size
+
+
 def impossible_results(s: dict, sc: Scenario, arr: RunArrays) -> list[str]:
     """One line per result the physics or the world's own record rules out (from a summary and its arrays)."""
     out = []
-    if s.get("t_cover") is not None and s["t_cover"] < s["t_lb"]:
-        out.append(f"T_cov = {s['t_cover']:.4g} s is below the lower bound T_LB = {s['t_lb']:.4g} s: no team can "
+    bound = goal_lower_bound(sc, s["t_lb"]) if s.get("t_cover") is not None else 0.0
+    if s.get("t_cover") is not None and s["t_cover"] < bound:
+        what = "T_LB" if bound == s["t_lb"] else f"T_LB for the goal {sc.run.goal:g}"
+        out.append(f"T_cov = {s['t_cover']:.4g} s is below the lower bound {what} = {bound:.4g} s: no team can "
                    "cover that fast")
     if s.get("max_speed") is not None and s["max_speed"] > sc.robot.v_max * (1 + SPEED_REL_TOL):
         out.append(f"a robot moved at {s['max_speed']:.4g} m/s in the world's states, above v_max = "

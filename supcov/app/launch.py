@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from supcov.analysis.recording import load_recording
-from supcov.analysis.summary import summarise, summary_table
+from supcov.analysis.summary import summary_table
 from supcov.app.progress import Progress
 from supcov.app.rundir import make_run_dir, write_summary
 from supcov.keys import Keys
@@ -531,11 +531,13 @@ def warn_on_misses(summary: dict, sc, mode: str, speed: float) -> float:
 def write_run_outputs(mcap: Path, run_dir: Path, *, wall_time: float | None = None, figures: bool = True,
                       extra: dict | None = None) -> dict:
     """summary.json (and figures) from a recording, with the distributed run's extra fields."""
+    from supcov.app.report import run_summary
+
     rec = load_recording(mcap)
     arr = rec.log.arrays()
-    fields = {"lost_agents": rec.lost_agents(), **rec.health(), **(extra or {})}
-    summary = summarise(rec.scenario, arr, strategy=rec.strategy, seed=rec.seed,
-                        wall_time=rec.wall_time if wall_time is None else wall_time, mode=rec.mode, extra=fields)
+    # Every team's done is checked against the coverage its agents' poses explain (a supervisor's own
+    # certificate lets it say done at any time): a refuted one is impossible, and the run exits 1.
+    summary = run_summary(rec, arr, wall_time=wall_time, extra=extra)
     write_summary(run_dir, summary)
     if figures and len(arr.t):
         from supcov.analysis.figures import accumulate, write_figures

@@ -57,6 +57,7 @@ import numpy as np
 
 from supcov import wire
 from supcov.flags import DeprecatedAlias
+from supcov.analysis.donecheck import apply_done_check, check_done
 from supcov.analysis.log import RunArrays
 from supcov.analysis.quadrature import IndependentRebuild, coverage_numbers
 from supcov.analysis.rebuild import Rebuild, coverage_stats
@@ -244,8 +245,7 @@ def check(rec: Recording, *, n_frames: int = N_FRAMES, status_checks: int = STAT
     teams = {name: ti for ti, name in enumerate(rb.teams)}
     # Only a recording in several segments may lack ticks for a reason other than a fault: the recorder was
     # down between them (a realtime run can skip ticks too, and must still be judged).
-    span = int(arr.k[-1] - arr.k[0] + 1) if len(arr.k) and "segments" in rec.meta else len(arr.k)
-    cons = Consistency(mode=rec.mode, tolerance=tolerance, ticks=len(arr.k), missing_ticks=span - len(arr.k),
+    cons = Consistency(mode=rec.mode, tolerance=tolerance, ticks=len(arr.k), missing_ticks=missing_ticks(rec, arr),
                        teams=[TeamConsistency(name) for name in rb.teams])
     statuses = _status_ticks(rec, status_checks)
     for name, tc in zip(rb.teams, cons.teams, strict=True):
@@ -385,11 +385,31 @@ def _check_status(tc: TeamConsistency, st, sc: Scenario, a: np.ndarray, phi: np.
 # --------------------------------------------------------------------------- outputs
 
 
+def missing_ticks(rec: Recording, arr: RunArrays) -> int:
+    """Ticks a recording of several segments has no pose of (the recorder was down between them); 0 otherwise.
+
+    Only such a recording may lack ticks for a reason other than a fault (a realtime run can skip ticks too,
+    and must still be judged).
+    """
+    span = int(arr.k[-1] - arr.k[0] + 1) if len(arr.k) and "segments" in rec.meta else len(arr.k)
+    return span - len(arr.k)
+
+
+def run_summary(rec: Recording, arr: RunArrays, *, wall_time: float | None = None, extra: dict | None = None) -> dict:
+    """The summary of a recorded run, every team's ``done`` checked against the coverage its poses explain.
+
+    What ``supcov run`` (launch.write_run_outputs) and ``supcov report`` both write; ``extra`` adds fields.
+    """
+    fields = {"lost_agents": rec.lost_agents(), **rec.health(), **(extra or {})}
+    summary = summarise(rec.scenario, arr, strategy=rec.strategy, seed=rec.seed,
+                        wall_time=rec.wall_time if wall_time is None else wall_time, mode=rec.mode, extra=fields)
+    checks = check_done(rec.scenario, arr, lost_array(rec, arr), mode=rec.mode, missing_ticks=missing_ticks(rec, arr))
+    return apply_done_check(summary, checks)
+
+
 def write_summary_json(rec: Recording, arr: RunArrays, out: Path) -> dict:
     """summary.json with the same fields ``supcov run`` writes from a recording (launch.write_run_outputs)."""
-    fields = {"lost_agents": rec.lost_agents(), **rec.health()}
-    summary = summarise(rec.scenario, arr, strategy=rec.strategy, seed=rec.seed, wall_time=rec.wall_time,
-                        mode=rec.mode, extra=fields)
+    summary = run_summary(rec, arr)
     write_summary(out, summary)
     return summary
 
@@ -584,7 +604,8 @@ def register(sub) -> argparse.ArgumentParser:
         "per cell (a lockstep recording must match it within the error bound of the supervisors' sub-stepped "
         "midpoint rule, docs/method.md §13). Exit status 1, with one line each, for an "
         "impossible result in any mode: T_cov below T_LB, a robot faster than v_max in the world's states, "
-        "poses that are not where the world's states put the robot, or published coverage the poses do not "
+        "poses that are not where the world's states put the robot, a team's done its agents' recorded poses "
+        "do not explain (summary.json's done_check), or published coverage the poses do not "
         "explain (lockstep: beyond --tolerance or the quadrature's bound; otherwise more than " f"{COVERAGE_SLACK:g}" " above the rebuilt "
         "covered fraction, since a realtime supervisor integrates only the poses that had arrived and may lag "
         "but not lead). Exit status 2 on bad input.")
