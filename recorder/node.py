@@ -172,7 +172,23 @@ class RecorderNode:
             self.rt.dropped += stats.dropped
             self.rt.log.info("wrote %d messages to %s%s", stats.messages_written, self.mcap.path,
                              f" ({stats.dropped} dropped)" if stats.dropped else "")
+            if self.rt.cfg.zenoh.certs and not self.mcap.stats.error:
+                self._sign()
         return 0 if not self.mcap.stats.error else 4
+
+
+    def _sign(self) -> None:
+        """Secure run: sign the finished file with this recorder's certificate (supcov.security.signing)."""
+        from supcov.security.certs import identity, paths
+        from supcov.security.signing import sign_recording
+
+        p = paths(self.rt.cfg.zenoh.certs, identity("recorder"))
+        try:
+            out = sign_recording(self.mcap.path, p.cert, p.key)
+        except (OSError, ValueError) as exc:
+            self.rt.log.error("could not sign %s: %s", self.mcap.path, exc)
+        else:
+            self.rt.log.info("signed %s as %s", self.mcap.path, out)
 
 
 def main(cfg: NodeConfig, path: Path, flush_interval: float = 0.5, compression: str = "zstd",

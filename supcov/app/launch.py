@@ -492,6 +492,8 @@ def run_distributed(scenario: str, *, mode: str = "lockstep", speed: float = 1.0
                                  planner=planner, quiet=quiet, timeout=timeout, secure=secure,
                                  stall_timeout=stall_timeout, lost_timeout=lost_timeout, view_port=view_port,
                                  restart=restart, max_restarts=max_restarts))
+    if secure:
+        forget_private_keys(run_dir / "certs")
     mcap = run_dir / "run.mcap"
     if not mcap.exists():
         print(f"supcov run: no recording was written ({run_dir / 'logs'} has the processes' logs)", file=sys.stderr)
@@ -501,10 +503,20 @@ def run_distributed(scenario: str, *, mode: str = "lockstep", speed: float = 1.0
                                        "interrupted": result.interrupted, "restarts": _public(result.restarts)})
     print(summary_table(summary))
     print(f"  run folder                     {run_dir}")
+    bad_signature = False
+    if secure:
+        from supcov.security.signing import BAD as BAD_SIGNATURES, verify_segments, worst
+
+        status, message = worst(verify_segments(mcap))
+        print(f"  recording signature            {status}: {message}")
+        # A segment whose recorder was killed has none ("missing"): said, not failed; a wrong one fails the run.
+        bad_signature = status in BAD_SIGNATURES
+        if status != "valid":
+            print(f"supcov run: the recording's signature is {status}: {message}", file=sys.stderr)
     warn_on_misses(summary, sc, mode, speed)
     for line in summary["impossible"]:
         print(f"supcov run: IMPOSSIBLE: {line}", file=sys.stderr)
-    if result.failed or summary["impossible"]:
+    if result.failed or summary["impossible"] or bad_signature:
         return 1
     if result.interrupted:
         return 130
@@ -512,6 +524,22 @@ def run_distributed(scenario: str, *, mode: str = "lockstep", speed: float = 1.0
         print(f"supcov run: goal {sc.run.goal} not reached", file=sys.stderr)
         return 1
     return 0
+
+
+def forget_private_keys(certs: Path) -> list[Path]:
+    """Delete every private key of a finished secure run (the certificates stay); returns those deleted.
+
+    Every process of the run is gone: no key is needed any more, and one left behind would let whoever
+    reads it act as that process, or sign a rewritten recording as the recorder (supcov.security.signing).
+    """
+    gone = []
+    for key in sorted(certs.glob("*.key")):
+        try:
+            key.unlink()
+            gone.append(key)
+        except OSError as exc:
+            print(f"supcov run: could not delete {key}: {exc}", file=sys.stderr)
+    return gone
 
 
 MISS_WARNING = 0.03  # share of agent-ticks that missed their deadline above which a realtime run is flagged

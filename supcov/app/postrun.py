@@ -196,6 +196,9 @@ def format_run_info(info: Mapping[str, Any]) -> list[str]:
         lines.append(_row("Exported", f"{exp.get('format', '?')} export of {exp.get('source', '?')} "
                                       f"(scenes {exp.get('scene_rate_hz', '?')} Hz, grid {exp.get('grid_rate_hz', '?')} "
                                       f"Hz, frame {exp.get('frame', '?')})"))
+    sig = info.get("signature")
+    if sig:
+        lines.append(_row("Signature", f"{sig['status']}: {sig['message']}"))
     if info.get("gaps") is not None:
         lines += format_gaps(info["gaps"], _keys_of(meta))
     kinds = info.get("kinds") or {}
@@ -223,12 +226,32 @@ def format_full_info(info: Mapping[str, Any]) -> str:
     return "\n".join(base[:at] + extra + base[at:])
 
 
+def signature_info(path: str | os.PathLike[str], ca: str | None) -> dict[str, Any]:
+    """``{"status", "message", "segments": [{"file", ...Verdict}]}``: the recording's signature (supcov.security.signing)."""
+    from supcov.security.signing import verify_segments, worst
+
+    verdicts = verify_segments(path, ca)
+    status, message = worst(verdicts)
+    return {"status": status, "message": message,
+            "segments": [{"file": str(seg), **v.as_dict()} for seg, v in verdicts]}
+
+
 def cmd_info(ns: argparse.Namespace) -> int:
     info = _guard(lambda: info_dict(ns.file), ns.file)
+    try:
+        sig = signature_info(ns.file, ns.ca)
+    except ValueError as exc:   # an unreadable --ca
+        print(f"supcov info: {exc}", file=sys.stderr)
+        return 2
+    info["signature"] = sig
     if ns.json:
         print(json.dumps(info, indent=2, ensure_ascii=False))
     else:
-        print(format_full_info(info))
+        text = format_full_info(info)
+        print(text)
+    if sig["status"] in ("tampered", "untrusted", "malformed"):
+        print(f"supcov info: NOT AUTHENTIC: {sig['message']}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -408,10 +431,16 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Summarise an MCAP recording: size, compression, start, end and duration, "
                        "messages and rates per key and per message kind, the run's metadata (scenario, versions, "
                        "seed, mode, strategy), and whether the file was finished cleanly or is read by linear scan "
-                       "(recorder killed). Works on unfinished files.")
+                       "(recorder killed), and its signature: a --secure run's recorder signs each file it finishes "
+                       "(FILE.sig); valid, tampered (the file changed after it was signed), untrusted (not the run's "
+                       "recorder, or another CA), malformed, unverified (no CA), missing (a secure run's file without "
+                       "one) or unsigned. Exit status 1 for tampered, untrusted or malformed. Works on unfinished files.")
     p.add_argument("file", help="MCAP file or run folder (its later segments run.seg1.mcap, ... (written by a recorder restarted with --continue) are read with it, in order, as one recording; a run folder means its run.mcap; the gaps between segments are listed with the "
                    "messages lost per key, by their sequence numbers)")
     p.add_argument("--json", action="store_true", help="print everything as one JSON object")
+    p.add_argument("--ca", metavar="FILE", default=None,
+                   help="CA certificate to check the recorder's signature against (default: certs/ca.pem in the "
+                   "recording's folder, which whoever can rewrite the file can replace too: compare fingerprints)")
     p.set_defaults(func=_wrap(cmd_info), command="info")
 
     p = sub.add_parser("recover", help="rewrite an unfinished recording as a finished MCAP file",

@@ -554,6 +554,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tolerance", type=float, default=TOLERANCE,
                    help=f"largest difference accepted in a lockstep recording (default {TOLERANCE:g})")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--ca", metavar="FILE", default=None,
+                   help="CA certificate to check a --secure run's recording signature against (default: certs/ca.pem "
+                   "in the recording's folder); a tampered, untrusted or malformed signature exits 1")
 
 
 def run_from_args(ns: argparse.Namespace) -> int:
@@ -590,6 +593,17 @@ def run_from_args(ns: argparse.Namespace) -> int:
         print(f"supcov report: not judged: {line}", file=sys.stderr)
     for line in problems:
         print(f"supcov report: IMPOSSIBLE: {line}", file=sys.stderr)
+    from supcov.security.signing import verify_segments, worst
+
+    try:
+        status, message = worst(verify_segments(ns.file, ns.ca))
+    except ValueError as e:   # an unreadable --ca
+        print(f"supcov report: {e}", file=sys.stderr)
+        return 2
+    print(f"  signature                      {status}: {message}")
+    if status in ("tampered", "untrusted", "malformed"):
+        print(f"supcov report: NOT AUTHENTIC: {message}", file=sys.stderr)
+        return 1
     return 1 if problems else 0
 
 

@@ -32,7 +32,8 @@ from supcov.keys import Keys
 from supcov.mcap_io import read_records
 from supcov.scenario import load_scenario
 from supcov.security.acl import plan, team_sizes
-from supcov.security.certs import common_name, run_identities
+from supcov.security.certs import common_name, run_identities, write_certs
+from supcov.security.signing import verify_recording
 from supcov.zenoh_io import ZenohArgs, make_config
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "supcov" / "app"))
@@ -72,10 +73,21 @@ def lockstep_equals_engine(mcap: Path) -> None:
 
 
 def check_certs_dir(certs: Path, sc) -> None:
+    """During the run: a certificate and a private key (0600) per identity, and no CA key."""
     for name in ["router", *run_identities(sc)]:
         assert common_name(certs / f"{name}.pem") == name
         assert stat.S_IMODE((certs / f"{name}.key").stat().st_mode) == 0o600
     assert not list(certs.glob("ca*.key")), "the CA key must not be kept"
+
+
+def check_finished_secure_run(run_dir: Path, sc, stdout: str) -> None:
+    """After the run: every private key deleted (the certificates kept), and the recording signed by the recorder."""
+    certs = run_dir / "certs"
+    assert sorted(p.name for p in certs.glob("*.key")) == []
+    assert all(common_name(certs / f"{name}.pem") == name for name in ["router", *run_identities(sc)])
+    v = verify_recording(run_dir / "run.mcap")
+    assert v.status == "valid" and v.signer == "recorder", v
+    assert "recording signature            valid: signed by the run's recorder" in stdout
 
 
 @pytest.mark.slow
@@ -87,7 +99,7 @@ def test_secure_lockstep_run_of_a_shipped_scenario_reproduces_the_engine(tmp_pat
     assert res.returncode == 0, res.stderr[-3000:]
     info = json.loads((out / "run.json").read_text())
     assert info["secure"] is True and info["router"].startswith("tls/127.0.0.1:")
-    check_certs_dir(out / "certs", load_scenario("default"))
+    check_finished_secure_run(out, load_scenario("default"), res.stdout)
     lockstep_equals_engine(out / "run.mcap")
     s = json.loads((out / "summary.json").read_text())
     assert s["goal_reached"] and s["invalid_messages"] == 0 and s["lost_agents"] == []
@@ -137,7 +149,10 @@ def test_attacks_on_a_secure_lockstep_run_change_nothing(tmp_path):
     res = subprocess.run([*CLI, "run", TWO_TEAMS, "--secure", "--out", str(base), "--quiet", "--no-figures"],
                          capture_output=True, text=True, timeout=400)
     assert res.returncode == 0, res.stderr[-3000:]
-    base_info = json.loads((base / "run.json").read_text())
+    check_finished_secure_run(base, sc, res.stdout)
+    # Another CA's certificates, keys included (the finished run's keys are deleted).
+    other_ca = tmp_path / "other-ca"
+    write_certs(other_ca, run_identities(sc))
 
     run_dir = tmp_path / "attacked"
     run = subprocess.Popen([*CLI, "run", TWO_TEAMS, "--secure", "--out", str(run_dir), "--quiet", "--no-figures"],
@@ -156,7 +171,7 @@ def test_attacks_on_a_secure_lockstep_run_change_nothing(tmp_path):
         cases = {
             "no-certificate": ["--router", ep, "--ca-only", certs],
             "plain-tcp": ["--router", f"tcp/127.0.0.1:{port}"],
-            "other-ca": ["--router", ep, "--certs", base_info["certs"], "--identity", "agent-t0-0"],
+            "other-ca": ["--router", ep, "--certs", str(other_ca), "--identity", "agent-t0-0"],
             "teammate": ["--router", ep, "--certs", certs, "--identity", "agent-t0-1",
                          "--replay", str(base / "run.mcap")],
             "other-team-agent": ["--router", ep, "--certs", certs, "--identity", "agent-t1-0",
@@ -214,6 +229,7 @@ def test_attacks_on_a_secure_lockstep_run_change_nothing(tmp_path):
 
     # Nothing forged reached the recording: message for message it is the unattacked run's.
     attacked = records_by_key(run_dir / "run.mcap", keys.prefix)
+    base_info = json.loads((base / "run.json").read_text())
     reference = records_by_key(base / "run.mcap", Keys(run=base_info["run_id"]).prefix)
     assert set(attacked) == set(reference)
     ctx = wire.WireContext.from_scenario(sc)
@@ -239,6 +255,7 @@ def test_attacks_on_a_secure_lockstep_run_change_nothing(tmp_path):
     s = json.loads((run_dir / "summary.json").read_text())
     assert s["goal_reached"] and s["invalid_messages"] == 0 and s["implausible_messages"] == 0
     assert s["lost_agents"] == [] and s["failed"] == []
+    check_finished_secure_run(run_dir, sc, out)
     lockstep_equals_engine(run_dir / "run.mcap")
 
 
