@@ -190,3 +190,26 @@ def common_name(cert_path: str | os.PathLike) -> str:
     """The common name of a PEM certificate (for checks and error messages)."""
     cert = x509.load_pem_x509_certificate(Path(cert_path).read_bytes())
     return cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value
+
+
+def pem_problem(path: str | os.PathLike, kind: str, name: str | None = None) -> str | None:
+    """None if ``path`` holds a PEM ``kind`` ("certificate" or "key"; a certificate named ``name`` if given), else why not.
+
+    Zenoh given an unreadable certificate or key only fails to connect, which reads like a router that is
+    not up: checking first names the file instead.
+    """
+    try:
+        data = Path(path).read_bytes()
+        if kind == "key":
+            serialization.load_pem_private_key(data, password=None)
+            return None
+        cert = x509.load_pem_x509_certificate(data)
+    except (OSError, ValueError, TypeError) as exc:
+        why = str(exc).split(". See ")[0]   # cryptography appends a link to its FAQ
+        return f"{path} is not a PEM {'private key' if kind == 'key' else 'certificate'} ({why})"
+    if name is not None:
+        cn = cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)
+        got = cn[0].value if cn else None
+        if got != name:
+            return f"{path} is the certificate of {got!r}, not of {name!r}"
+    return None

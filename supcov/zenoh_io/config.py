@@ -125,6 +125,14 @@ class ZenohArgs:
                 if not Path(f).is_file():
                     raise ZenohConfigError(f"--certs {self.certs!r}: no {Path(f).name} (make the directory with "
                                            "`supcov certs DIR SCENARIO`)")
+            from supcov.security.certs import pem_problem   # cryptography: only for a secure process
+
+            for key, f in self.tls_files().items():
+                kind = "key" if key.endswith("private_key") else "certificate"
+                own = (self.identity or "router") if key.endswith("_certificate") and "root" not in key else None
+                problem = pem_problem(f, kind, own)
+                if problem:
+                    raise ZenohConfigError(f"--certs {self.certs!r}: {problem}")
 
     def tls_files(self) -> dict[str, str]:
         """Config key (under transport/link/tls) → file, for :attr:`certs` and :attr:`identity`."""

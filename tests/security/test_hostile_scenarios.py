@@ -93,3 +93,27 @@ def test_a_non_utf8_file_in_the_scenario_folders_is_listed_as_invalid_and_shown_
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "UTF-8" in err and "Traceback" not in err
     rc, _, err = run_cli("sim", "bad", "--out", str(tmp_path / "out"))
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "bad.toml" in err
+
+
+@pytest.mark.timeout(60)
+def test_a_certificate_directory_with_a_broken_or_wrong_file_is_one_line_naming_it(tmp_path):
+    """Zenoh given a garbage CA, certificate or key only failed to connect: "no zenoh router answered", as if the
+    router were down (after --startup-timeout).  Now the role names the file, before it tries to connect."""
+    from supcov.security.certs import run_identities, write_certs
+    from supcov.scenario import load_scenario
+
+    certs = tmp_path / "certs"
+    write_certs(certs, run_identities(load_scenario(str(TINY))))
+    good = {p.name: p.read_bytes() for p in certs.iterdir()}
+    role = ["world", str(TINY), "--certs", str(certs), "--connect", "tls/127.0.0.1:9", "--startup-timeout", "30"]
+    cases = {
+        "ca.pem": (b"\x00garbage", "ca.pem is not a PEM certificate"),
+        "world.pem": (good["agent-t0-0.pem"], "world.pem is the certificate of 'agent-t0-0', not of 'world'"),
+        "world.key": (bytes(range(200)), "world.key is not a PEM private key"),
+    }
+    for name, (data, want) in cases.items():
+        (certs / name).write_bytes(data)
+        rc, out, err = run_cli(*role)
+        lines = err.strip().splitlines()
+        assert rc == 2 and len(lines) == 1 and want in lines[0], (name, rc, err)
+        (certs / name).write_bytes(good[name])
