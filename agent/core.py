@@ -14,13 +14,13 @@ import numpy as np
 
 from supcov import control
 from supcov import strategy as strategies
-from supcov.field import CoverageField, coverage_gradient, normalised_potential, segment_increment, uniform_value
+from supcov.field import CoverageField, coverage_gradient_xy, normalised_potential, segment_increment, uniform_value
 from supcov.grid import Grid, Window
 from supcov.keys import Keys
 from supcov.messages import AgentCmd, AgentPose, AgentState, Guidance, Patch, SupervisorPose
 from supcov.scenario import Scenario
 from supcov.transition import Mode
-from supcov.unicycle import feedback_linearise, saturate
+from supcov.unicycle import saturate
 
 # Own segments kept to re-add after a patch whose epoch lags behind (s of history).
 _HISTORY_SECONDS = 30.0
@@ -106,10 +106,18 @@ class AgentCore:
         return s.p + s.v * (t - s.t)
 
     def step(self, st: AgentState) -> tuple[AgentPose, AgentCmd]:
+        """Pose and command for tick ``st.k``: the blend of the laws at the control point.
+
+        Every law is evaluated in Python floats, component by component: the same IEEE operations,
+        in the same order and with the same signs of zero, as the (2,)-array form kept in
+        agent/vector_core.py, which a test runs beside this one and compares bit for bit.
+        """
         sc = self.sc
         L = sc.robot.look_ahead
-        c, s = math.cos(st.theta), math.sin(st.theta)
-        p = np.array([st.x + L * c, st.y + L * s])
+        theta = st.theta
+        c, s = math.cos(theta), math.sin(theta)
+        px, py = st.x + L * c, st.y + L * s
+        p = np.array([px, py])
         g = self.guidance
         t = st.t
         rules = self._rules
@@ -119,39 +127,56 @@ class AgentCore:
         gains = sc.gains
         if w_cov > 0.0 or rules.needs_potential(g.mode):
             M, R = sc.sensor.M, sc.sensor.R
-            grad, ell = coverage_gradient(self.grid, self.field.a, self._phi_w, p, M, R, sc.coverage)
+            gx, gy, ell = coverage_gradient_xy(self.grid, self.field.a, self._phi_w, px, py, M, R, sc.coverage)
             lhat = normalised_potential(ell, M, R, sc.coverage)
-            u_cov = gains.k_c * grad
+            ucx, ucy = gains.k_c * gx, gains.k_c * gy
         else:
-            lhat, u_cov = math.nan, _ZERO2  # not evaluated: weight 0 and not needed (see needs_potential)
+            lhat, ucx, ucy = math.nan, 0.0, 0.0  # not evaluated: weight 0 and not needed (see needs_potential)
         if g.reference is not None and w_cov < 1.0:
             pd, vd = g.reference.at(t)
-            u_track = control.tracking(p, pd, vd, gains.k_t)
+            k_t = gains.k_t  # u^track = ṗ^d − k_t (p − p^d)
+            utx, uty = float(vd[0]) - k_t * (px - float(pd[0])), float(vd[1]) - k_t * (py - float(pd[1]))
         else:
-            u_track = _ZERO2  # weight 0 in the blend, or nothing to track
+            utx = uty = 0.0  # weight 0 in the blend, or nothing to track
+        ps = self._supervisor_xy(t)
         others = st.neighbours
-        ps = self.supervisor_position(t)
         if self.physical_supervisor and ps is not None:
-            others = np.vstack([others, ps[None, :]]) if len(others) else ps[None, :]
-        if len(others):
+            ps_row = np.array([ps])
+            others = np.vstack([others, ps_row]) if len(others) else ps_row
+        if len(others):  # a few neighbours at most: the vector law, then its two components
             u_avoid = control.avoidance_gradient(p, others, sc.avoidance.r_a, sc.avoidance.R_a)
             u_avoid *= -gains.k_a
+            uax, uay = float(u_avoid[0]), float(u_avoid[1])
         else:
-            u_avoid = _ZERO2
+            uax = uay = 0.0
         if ps is not None:
-            u_prox = control.proximity_gradient(p, ps, sc.proximity.r_p, sc.proximity.R_p)
-            u_prox *= -gains.k_p
+            gpx, gpy = control.proximity_gradient_xy(px, py, ps[0], ps[1], sc.proximity.r_p, sc.proximity.R_p)
+            k_p = -gains.k_p
+            upx, upy = gpx * k_p, gpy * k_p  # a zero gradient becomes −0.0 here, as the vector form's *= does
         else:
-            u_prox = _ZERO2
+            upx = upy = 0.0
         if g.mode == Mode.DONE:
-            u = np.zeros(2)
-        else:
-            u = control.blend(w_cov, u_cov, u_track, u_avoid, u_prox)
-        v, omega = feedback_linearise(u, st.theta, L)
-        v, omega = saturate(v, omega, sc.robot.v_max, sc.robot.omega_max)
-        pose = AgentPose(t=t, k=st.k, team=self.team, agent=self.agent, p=p, theta=st.theta, mode=g.mode,
-                         gamma=w_cov, sense=sense, u=u, lhat=lhat)
+            ux = uy = 0.0
+        else:  # u = γ ū + (1 − γ) u^track + u^avoid + u^prox, left to right
+            ux = w_cov * ucx + (1.0 - w_cov) * utx + uax + upx
+            uy = w_cov * ucy + (1.0 - w_cov) * uty + uay + upy
+        # Feedback linearisation (supcov.unicycle.feedback_linearise) with the c, s above.
+        v, omega = saturate(c * ux + s * uy, (-s * ux + c * uy) / L, sc.robot.v_max, sc.robot.omega_max)
+        pose = AgentPose(t=t, k=st.k, team=self.team, agent=self.agent, p=p, theta=theta, mode=g.mode,
+                         gamma=w_cov, sense=sense, u=np.array([ux, uy]), lhat=lhat)
         return pose, AgentCmd(t=t, k=st.k, team=self.team, agent=self.agent, v=v, omega=omega)
+
+    def _supervisor_xy(self, t: float) -> tuple[float, float] | None:
+        """:meth:`supervisor_position` as two floats (m)."""
+        s = self.supervisor
+        if s is None:
+            return None
+        sx, sy = float(s.p[0]), float(s.p[1])
+        vx, vy = float(s.v[0]), float(s.v[1])
+        if not (vx or vy):
+            return sx, sy
+        dt = t - s.t
+        return sx + vx * dt, sy + vy * dt
 
     def _sense_own_segment(self, t: float, p: np.ndarray, sense: float) -> None:
         """Add own sensing since the previous pose to the local copy of A."""

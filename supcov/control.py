@@ -51,14 +51,20 @@ def proximity_value(d2: float, r_p: float, big_r_p: float) -> float:
 
 def proximity_gradient(p: np.ndarray, ps: np.ndarray, r_p: float, big_r_p: float) -> np.ndarray:
     """∂w_i/∂p_i = 4 (R_p² − r_p²)(d² − r_p²)/(R_p² − d²)³ (p_i − p_s) for r_p < d, else 0."""
-    dx, dy = float(p[0]) - float(ps[0]), float(p[1]) - float(ps[1])
+    gx, gy = proximity_gradient_xy(float(p[0]), float(p[1]), float(ps[0]), float(ps[1]), r_p, big_r_p)
+    return np.array([gx, gy])
+
+
+def proximity_gradient_xy(px: float, py: float, psx: float, psy: float, r_p: float,
+                          big_r_p: float) -> tuple[float, float]:
+    """:func:`proximity_gradient` at p = (px, py), p_s = (psx, psy) (m), as two floats (the agent's hot path)."""
+    dx, dy = px - psx, py - psy
     d2 = dx * dx + dy * dy
     if d2 <= r_p * r_p:
-        return np.zeros(2)
-    diff = np.array([dx, dy])
+        return 0.0, 0.0
     d2c = min(d2, big_r_p * big_r_p * (1.0 - _BARRIER_FLOOR))
     coef = 4.0 * (big_r_p ** 2 - r_p ** 2) * (d2c - r_p ** 2) / (big_r_p ** 2 - d2c) ** 3
-    return coef * diff
+    return coef * dx, coef * dy
 
 
 def blend(gamma: float, u_cov: np.ndarray, u_track: np.ndarray,

@@ -146,10 +146,16 @@ def coverage_gradient(grid: Grid, a: np.ndarray, phi: np.ndarray | float, p: np.
     grid (see :func:`uniform_value`; a φ of 1 then costs nothing, and the result is the same to the bit).
     Returns ``(grad, ell)`` with grad in (error units)/(m·s) and ell in (error units)/s.
     """
-    x, y = float(p[0]), float(p[1])
+    gx, gy, ell = coverage_gradient_xy(grid, a, phi, float(p[0]), float(p[1]), m, r, cp)
+    return np.array([gx, gy]), ell
+
+
+def coverage_gradient_xy(grid: Grid, a: np.ndarray, phi: np.ndarray | float, x: float, y: float,
+                         m: float, r: float, cp: CoverageParams) -> tuple[float, float, float]:
+    """:func:`coverage_gradient` at p = (x, y) (m) as three floats ``(∂ℓ/∂x, ∂ℓ/∂y, ℓ)`` (no (2,) array)."""
     win = grid.disk_window(x, y, r)
     if win.empty:
-        return np.zeros(2), 0.0
+        return 0.0, 0.0, 0.0
     g, dx, dy = _clipped_paraboloid(grid, win, x, y, r * r)
     idx = win.index
     d, e = _deficit(a[idx], cp)  # W = 3 k* C** · d² E
@@ -164,7 +170,7 @@ def coverage_gradient(grid: Grid, a: np.ndarray, phi: np.ndarray | float, p: np.
     ell = float(np.vdot(d, g)) * w_scale
     gx = float(np.add.reduce(d @ dx))
     gy = float(np.add.reduce(dy @ d))
-    return np.array([gx * (4.0 * w_scale), gy * (4.0 * w_scale)]), ell
+    return gx * (4.0 * w_scale), gy * (4.0 * w_scale), ell
 
 
 def uniform_value(phi: np.ndarray) -> float | None:

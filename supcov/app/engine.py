@@ -21,6 +21,7 @@ from typing import Callable
 import numpy as np
 
 from agent.core import AgentCore
+from agent.vector_core import VectorAgentCore
 from supcov.analysis.log import RunLog
 from supcov.bus import Bus
 from supcov.keys import Keys
@@ -67,7 +68,10 @@ class EngineResult:
 
 
 class Engine:
-    def __init__(self, sc: Scenario, *, seed: int | None = None, strategy: str = "supervised", run_id: str = "sim"):
+    def __init__(self, sc: Scenario, *, seed: int | None = None, strategy: str = "supervised", run_id: str = "sim",
+                 reference: bool = False):
+        """``reference``: step the agents with the (2,)-array form of their step (agent/vector_core.py),
+        the oracle the float path is tested against and the bench's yardstick; the same run to the bit."""
         self.sc, self.strategy = sc, strategy
         self.seed = run_seed(sc, seed)
         self.keys = _KeyCache(Keys(run=run_id))
@@ -78,7 +82,8 @@ class Engine:
         self.bus.tap(self.log.add)  # the log ignores what it does not need (states, patches)
         self.world = WorldCore(sc, initial_poses(sc, self.seed))
         teams = [t.name for t in sc.teams]
-        self.agents = [AgentCore(sc, team, i, strategy, grid, phi) for team, i in sc.agent_ids()]
+        agent_core = VectorAgentCore if reference else AgentCore
+        self.agents = [agent_core(sc, team, i, strategy, grid, phi) for team, i in sc.agent_ids()]
         self.supervisors = [SupervisorCore(sc, name, strategy, grid, phi, peers=teams) for name in teams]
         for a in self.agents:
             self.bus.wire(a.inputs(self.keys))
