@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from typing import NamedTuple
 
 import numpy as np
 
@@ -37,21 +36,6 @@ def initial_guidance(team: str, agent: int) -> Guidance:
     """
     return Guidance(t=-math.inf, k=-2, team=team, agent=agent, mode=Mode.COVERAGE,
                     t_switch=-math.inf, reference=None, patch_k=-1)
-
-
-class StepStart(NamedTuple):
-    """What :meth:`AgentCore.begin` hands to :meth:`AgentCore.finish` (positions in m)."""
-
-    st: AgentState
-    guidance: Guidance
-    cos: float             # cos θ
-    sin: float             # sin θ
-    px: float              # control point p = (px, py)
-    py: float
-    p: np.ndarray          # the same p as a (2,) array
-    w_cov: float           # blend weight γ of the coverage law
-    sense: float           # sensing intensity
-    needs_gradient: bool   # whether the coverage law is evaluated this tick
 
 
 class AgentCore:
@@ -127,21 +111,7 @@ class AgentCore:
         Every law is evaluated in Python floats, component by component: the same IEEE operations,
         in the same order and with the same signs of zero, as the (2,)-array form kept in
         agent/vector_core.py, which a test runs beside this one and compares bit for bit.
-        The step is :meth:`begin`, the coverage law if it is needed, then :meth:`finish`; the
-        in-process engine makes the same three calls with the coverage law of all its agents in one
-        batch (supcov.field.coverage_gradients_xy).
         """
-        pre = self.begin(st)
-        if pre.needs_gradient:
-            sc = self.sc
-            grad = coverage_gradient_xy(self.grid, self.field.a, self._phi_w, pre.px, pre.py,
-                                        sc.sensor.M, sc.sensor.R, sc.coverage)
-        else:
-            grad = None
-        return self.finish(pre, grad)
-
-    def begin(self, st: AgentState) -> "StepStart":
-        """First part of :meth:`step`: the control point, γ and sensing, and own sensing added to A."""
         sc = self.sc
         L = sc.robot.look_ahead
         theta = st.theta
@@ -149,22 +119,16 @@ class AgentCore:
         px, py = st.x + L * c, st.y + L * s
         p = np.array([px, py])
         g = self.guidance
+        t = st.t
         rules = self._rules
-        w_cov, sense = rules.weights(g.mode, g.t_switch, st.t, sc.transition.tau_gamma, sc.transition.shape)
-        self._sense_own_segment(st.t, p, sense)
-        return StepStart(st, g, c, s, px, py, p, w_cov, sense, w_cov > 0.0 or rules.needs_potential(g.mode))
+        w_cov, sense = rules.weights(g.mode, g.t_switch, t, sc.transition.tau_gamma, sc.transition.shape)
+        self._sense_own_segment(t, p, sense)
 
-    def finish(self, pre: "StepStart", grad: tuple[float, float, float] | None) -> tuple[AgentPose, AgentCmd]:
-        """Rest of :meth:`step`, given ``grad`` = coverage_gradient_xy(...) at the control point when
-        ``pre.needs_gradient`` (else None)."""
-        sc = self.sc
-        L = sc.robot.look_ahead
-        st, g, c, s, px, py, p, w_cov, sense = pre[:9]
-        theta, t = st.theta, st.t
         gains = sc.gains
-        if grad is not None:
-            gx, gy, ell = grad
-            lhat = normalised_potential(ell, sc.sensor.M, sc.sensor.R, sc.coverage)
+        if w_cov > 0.0 or rules.needs_potential(g.mode):
+            M, R = sc.sensor.M, sc.sensor.R
+            gx, gy, ell = coverage_gradient_xy(self.grid, self.field.a, self._phi_w, px, py, M, R, sc.coverage)
+            lhat = normalised_potential(ell, M, R, sc.coverage)
             ucx, ucy = gains.k_c * gx, gains.k_c * gy
         else:
             lhat, ucx, ucy = math.nan, 0.0, 0.0  # not evaluated: weight 0 and not needed (see needs_potential)

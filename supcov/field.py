@@ -173,66 +173,6 @@ def coverage_gradient_xy(grid: Grid, a: np.ndarray, phi: np.ndarray | float, x: 
     return gx * (4.0 * w_scale), gy * (4.0 * w_scale), ell
 
 
-def coverage_gradients_xy(grid: Grid, fields: list[np.ndarray], phi: np.ndarray | float,
-                          points: list[tuple[float, float]], m: float, r: float,
-                          cp: CoverageParams) -> list[tuple[float, float, float]]:
-    """:func:`coverage_gradient_xy` for several agents at once, each on its own field: the same floats.
-
-    ``fields[k]`` is agent k's A, ``points[k]`` its control point (m).  Stacked array convention:
-    agent k's disk window starts at its own cell (i0, j0) and is padded to the common side S (the
-    largest disk window on this grid), so the element-wise work (paraboloid, W, their product) is one
-    numpy call per operation on a (K, S, S) array, k first; padded cells are computed and never read.
-    The sums are then taken agent by agent on the unpadded (ny_k, nx_k) window, contiguous as in the
-    single-agent path, with the same calls (vdot, matmul, add.reduce) in the same order, so every
-    result equals :func:`coverage_gradient_xy`'s to the bit.  An agent whose padded block would leave
-    the grid (a window clipped at the border) takes the single-agent path.
-    """
-    out: list[tuple[float, float, float] | None] = [None] * len(points)
-    wins = [grid.disk_window(x, y, r) for x, y in points]
-    side = grid.disk_side(r)
-    batch = [k for k, w in enumerate(wins)
-             if not w.empty and w.i1 - w.i0 <= side and w.j1 - w.j0 <= side  # (always, but checked)
-             and w.i0 + side <= grid.ny and w.j0 + side <= grid.nx]
-    if len(batch) < 2:
-        batch = []  # one window gains nothing from stacking
-    for k, (x, y) in enumerate(points):
-        if k not in batch:
-            out[k] = coverage_gradient_xy(grid, fields[k], phi, x, y, m, r, cp)
-    if not batch:
-        return out  # type: ignore[return-value]
-    span = np.arange(side)
-    i0 = np.array([wins[k].i0 for k in batch])[:, None] + span   # (K, S) rows
-    j0 = np.array([wins[k].j0 for k in batch])[:, None] + span   # (K, S) columns
-    xs = np.array([points[k][0] for k in batch])[:, None]
-    ys = np.array([points[k][1] for k in batch])[:, None]
-    dx = grid.xc[j0] - xs                                            # (K, S)
-    dy = grid.yc[i0] - ys
-    g = (r * r - dy * dy)[:, :, None] - (dx * dx)[:, None, :]       # (K, S, S), as _clipped_paraboloid
-    np.maximum(g, 0.0, out=g)
-    a = np.empty_like(g)
-    for n, k in enumerate(batch):
-        w = wins[k]
-        a[n] = fields[k][w.i0:w.i0 + side, w.j0:w.j0 + side]
-    d, e = _deficit(a, cp)
-    d *= d
-    d *= e
-    if isinstance(phi, np.ndarray):
-        d *= phi[i0[:, :, None], j0[:, None, :]]
-    elif phi != 1.0:
-        d *= phi
-    d *= g
-    w_scale = 3.0 * cp.k_star * cp.c_max * grid.cell_area * m / r ** 4
-    for n, k in enumerate(batch):
-        rows, cols = wins[k].shape
-        dk = np.ascontiguousarray(d[n, :rows, :cols])
-        gk = np.ascontiguousarray(g[n, :rows, :cols])
-        ell = float(np.vdot(dk, gk)) * w_scale
-        gx = float(np.add.reduce(dk @ dx[n, :cols]))
-        gy = float(np.add.reduce(dy[n, :rows] @ dk))
-        out[k] = (gx * (4.0 * w_scale), gy * (4.0 * w_scale), ell)
-    return out  # type: ignore[return-value]
-
-
 def uniform_value(phi: np.ndarray) -> float | None:
     """φ's one value if it is the same in every cell (a box domain without bumps), else None."""
     first = float(phi.flat[0]) if phi.size else 1.0

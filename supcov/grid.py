@@ -93,10 +93,6 @@ class Grid:
         """Bounding window of the disk of radius ``r`` (m) around ``(x, y)``."""
         return self.window(x - r, y - r, x + r, y + r)
 
-    def disk_side(self, r: float) -> int:
-        """Cells along a side of an unclipped :meth:`disk_window` of radius ``r`` (m): at most this many."""
-        return int(math.floor(2.0 * r / self.h)) + 1
-
     def cell_of(self, x: float, y: float) -> tuple[int, int]:
         """Index ``(i, j)`` of the cell containing ``(x, y)``, clipped to the grid."""
         j = min(self.nx - 1, max(0, int((x - self.x0) / self.h)))

@@ -5,12 +5,11 @@ Two measurements side by side in one run, medians over ``repeat`` runs:
 1. the full ``default`` scenario: simulated seconds per wall second (the target is ≥ 100), and per
    CPU second of this process (on a shared host the wall time also counts the other users' turns
    on the cores; the CPU time does not);
-2. the paths of the agents' step side by side, alternated run by run on the first ``ticks`` ticks of
-   ``default`` (CPU time of this process per tick, and its ratio to the first path): each agent's
-   step in (2,) numpy arrays, one agent after the other (agent/vector_core.py: the code before the
-   float step); each agent's step in Python floats (what an agent process runs); and the engine's
-   own path, the floats with the coverage law of all agents of a tick in one batch.  All three give
-   the same run to the bit (tests/agent/test_float_step.py);
+2. the two forms of the agents' step side by side, alternated run by run on the first ``ticks`` ticks
+   of ``default`` (CPU time of this process per tick, and its ratio to the first): the step in (2,)
+   numpy arrays (agent/vector_core.py, the code before the float step) and the step in Python floats
+   (what the engine and every agent process run).  Both give the same run to the bit
+   (tests/agent/test_float_step.py);
 3. the same 4 agents for a fixed number of ticks on square domains of side 40, 80 and 160 m
    (grids of 25,600 to 409,600 cells): wall time per tick and its ratio to the 40 m domain.
    Ticks cost about the same whatever the grid size, because sensing, e and the covered
@@ -67,9 +66,8 @@ def run_speed_bench(repeat: int = 3, ticks: int = 2000) -> int:
           f"(median of {repeat}; runs: {', '.join(f'{f:.0f}' for f in factors)})")
     print(f"default, per CPU second of this process: {statistics.median(cpu_factors):.0f}× "
           f"(median of {repeat}; runs: {', '.join(f'{f:.0f}' for f in cpu_factors)})")
-    paths = (("each agent's step in (2,) arrays (before)", {"reference": True}),
-             ("each agent's step in floats (processes)", {"batch": False}),
-             ("floats, coverage law batched (supcov sim)", {}))
+    paths = (("agent step in (2,) arrays (before)", {"reference": True}),
+             ("agent step in floats (now)", {}))
     cpu: dict[str, list[float]] = {name: [] for name, _ in paths}
     for _ in range(repeat):  # alternated, so that a change of the host's speed weighs on every path alike
         for name, kw in paths:
@@ -78,11 +76,11 @@ def run_speed_bench(repeat: int = 3, ticks: int = 2000) -> int:
             eng.run(max_ticks=ticks)
             cpu[name].append((time.process_time() - cpu0) / ticks)
     first = statistics.median(cpu[paths[0][0]])
-    print(f"\n{'path of the agents':<44} {'CPU µs/tick':>11} {'× before':>8} {'× real time/CPU s':>17}"
+    print(f"\n{'path of the agents':<36} {'CPU µs/tick':>11} {'× before':>8} {'× real time/CPU s':>17}"
           f"   (default, first {ticks} ticks, median of {repeat}, alternated)")
     for name, _ in paths:
         per_tick = statistics.median(cpu[name])
-        print(f"{name:<44} {per_tick * 1e6:>11.0f} {per_tick / first:>8.2f} {sc.run.dt / per_tick:>17.0f}")
+        print(f"{name:<36} {per_tick * 1e6:>11.0f} {per_tick / first:>8.2f} {sc.run.dt / per_tick:>17.0f}")
     rows = []
     for side in (40.0, 80.0, 160.0):
         s = parse_scenario(_scaled_default(side), origin=f"default scaled to {side:g} m")

@@ -24,7 +24,6 @@ from agent.core import AgentCore
 from agent.vector_core import VectorAgentCore
 from supcov.analysis.log import RunLog
 from supcov.bus import Bus
-from supcov.field import coverage_gradients_xy
 from supcov.keys import Keys
 from supcov.messages import Status
 from supcov.scenario import Scenario, initial_poses, make_grid, make_importance, run_seed
@@ -70,12 +69,9 @@ class EngineResult:
 
 class Engine:
     def __init__(self, sc: Scenario, *, seed: int | None = None, strategy: str = "supervised", run_id: str = "sim",
-                 reference: bool = False, batch: bool = True):
-        """``reference``: step each agent with the (2,)-array form of its step (agent/vector_core.py), one
-        agent after the other: the path the fast one is tested against and the bench's yardstick.
-        ``batch`` (ignored with ``reference``): evaluate the coverage law of all agents of a tick in one
-        batch (supcov.field.coverage_gradients_xy); False steps them one by one, as the agent processes
-        do.  All three give the same run to the bit."""
+                 reference: bool = False):
+        """``reference``: step the agents with the (2,)-array form of their step (agent/vector_core.py),
+        the path the float step is tested against and the bench's yardstick; the same run to the bit."""
         self.sc, self.strategy = sc, strategy
         self.seed = run_seed(sc, seed)
         self.keys = _KeyCache(Keys(run=run_id))
@@ -88,9 +84,6 @@ class Engine:
         teams = [t.name for t in sc.teams]
         agent_core = VectorAgentCore if reference else AgentCore
         self.agents = [agent_core(sc, team, i, strategy, grid, phi) for team, i in sc.agent_ids()]
-        self._batch = batch and not reference
-        self._grid = grid
-        self._phi_w = self.agents[0]._phi_w if self.agents else phi  # the same φ form in every agent
         self.supervisors = [SupervisorCore(sc, name, strategy, grid, phi, peers=teams) for name in teams]
         for a in self.agents:
             self.bus.wire(a.inputs(self.keys))
@@ -133,33 +126,11 @@ class Engine:
     def tick(self) -> None:
         keys, bus, world = self.keys, self.bus, self.world
         bus.publish(keys.clock(), world.clock())
-        states = world.sense()
-        if self._batch:
-            # Each agent's step in its three parts (AgentCore.step), the coverage law of every agent that
-            # needs it in one batch: no agent reads what another publishes within a tick, so this is the
-            # per-agent order's result, and the messages go out in that order below.
-            starts = [agent.begin(st) for st, agent in zip(states, self.agents)]
-            grads: list = [None] * len(starts)
-            need = [n for n, pre in enumerate(starts) if pre.needs_gradient]
-            if need:
-                sc = self.sc
-                found = coverage_gradients_xy(self._grid, [self.agents[n].field.a for n in need], self._phi_w,
-                                              [(starts[n].px, starts[n].py) for n in need],
-                                              sc.sensor.M, sc.sensor.R, sc.coverage)
-                for n, grad in zip(need, found):
-                    grads[n] = grad
-            for st, agent, pre, grad, (state_key, pose_key, cmd_key) in zip(
-                    states, self.agents, starts, grads, self._agent_keys):
-                bus.publish(state_key, st)
-                pose, cmd = agent.finish(pre, grad)
-                bus.publish(pose_key, pose)
-                bus.publish(cmd_key, cmd)
-        else:
-            for st, agent, (state_key, pose_key, cmd_key) in zip(states, self.agents, self._agent_keys):
-                bus.publish(state_key, st)
-                pose, cmd = agent.step(st)
-                bus.publish(pose_key, pose)
-                bus.publish(cmd_key, cmd)
+        for st, agent, (state_key, pose_key, cmd_key) in zip(world.sense(), self.agents, self._agent_keys):
+            bus.publish(state_key, st)
+            pose, cmd = agent.step(st)
+            bus.publish(pose_key, pose)
+            bus.publish(cmd_key, cmd)
         t, k = world.t, world.k
         for s in self.supervisors:
             out = s.step(t, k)

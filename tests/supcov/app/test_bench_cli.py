@@ -54,14 +54,12 @@ def test_bench_speed_prints_the_real_time_factor_and_each_domain_against_the_40_
     m = re.fullmatch(rf"default, per CPU second of this process: ({NUMBER})× \(median of 1; runs: ({NUMBER})\)",
                      lines[2])
     assert m and float(m[1]) > 0 and m[1] == m[2], lines[2]
-    # The three paths of the agents' step, each against the first (the per-agent (2,)-array step).
+    # The two forms of the agents' step, each against the first (the (2,)-array step).
     top = lines.index(next(line for line in lines if line.startswith("path of the agents")))
     assert "CPU µs/tick" in lines[top] and "(default, first 40 ticks, median of 1, alternated)" in lines[top]
-    paths = [re.fullmatch(rf"(.+?)\s+({NUMBER})\s+({NUMBER})\s+({NUMBER})", line) for line in lines[top + 1:top + 4]]
-    assert all(paths), lines[top + 1:top + 4]
-    assert [m[1] for m in paths] == ["each agent's step in (2,) arrays (before)",
-                                     "each agent's step in floats (processes)",
-                                     "floats, coverage law batched (supcov sim)"]
+    paths = [re.fullmatch(rf"(.+?)\s+({NUMBER})\s+({NUMBER})\s+({NUMBER})", line) for line in lines[top + 1:top + 3]]
+    assert all(paths), lines[top + 1:top + 3]
+    assert [m[1] for m in paths] == ["agent step in (2,) arrays (before)", "agent step in floats (now)"]
     assert paths[0][3] == "1.00"
     for m in paths:
         assert_ratio(m[3], m[2], paths[0][2])                  # × before: µs/tick over the first path's
