@@ -339,7 +339,7 @@ def build_parser(only_role: str | None = None) -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="benchmarks (printed side by side, medians over seeds)")
     p.add_argument("what", choices=["coverage", "speed", "distributed", "view", "restart"],
-                   help="coverage: strategies × scenarios × seeds; speed: in-process speed and grid-size scaling; "
+                   help="coverage: strategies × scenarios × seeds; speed: in-process speed, the agent step's (2,)-array and float forms side by side, and grid-size scaling; "
                    "distributed: processes over Zenoh against in-process, and realtime deadline misses; view: the "
                    "same lockstep run with and without `--view` and a subscribed Foxglove client; restart: the same "
                    "lockstep run with and without --restart, and each role's checkpoint size and time per tick "
@@ -356,7 +356,7 @@ def build_parser(only_role: str | None = None) -> argparse.ArgumentParser:
 
     p.add_argument("--ticks", type=int, default=None,
                    help="ticks per run: distributed, lockstep (default: 300 up to 16 agents, 4800/N beyond, ≥ 60); "
-                   "view and restart (default 600); speed, of each domain size (default 2000)")
+                   "view and restart (default 600); speed, of each domain size and of each agent-step form (default 2000)")
     add_distributed_arguments(p, skip=("--output", "--repeat", "--ticks"))
     p.set_defaults(func=_cmd_bench)
     return parser
