@@ -24,8 +24,6 @@ from supcov.unicycle import saturate
 
 # Own segments kept to re-add after a patch whose epoch lags behind (s of history).
 _HISTORY_SECONDS = 30.0
-_ZERO2 = np.zeros(2)
-_ZERO2.flags.writeable = False
 
 
 def initial_guidance(team: str, agent: int) -> Guidance:

@@ -1,7 +1,7 @@
 """The agent's step in its vector form: the reference the float path of :mod:`agent.core` must equal.
 
 :meth:`AgentCore.step` evaluates the control laws of one agent in Python floats (a control point
-is two numbers, and a numpy call on a (2,) array costs ten times the arithmetic).  This subclass
+is two numbers, and a numpy call on a (2,) array costs several times the arithmetic).  This subclass
 keeps the same step written with the (2,) arrays and the vector laws of :mod:`supcov.control`, as it
 was before that rewrite.  It is the readable statement of the step and the oracle of the test that
 the float path gives the same run to the bit (tests/agent/test_float_step.py); ``supcov bench
@@ -14,12 +14,15 @@ import math
 
 import numpy as np
 
-from agent.core import _ZERO2, AgentCore
+from agent.core import AgentCore
 from supcov import control
 from supcov.field import coverage_gradient, normalised_potential
 from supcov.messages import AgentCmd, AgentPose, AgentState
 from supcov.transition import Mode
 from supcov.unicycle import feedback_linearise, saturate
+
+_ZERO2 = np.zeros(2)
+_ZERO2.flags.writeable = False
 
 
 class VectorAgentCore(AgentCore):
