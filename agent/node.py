@@ -2,7 +2,8 @@
 
 It listens to its own state, its supervisor's guidance (which carries the
 supervisor's pose and, on the ticks that have one, the agent's patch), and the
-clock; for every state it publishes pose then command.  Lockstep: state(k) is
+clock; for every state it publishes its pose with its command attached (one message that the world and
+the supervisor both read).  Lockstep: state(k) is
 answered once the guidance of tick k−1 has arrived.  Realtime: the newest state is
 answered at once with whatever guidance is at hand; older pending states are
 dropped (and counted).
@@ -59,8 +60,9 @@ class AgentNode:
         # The final clock and a lost agent's clocks are still taken within a poll (node.POLL).
         self._quiet_waiting = frozenset({keys.clock()})
         self._quiet_idle = frozenset({keys.clock(), *self.handlers})
+        # The command rides on the pose (wire schema 3): one put a tick, and one delivery fewer for the router
+        # and the recorder.
         self.pose_out = Out(z, keys.pose(team, agent))
-        self.cmd_out = Out(z, keys.cmd(team, agent))
         self.pending: AgentState | None = None
         self._partial_since: float | None = None
         self._resumed_at: int | None = None  # tick it resumed at after missing ticks (lockstep)
@@ -123,7 +125,7 @@ class AgentNode:
         """
         c = self.core
         self.store.save(self.rt.checkpoint(
-            {"pose": self.pose_out, "cmd": self.cmd_out}, last_k=self.last_k, guidance=c.guidance,
+            {"pose": self.pose_out}, last_k=self.last_k, guidance=c.guidance,
             supervisor=c.supervisor, patch=self.last_patch, patch_k=c.patch_k, last=c._last,
             history=list(c._history), t=self.rt.t, k=self.rt.k))
 
@@ -140,7 +142,7 @@ class AgentNode:
             self.last_patch = st["patch"]
         c.patch_k = st["patch_k"]
         self.last_k, self.rt.t, self.rt.k = st["last_k"], st["t"], st["k"]
-        self.rt.restore_checkpoint(st, {"pose": self.pose_out, "cmd": self.cmd_out}.__getitem__)
+        self.rt.restore_checkpoint(st, {"pose": self.pose_out}.__getitem__)
         self.rt.resume_watch(max(self.last_k, st["k"]), st["wall"])
         self.rt.log.warning("resumed from the checkpoint after tick %d", self.last_k)
 
@@ -248,17 +250,15 @@ class AgentNode:
                 if cfg.mode == "realtime":
                     cmd = self._brake_if_stale(st, cmd)
                 self.last_k = st.k
+                pose.cmd = cmd
                 if self.store is None:
                     self.pose_out.send(pose)
-                    self.cmd_out.send(cmd)
                 else:
-                    # Checkpoint first, then put: a restored agent puts these again (same sequence numbers).
+                    # Checkpoint first, then put: a restored agent puts it again (same sequence number).
                     self.pose_out.replay(pose)
-                    self.cmd_out.replay(cmd)
                     self.rt.t, self.rt.k = st.t, st.k
                     self._save()
                     self.pose_out.pub.put(self.pose_out.pub.last)
-                    self.cmd_out.pub.put(self.cmd_out.pub.last)
                 self.rt.t, self.rt.k = st.t, st.k
                 stall.progress()
             elif self.pending is None:

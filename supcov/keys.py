@@ -93,7 +93,8 @@ class KeyInfo(NamedTuple):
 
 _TEAM_SEGMENT = re.compile(r"[A-Za-z0-9_-]+")
 _AGENT_SEGMENT = re.compile(r"0|[1-9][0-9]{0,8}")  # canonical decimal, as Keys writes it
-_LEAF_KIND = {("world", "state"): "state", ("agent", "pose"): "pose", ("agent", "cmd"): "cmd",
+# No ("agent", "cmd"): since wire schema 3 the command rides on the pose; Keys.cmd names the in-process bus's key.
+_LEAF_KIND = {("world", "state"): "state", ("agent", "pose"): "pose",
               ("supervisor", "guidance"): "guidance", ("supervisor", "patch"): "patch",
               ("supervisor", "pose"): "supervisor_pose", ("supervisor", "status"): "status",
               ("supervisor", "coverage"): "coverage", ("supervisor", "claims"): "claims"}

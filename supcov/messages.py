@@ -43,7 +43,7 @@ class AgentState:
 
 @dataclass(slots=True)
 class AgentPose:
-    """Agent → supervisor (and recorder): the agent's control point and what it applied."""
+    """Agent → supervisor, world (and recorder): the agent's control point and what it applied."""
 
     t: float
     k: int
@@ -56,6 +56,10 @@ class AgentPose:
     sense: float        # sensing intensity applied to S̃ (γ for the supervised law) (-)
     u: np.ndarray       # (2,) commanded control-point velocity before saturation, m/s
     lhat: float         # normalised local coverage potential ℓ̂ (-); NaN when not evaluated (TRACKING)
+    # The agent's command of the same tick, attached by the agent node on the wire so that world and
+    # supervisor read one message per agent and tick (see docs/messages.md).  None where nothing did:
+    # the in-process engine hands the command over on its own key, as the pure cores make it.
+    cmd: AgentCmd | None = None
 
 
 @dataclass(slots=True)

@@ -25,6 +25,7 @@ Conventions on the wire:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import operator
 import re
@@ -44,7 +45,9 @@ from supcov.reference import MinJerk, Polyline
 from supcov.scenario import Scenario, make_grid
 from supcov.transition import Mode
 
-SCHEMA_VERSION = 2   # 2: guidance carries the supervisor's pose (sp, sv) and the agent's patch
+# 2: guidance carries the supervisor's pose (sp, sv) and the agent's patch; 3: the pose carries the agent's
+# command (cmd), and there is no cmd message any more
+SCHEMA_VERSION = 3
 
 # Limits on what a payload may make the decoder build.
 MAX_PAYLOAD = 64 * 1024 * 1024   # bytes of one payload
@@ -432,6 +435,33 @@ def _attached_patch() -> _Field:
     return _Field("patch", "patch", "patch?", "-", enc, dec)
 
 
+def _attached_cmd() -> _Field:
+    """The agent's command of the pose's tick, nil for none: ``[speed, omega]`` (m/s, rad/s).
+
+    Decoded as the pair; :func:`_finish_pose` makes it an AgentCmd of the pose's t, k, team and agent, so
+    the command cannot claim another tick or agent than the pose it rides on.
+    """
+    def enc(c, where):
+        if c is None:
+            return None
+        if not isinstance(c, AgentCmd):
+            raise WireError(f"{where}: must be an AgentCmd or None, got {_what(c)}")
+        return [_put_float(c.v, f"{where}.speed"), _put_float(c.omega, f"{where}.omega")]
+
+    def dec(v, where, st):
+        if v is None:
+            return None
+        _get_list(v, where, 2, 2)
+        return _get_float(v[0], f"{where}[0]"), _get_float(v[1], f"{where}[1]")
+    return _Field("cmd", "cmd", "[v,ω]?", "m/s,rad/s", enc, dec)
+
+
+def _finish_pose(p: AgentPose) -> None:
+    if p.cmd is not None:
+        v, omega = p.cmd
+        p.cmd = AgentCmd(t=p.t, k=p.k, team=p.team, agent=p.agent, v=v, omega=omega)
+
+
 def _finish_guidance(g: Guidance) -> None:
     if g.patch is not None:
         epoch, i0, j0, a = g.patch
@@ -607,9 +637,8 @@ _SPECS: tuple[_Spec, ...] = (
         _T, _K, _team(), _agent(), _vec2("p", "m"), _float("theta", "rad"), _mode(), _float("gamma", "-", unit_interval=True),
         # A sensing intensity above 1 would sense more than the sensor's peak M can: one forged pose
         # with sense = 1e6 covered an agent's whole disc at once, and the rebuild from the poses agreed.
-        _float("sense", "-", unit_interval=True), _vec2("u", "m/s"), _float_or_nil("lhat", "-", "lhat", math.nan))),
-    _Spec("cmd", AgentCmd, ("team", "agent"), (
-        _T, _K, _team(), _agent(), _float("speed", "m/s", attr="v"), _float("omega", "rad/s"))),
+        _float("sense", "-", unit_interval=True), _vec2("u", "m/s"), _float_or_nil("lhat", "-", "lhat", math.nan),
+        _attached_cmd()), finish=_finish_pose),
     _Spec("guidance", Guidance, ("team", "agent"), (
         _T_OR_NEVER, _K, _team(), _agent(), _mode(), _float_or_nil("t_sw", "s", "t_switch", -math.inf),
         _ref(), _int("patch_k", -1, K_MAX, unit="tick"), _sup_pose("sp", "m", "sup_p", True),
@@ -783,6 +812,31 @@ def kind_of(obj: Any) -> str:
     if spec is None:
         raise WireError(f"not a wire message: {_what(obj)}")
     return spec.kind
+
+
+class OnTheWire:
+    """The in-process engine's bus messages as the processes put them on the wire (recordings made from it).
+
+    Call it with each (key, message) the engine publishes; it returns the (key, message) pairs a distributed
+    run would send for it: a pose waits for the command of its tick and then goes out carrying it (wire
+    schema 3: the agent node does the same); a command without a pose of its tick has nothing to ride on
+    and goes nowhere; every other message as it is.
+    """
+
+    def __init__(self, keys: Keys):
+        self.keys = keys
+        self._held: dict[tuple[str, int], AgentPose] = {}
+
+    def __call__(self, key: str, msg: Any) -> list[tuple[str, Any]]:
+        if isinstance(msg, AgentPose) and msg.cmd is None:
+            self._held[msg.team, msg.agent] = msg
+            return []
+        if isinstance(msg, AgentCmd):
+            pose = self._held.pop((msg.team, msg.agent), None)
+            if pose is None or (pose.t, pose.k) != (msg.t, msg.k):
+                return []
+            return [(self.keys.pose(msg.team, msg.agent), dataclasses.replace(pose, cmd=msg))]
+        return [(key, msg)]
 
 
 # ---------------------------------------------------------------------------

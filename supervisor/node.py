@@ -273,6 +273,7 @@ class SupervisorNode:
                 return False
             self.motion.accept(obj.agent, obj.k, (obj.p[0], obj.p[1]))
             self.pose_k[obj.agent] = obj.k
+            obj.cmd = None  # the world's part of the message: the core gets the pose as the engine hands it over
         elif kind in ("coverage", "claims"):
             ticks = self.peer_k[obj.team][kind]
             if ticks.has(obj.k):

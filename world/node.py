@@ -1,7 +1,7 @@
 """The world process: the clock master in lockstep, the wall-clock simulator in realtime.
 
 Lockstep tick k (architecture §3): publish clock(k) and every agent's state(k); wait
-for cmd(k) from every live agent and status(k) — the acknowledgement — from every
+for the command of tick k from every live agent (it rides on the agent's pose(k)) and status(k) — the acknowledgement — from every
 supervisor; integrate to k+1.  Realtime: every dt/speed wall seconds, publish and
 integrate with the latest command of each agent (zero-order hold).  Either way
 the run ends when every supervisor reports done or t_max is reached, with a last
@@ -29,8 +29,9 @@ class WorldNode:
         self.core = WorldCore(sc, initial_poses(sc, rt.seed))
         self.inbox = Inbox()
         # Exact keys, never wildcards: a per-key ACL (supcov.security.acl) can only grant these.
+        # Each agent's pose carries its command (wire schema 3): the world reads the pose key.
         for aid in self.core.ids:
-            z.subscribe(keys.cmd(*aid), self.inbox.on_sample)
+            z.subscribe(keys.pose(*aid), self.inbox.on_sample)
         for t in sc.teams:
             z.subscribe(keys.status(t.name), self.inbox.on_sample)
         z.subscribe(keys.clock(), self.inbox.on_sample)   # its own key: to notice clocks it did not send
@@ -64,8 +65,13 @@ class WorldNode:
         kind, obj = got
         if kind == "clock":
             self._on_clock(m.key, obj)
-        elif kind == "cmd":
-            self._on_cmd(m.key, obj)
+        elif kind == "pose":
+            if obj.cmd is None:
+                # Only from the agent's own key (the codec checks the ids), but without the command the
+                # world needs: the agent never sends one, so it is refused, not waited on.
+                self.rt.refuse(m.key, f"a pose of tick {obj.k} without its command")
+                return
+            self._on_cmd(m.key, obj.cmd)
         elif kind == "status":
             # Only from the team's own key (the codec checks the payload's team against it) and only
             # for a tick this world has published: a forged k = 2^53 cannot release the barrier.

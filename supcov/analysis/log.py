@@ -67,6 +67,8 @@ class RunLog:
         self.poses.setdefault((msg.team, msg.agent), []).append(
             (msg.k, msg.t, float(msg.p[0]), float(msg.p[1]), msg.theta, msg.gamma, msg.sense, msg.lhat,
              int(msg.mode), float(msg.u[0]), float(msg.u[1])))
+        if msg.cmd is not None:   # a recorded pose carries its tick's command (wire schema 3)
+            self._add_cmd(msg.cmd)
 
     def _add_state(self, msg: AgentState) -> None:
         self.states.setdefault((msg.team, msg.agent), []).append((msg.k, msg.x, msg.y, msg.theta))

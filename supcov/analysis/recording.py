@@ -24,7 +24,7 @@ from supcov.scenario import Scenario, parse_scenario, resolve_run, run_seed
 
 # Message kinds load_recording decodes: what RunLog and the health counters read, the world's
 # states (the truth of the safety metrics) and the clock (the yardstick of every tick).
-ANALYSED = frozenset({"pose", "cmd", "status", "supervisor_pose", "guidance", "stats", "state", "clock"})
+ANALYSED = frozenset({"pose", "status", "supervisor_pose", "guidance", "stats", "state", "clock"})
 
 
 @dataclass

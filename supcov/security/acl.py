@@ -78,7 +78,8 @@ def plan(teams: list[tuple[str, int]], keys: Keys) -> dict[str, Rights]:
     # dead one when its liveliness token goes (supcov.node.Alive).
     agent_stats = [keys.stats("agent", f"{t}/{i}") for t, i in ids]
     sup_stats = [keys.stats("supervisor", t) for t in names]
-    world.reads = [*(keys.cmd(t, i) for t, i in ids), *(keys.status(t) for t in names), keys.clock(),
+    # Each agent's command rides on its pose (wire schema 3): the world reads the pose keys.
+    world.reads = [*(keys.pose(t, i) for t, i in ids), *(keys.status(t) for t in names), keys.clock(),
                    *sup_stats, *agent_stats]
     out[world.name] = world
 
@@ -95,7 +96,7 @@ def plan(teams: list[tuple[str, int]], keys: Keys) -> dict[str, Rights]:
         out[sup.name] = sup
         for i in range(n):
             ag = Rights(identity("agent", t, i), token=keys.alive("agent", t, i))
-            ag.publishes = [keys.pose(t, i), keys.cmd(t, i), keys.stats("agent", f"{t}/{i}")]
+            ag.publishes = [keys.pose(t, i), keys.stats("agent", f"{t}/{i}")]
             # The supervisor's pose reaches an agent inside its guidance: the pose key is not the agent's to read.
             ag.reads = [keys.guidance(t, i), keys.patch(t, i), keys.state(t, i), keys.clock()]
             out[ag.name] = ag

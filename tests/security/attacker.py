@@ -52,9 +52,19 @@ def templates(sc, keys: Keys) -> dict[str, object]:
     """One real message per key of the run (first seen), from a few ticks of the reference engine."""
     from supcov.messages import NodeStats
 
+    from supcov.messages import AgentCmd
+
     eng = Engine(sc)
     out: dict[str, object] = {}
-    eng.bus.tap(lambda key, msg: out.setdefault(wire.key_for(keys, msg), msg))
+
+    def tap(key, msg):
+        if isinstance(msg, AgentCmd):   # on the wire (schema 3) a command rides on its agent's pose of the tick
+            pk = keys.pose(msg.team, msg.agent)
+            if pk in out and out[pk].cmd is None and out[pk].k == msg.k:
+                out[pk] = dataclasses.replace(out[pk], cmd=msg)
+            return
+        out.setdefault(wire.key_for(keys, msg), msg)
+    eng.bus.tap(tap)
     eng.run(max_ticks=3)
     for role, name in [("world", ""), ("recorder", "")] + [("supervisor", t.name) for t in sc.teams] + \
             [("agent", f"{t}/{i}") for t, i in sc.agent_ids()]:
@@ -69,10 +79,9 @@ def forge(msg, k: int):
     t = k * 0.05
     if kind == "guidance":
         return dataclasses.replace(msg, k=2 ** 53, t=t)
-    if kind == "cmd":
-        return dataclasses.replace(msg, k=k, t=t, v=20.0, omega=0.0)
-    if kind == "pose":
-        return dataclasses.replace(msg, k=k, t=t, p=np.array([0.1, 0.1]))
+    if kind == "pose":   # a jump across the domain, with a 20 m/s command
+        cmd = msg.cmd and dataclasses.replace(msg.cmd, k=k, t=t, v=20.0, omega=0.0)
+        return dataclasses.replace(msg, k=k, t=t, p=np.array([0.1, 0.1]), cmd=cmd)
     if kind == "status":
         return dataclasses.replace(msg, k=k, t=t, done=True, covered_fraction=1.0, e=0.0)
     if kind == "clock":
@@ -168,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
         own_token = mine.token if mine else None
         tokens = [session.liveliness().declare_token(keys.alive(*n)) for n in names if keys.alive(*n) != own_token]
         report["tokens"] = len(tokens)
-        flood_keys = [keys.cmd(*sc.agent_ids()[0]), keys.clock()]
+        flood_keys = [keys.pose(*sc.agent_ids()[0]), keys.clock()]
         print("ready", flush=True)
         start = time.monotonic()
         replayed = False

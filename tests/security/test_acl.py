@@ -27,7 +27,7 @@ def owner_ok(name: str, info) -> bool:
         return info.kind in ("clock", "state")
     if role == "agent":
         team, _, i = rest.rpartition("-")
-        return info.kind in ("pose", "cmd") and (info.team, info.agent) == (team, int(i))
+        return info.kind == "pose" and (info.team, info.agent) == (team, int(i))
     if role == "supervisor":
         return info.kind in ("guidance", "patch", "supervisor_pose", "status", "coverage", "claims") \
             and info.team == rest
@@ -78,8 +78,9 @@ def test_reads_are_only_what_each_role_needs():
     assert set(rights["supervisor-a"].reads) == {*(KEYS.pose("a", i) for i in range(4)), KEYS.coverage("b"),
                                                 KEYS.claims("b"), KEYS.clock(), KEYS.stats("supervisor", "b"),
                                                 *(KEYS.stats("agent", f"a/{i}") for i in range(4))}
-    # The world reads its own clock key too, to notice clocks it did not send.
-    assert set(rights["world"].reads) == {*(KEYS.cmd(t, i) for t, i in sc.agent_ids()), KEYS.status("a"),
+    # The world reads its own clock key too, to notice clocks it did not send; and each agent's pose, which carries
+    # its command (wire schema 3).
+    assert set(rights["world"].reads) == {*(KEYS.pose(t, i) for t, i in sc.agent_ids()), KEYS.status("a"),
                                          KEYS.status("b"), KEYS.clock(), KEYS.stats("supervisor", "a"),
                                          KEYS.stats("supervisor", "b"), *agent_stats}
     assert set(rights["launcher"].reads) == {KEYS.status("a"), KEYS.status("b"), KEYS.clock(), KEYS.stats("world"),

@@ -48,10 +48,14 @@ def samples() -> list:
                    neighbours=np.array([[1.5, -2.25], [0.1, 1e300]])),
         AgentState(t=1.0, k=20, team="blue-2", agent=0, x=1.0, y=2.0, theta=-1.0, neighbours=EMPTY2.copy()),
         AgentPose(t=2.5, k=50, team="blue-2", agent=1, p=np.array([0.1, 0.2]), theta=-3.0, mode=Mode.TO_TRACKING,
-                  gamma=0.37, sense=0.37, u=np.array([1 / 3, -2 / 3]), lhat=0.125),
+                  gamma=0.37, sense=0.37, u=np.array([1 / 3, -2 / 3]), lhat=0.125,
+                  cmd=AgentCmd(t=2.5, k=50, team="blue-2", agent=1, v=-0.25, omega=1 / 3)),
         AgentPose(t=2.5, k=50, team="red", agent=0, p=np.array([20.0, 20.0]), theta=0.0, mode=Mode.TRACKING,
                   gamma=0.0, sense=0.0, u=np.zeros(2), lhat=math.nan),
-        AgentCmd(t=2.5, k=50, team="red", agent=1, v=0.8, omega=-4.0),
+        # Wire schema 3: the pose carries the agent's command of its tick.
+        AgentPose(t=2.5, k=50, team="red", agent=1, p=np.array([1.5, 2.0]), theta=0.5, mode=Mode.COVERAGE,
+                  gamma=1.0, sense=1.0, u=np.array([0.5, 0.0]), lhat=0.5,
+                  cmd=AgentCmd(t=2.5, k=50, team="red", agent=1, v=0.8, omega=-4.0)),
         Guidance(t=-math.inf, k=-1, team="red", agent=0, mode=Mode.COVERAGE, t_switch=-math.inf, reference=None,
                  patch_k=-1),
         Guidance(t=-0.05, k=-1, team="red", agent=2, mode=Mode.COVERAGE, t_switch=-math.inf, reference=None,
@@ -151,7 +155,7 @@ def test_round_trip_is_exact(msg):
 def test_envelope_fields_and_order():
     m = raw(SAMPLES[0])
     assert list(m)[:5] == ["v", "type", "t", "k", "seq"]
-    assert m["v"] == wire.SCHEMA_VERSION == 2 and m["type"] == "clock" and m["seq"] == 7
+    assert m["v"] == wire.SCHEMA_VERSION == 3 and m["type"] == "clock" and m["seq"] == 7
 
 
 def test_modes_and_references_come_back_typed():
@@ -191,9 +195,13 @@ def test_decoded_arrays_are_private_copies():
 
 
 def test_numpy_scalars_encode_like_python_numbers():
-    msg = AgentCmd(t=np.float64(1.0), k=np.int64(20), team="red", agent=np.int64(1), v=np.float64(0.5), omega=0.0)
-    back, _ = wire.decode("cmd", wire.encode(msg, np.int64(3)), CTX)
-    assert back == AgentCmd(t=1.0, k=20, team="red", agent=1, v=0.5, omega=0.0) and type(back.k) is int
+    msg = Clock(t=np.float64(1.0), k=np.int64(20), dt=np.float64(0.05), done=np.bool_(False))
+    back, _ = wire.decode("clock", wire.encode(msg, np.int64(3)), CTX)
+    assert back == Clock(t=1.0, k=20, dt=0.05) and type(back.k) is int and type(back.done) is bool
+    pose = dataclasses.replace(SAMPLES[6], cmd=AgentCmd(t=2.5, k=50, team="red", agent=1, v=np.float64(0.5),
+                                                         omega=np.float64(-1.0)))
+    back, _ = wire.decode("pose", wire.encode(pose, 0), CTX)
+    assert back.cmd == AgentCmd(t=2.5, k=50, team="red", agent=1, v=0.5, omega=-1.0) and type(back.cmd.v) is float
 
 
 finite = st.floats(allow_nan=False, allow_infinity=False)
@@ -240,7 +248,10 @@ any_message = st.one_of(
     _msg(AgentState, x=finite, y=finite, theta=finite, neighbours=points(sum(TEAMS.values()))),
     _msg(AgentPose, p=vec2(), theta=finite, mode=modes, gamma=unit, sense=unit, u=vec2(),
          lhat=finite | st.just(math.nan)),
-    _msg(AgentCmd, v=finite, omega=finite),
+    _msg(AgentPose, p=vec2(), theta=finite, mode=modes, gamma=unit, sense=unit, u=vec2(),
+         lhat=finite | st.just(math.nan)).flatmap(lambda p: st.tuples(finite, finite).map(
+             lambda vw: dataclasses.replace(p, cmd=AgentCmd(t=p.t, k=p.k, team=p.team, agent=p.agent, v=vw[0],
+                                                            omega=vw[1])))),
     _msg(Guidance, mode=modes, t_switch=finite | st.just(-math.inf), reference=references,
          patch_k=ticks),
     _msg(Patch, epoch=finite, i0=st.just(0), j0=st.just(0), a=arrays(np.float64, st.tuples(
@@ -273,8 +284,20 @@ def test_round_trip_of_a_real_run():
     engine = Engine(sc, run_id="wire")
     next_seq: dict[str, int] = {}
     kinds: set[str] = set()
+    held: dict = {}
 
     def tap(key, msg):
+        if isinstance(msg, AgentPose):
+            held[msg.team, msg.agent] = msg
+            return
+        if isinstance(msg, AgentCmd):
+            # The engine hands the command over on its own key, right after the pose; on the wire it rides on
+            # the pose, as the agent node sends it.
+            assert key == engine.keys.cmd(msg.team, msg.agent)
+            pose = held.pop((msg.team, msg.agent))
+            assert (pose.t, pose.k) == (msg.t, msg.k)
+            msg = dataclasses.replace(pose, cmd=msg)
+            key = engine.keys.pose(msg.team, msg.agent)
         assert wire.key_for(engine.keys, msg) == key
         data = wire.encode(msg, next_seq.get(key, 0))
         kind, back, seq = wire.decode_sample(engine.keys, key, data, ctx)
@@ -292,12 +315,15 @@ def test_round_trip_of_a_real_run():
 # Encoding refuses what it must not send
 
 @pytest.mark.parametrize("bad", [
-    AgentCmd(t=math.nan, k=1, team="red", agent=0, v=0.0, omega=0.0),
-    AgentCmd(t=1.0, k=1, team="red", agent=0, v=math.inf, omega=0.0),
-    AgentCmd(t=1.0, k=1, team="red", agent=0, v="0.5", omega=0.0),
-    AgentCmd(t=1.0, k=1.0, team="red", agent=0, v=0.5, omega=0.0),
-    AgentCmd(t=1.0, k=-2, team="red", agent=0, v=0.5, omega=0.0),
-    AgentCmd(t=1.0, k=1, team=3, agent=0, v=0.5, omega=0.0),
+    AgentPose(t=math.nan, k=1, team="red", agent=0, p=np.zeros(2), theta=0.0, mode=Mode.COVERAGE, gamma=1.0, sense=1.0, u=np.zeros(2), lhat=0.0),
+    AgentPose(t=1.0, k=1, team="red", agent=0, p=np.zeros(2), theta=0.0, mode=Mode.COVERAGE, gamma=1.0, sense=1.0, u=np.zeros(2), lhat=0.0,
+              cmd=AgentCmd(t=1.0, k=1, team="red", agent=0, v=math.inf, omega=0.0)),
+    AgentPose(t=1.0, k=1, team="red", agent=0, p=np.zeros(2), theta=0.0, mode=Mode.COVERAGE, gamma=1.0, sense=1.0, u=np.zeros(2), lhat=0.0,
+              cmd=AgentCmd(t=1.0, k=1, team="red", agent=0, v="0.5", omega=0.0)),
+    AgentPose(t=1.0, k=1, team="red", agent=0, p=np.zeros(2), theta=0.0, mode=Mode.COVERAGE, gamma=1.0, sense=1.0, u=np.zeros(2), lhat=0.0, cmd=(0.5, 0.0)),   # not an AgentCmd
+    AgentPose(t=1.0, k=1.0, team="red", agent=0, p=np.zeros(2), theta=0.0, mode=Mode.COVERAGE, gamma=1.0, sense=1.0, u=np.zeros(2), lhat=0.0),
+    AgentPose(t=1.0, k=-2, team="red", agent=0, p=np.zeros(2), theta=0.0, mode=Mode.COVERAGE, gamma=1.0, sense=1.0, u=np.zeros(2), lhat=0.0),
+    AgentPose(t=1.0, k=1, team=3, agent=0, p=np.zeros(2), theta=0.0, mode=Mode.COVERAGE, gamma=1.0, sense=1.0, u=np.zeros(2), lhat=0.0),
     Guidance(t=1.0, k=1, team="red", agent=0, mode=Mode.COVERAGE, t_switch=math.inf, reference=None, patch_k=-1),
     Guidance(t=1.0, k=1, team="red", agent=0, mode=Mode.COVERAGE, t_switch=math.nan, reference=None, patch_k=-1),
     Guidance(t=math.inf, k=1, team="red", agent=0, mode=Mode.COVERAGE, t_switch=0.0, reference=None, patch_k=-1),
@@ -485,16 +511,21 @@ def _mutate(msg, **changes):
 
 
 @pytest.mark.parametrize("kind, changes, needle", [
-    ("cmd", {"team": "green"}, "cmd.team: unknown team 'green'"),
-    ("cmd", {"team": ""}, "cmd.team"),
-    ("cmd", {"team": "x" * 300}, "max_str_len"),     # longer than MAX_STR: refused while unpacking
-    ("cmd", {"agent": 3}, "cmd.agent: 3 is outside [0, 2]"),
-    ("cmd", {"agent": -1}, "cmd.agent"),
-    ("cmd", {"team": "blue-2", "agent": 2}, "cmd.agent"),
-    ("cmd", {"k": -2}, "cmd.k"),
-    ("cmd", {"k": wire.K_MAX + 1}, "cmd.k"),
-    ("cmd", {"seq": -1}, "cmd.seq"),
-    ("cmd", {"seq": 2 ** 63}, "cmd.seq"),
+    ("pose", {"team": "green"}, "pose.team: unknown team 'green'"),
+    ("pose", {"team": ""}, "pose.team"),
+    ("pose", {"team": "x" * 300}, "max_str_len"),     # longer than MAX_STR: refused while unpacking
+    ("pose", {"team": "red", "agent": 3}, "pose.agent: 3 is outside [0, 2]"),
+    ("pose", {"agent": -1}, "pose.agent"),
+    ("pose", {"team": "blue-2", "agent": 2}, "pose.agent"),
+    ("pose", {"k": -2}, "pose.k"),
+    ("pose", {"k": wire.K_MAX + 1}, "pose.k"),
+    ("pose", {"seq": -1}, "pose.seq"),
+    ("pose", {"seq": 2 ** 63}, "pose.seq"),
+    ("pose", {"cmd": [0.5]}, "pose.cmd: has 1 elements, expected 2..2"),
+    ("pose", {"cmd": [0.5, 0.0, 0.0]}, "pose.cmd"),
+    ("pose", {"cmd": [1, 0.0]}, "pose.cmd[0]: must be a float"),
+    ("pose", {"cmd": [0.5, math.inf]}, "pose.cmd[1]: must be finite"),
+    ("pose", {"cmd": {"v": 0.5, "omega": 0.0}}, "pose.cmd: must be a list"),
     ("clock", {"dt": 0.0}, "clock.dt: must be > 0"),
     ("clock", {"dt": -0.05}, "clock.dt"),
     ("pose", {"mode": 0}, "pose.mode"),
@@ -548,7 +579,7 @@ def test_out_of_range_and_unknown_ids(kind, changes, needle):
     reject(kind, _mutate(FIRST[kind], **changes), needle)
 
 
-@pytest.mark.parametrize("version, word", [(0, "older"), (1, "older"), (3, "newer"), (-5, "older"), (2 ** 40, "newer")])
+@pytest.mark.parametrize("version, word", [(0, "older"), (1, "older"), (2, "older"), (4, "newer"), (-5, "older"), (2 ** 40, "newer")])
 def test_schema_version_mismatch(version, word):
     err = reject("pose", _mutate(FIRST["pose"], v=version), "pose.v", "schema version", word)
     assert str(version) in str(err)
@@ -574,47 +605,47 @@ def test_other_version_is_rejected_before_its_fields_are_looked_at():
 
 
 def test_wrong_type_tag():
-    reject("pose", wire.encode(FIRST["cmd"], 0), "pose.type: expected 'pose', got 'cmd'")
+    reject("pose", wire.encode(FIRST["state"], 0), "pose.type: expected 'pose', got 'state'")
     reject("pose", _mutate(FIRST["pose"], type="POSE"), "pose.type")
     reject("pose", _mutate(FIRST["pose"], type=None), "pose.type")
 
 
 def test_unexpected_and_odd_keys():
-    m = raw(FIRST["cmd"])
-    reject("cmd", pack(dict(m, extra=1)), "cmd: unexpected field 'extra'")
-    reject("cmd", pack({**m, b"agent": 1}), "unexpected field")  # bin, not str
-    reject("cmd", pack({1: 2}), "cmd")                            # int keys: refused while unpacking
+    m = raw(FIRST["pose"])
+    reject("pose", pack(dict(m, extra=1)), "pose: unexpected field 'extra'")
+    reject("pose", pack({**m, b"agent": 1}), "unexpected field")  # bin, not str
+    reject("pose", pack({1: 2}), "pose")                            # int keys: refused while unpacking
 
 
 def test_duplicate_keys():
-    m = raw(FIRST["cmd"])
+    m = raw(FIRST["pose"])
     body = b"".join(pack(k) + pack(v) for k, v in m.items()) + pack("agent") + pack(0)
-    data = bytes([0x80 | (len(m) + 1)]) + body
-    reject("cmd", data, "duplicate")
+    data = b"\xde" + (len(m) + 1).to_bytes(2, "big") + body   # map16: a pose has 15 fields
+    reject("pose", data, "duplicate")
 
 
 def test_deep_nesting():
-    reject("cmd", b"\x91" * 200_000 + b"\xc0", "cmd")
-    m = raw(FIRST["cmd"])
+    reject("pose", b"\x91" * 200_000 + b"\xc0", "pose")
+    m = raw(FIRST["pose"])
     m.pop("team")
     body = b"".join(pack(k) + pack(v) for k, v in m.items()) + pack("team") + b"\x91" * 5_000 + b"\xc0"
-    reject("cmd", bytes([0x80 | (len(m) + 1)]) + body, "cmd")
-    reject("cmd", b"\x81\xa1a" * 5_000 + b"\xc0", "cmd")  # nested maps
+    reject("pose", bytes([0x80 | (len(m) + 1)]) + body, "pose")
+    reject("pose", b"\x81\xa1a" * 5_000 + b"\xc0", "pose")  # nested maps
 
 
 def test_memory_bombs():
-    reject("cmd", bytes(wire.MAX_PAYLOAD + 1), "exceeds")                           # too big, not even parsed
-    reject("cmd", b"\xc6\xff\xff\xff\xff" + b"x", "cmd")                            # bin claiming 4 GiB
-    reject("cmd", b"\xdd\xff\xff\xff\xff" + b"\xc0", "cmd")                         # array claiming 2³² items
-    reject("cmd", b"\xdf\xff\xff\xff\xff", "cmd")                                   # map claiming 2³² entries
-    reject("cmd", b"\xdb\xff\xff\xff\xff" + b"a" * 10, "cmd")                       # str claiming 4 GiB
+    reject("pose", bytes(wire.MAX_PAYLOAD + 1), "exceeds")                           # too big, not even parsed
+    reject("pose", b"\xc6\xff\xff\xff\xff" + b"x", "pose")                            # bin claiming 4 GiB
+    reject("pose", b"\xdd\xff\xff\xff\xff" + b"\xc0", "pose")                         # array claiming 2³² items
+    reject("pose", b"\xdf\xff\xff\xff\xff", "pose")                                   # map claiming 2³² entries
+    reject("pose", b"\xdb\xff\xff\xff\xff" + b"a" * 10, "pose")                       # str claiming 4 GiB
     many_maps = b"\xdd" + (50_000).to_bytes(4, "big") + b"\x81\xa0\xc0" * 50_000     # 50 000 tiny maps
-    reject("cmd", many_maps, "list elements and map entries")
+    reject("pose", many_maps, "list elements and map entries")
     lists = b"\x9f" + (b"\xdc\xff\xff" + b"\xc0" * 0xFFFF) * 15                     # 15 lists of 65535 nils
-    reject("cmd", lists, "list elements and map entries")
-    reject("cmd", pack({str(n): None for n in range(wire.MAX_MAP + 1)}), "max_map_len")
-    reject("cmd", pack([None] * (wire.MAX_LIST + 1)), "max_array_len")
-    reject("cmd", pack(bytes(100)), "cmd")  # bin: fine for msgpack, not a map
+    reject("pose", lists, "list elements and map entries")
+    reject("pose", pack({str(n): None for n in range(wire.MAX_MAP + 1)}), "max_map_len")
+    reject("pose", pack([None] * (wire.MAX_LIST + 1)), "max_array_len")
+    reject("pose", pack(bytes(100)), "pose")  # bin: fine for msgpack, not a map
 
 
 def test_context_from_scenario():
@@ -686,7 +717,9 @@ def test_decode_sample_checks_the_key_against_the_payload():
         wire.decode_sample(KEYS, KEYS.pose("blue-2", 0), data, CTX)
     with pytest.raises(WireError, match="pose.team"):
         wire.decode_sample(KEYS, KEYS.pose("red", 1), data, CTX)
-    with pytest.raises(WireError, match="cmd.type"):
+    with pytest.raises(WireError, match="state.type"):
+        wire.decode_sample(KEYS, KEYS.state("blue-2", 1), data, CTX)
+    with pytest.raises(WireError, match="not a message key"):   # since schema 3 the command rides on the pose
         wire.decode_sample(KEYS, KEYS.cmd("blue-2", 1), data, CTX)
     with pytest.raises(WireError, match="not a message key"):
         wire.decode_sample(KEYS, KEYS.alive("agent", "blue-2", 1), data, CTX)
@@ -697,9 +730,9 @@ class _Colour(enum.Enum):
 
 
 def test_error_messages_stay_short():
-    m = raw(FIRST["cmd"])
+    m = raw(FIRST["pose"])
     m["team"] = ["x" * 200] * 100
-    err = reject("cmd", pack(m), "cmd.team")
+    err = reject("pose", pack(m), "pose.team")
     assert len(str(err)) < 200
     assert wire._what(_Colour.RED) == "a _Colour"
 

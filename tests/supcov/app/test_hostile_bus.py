@@ -7,6 +7,8 @@ or on the comparison with the in-process engine, never on what the attacked node
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import math
 import os
@@ -58,7 +60,7 @@ class Attacker:
         self.z = ZenohNode(make_config(ZenohArgs(mode="client", connect=[self.info["router"]],
                                                  lease_ms=TEST_CLIENT_LEASE_MS))).start()
         self.z.subscribe(self.keys.clock(), self.inbox.on_sample)
-        self.z.subscribe(self.keys.cmd("t0", 1), self.inbox.on_sample)
+        self.z.subscribe(self.keys.pose("t0", 1), self.inbox.on_sample)   # its command rides on its pose
         self.k = -1
         self.last_cmd: AgentCmd | None = None
         self.sent = 0
@@ -71,8 +73,8 @@ class Attacker:
                 continue  # our own forgeries, delivered back to us
             if kind == "clock":
                 self.k = max(self.k, obj.k)
-            else:
-                self.last_cmd = obj
+            elif obj.cmd is not None:
+                self.last_cmd = obj.cmd
         return self.k
 
     def wait_tick(self, k: int, timeout: float = 120) -> None:
@@ -133,8 +135,9 @@ def _pose(k: int, t: float, agent: int = 2) -> AgentPose:
                      gamma=1.0, sense=1.0, u=np.zeros(2), lhat=1.0)
 
 
-def _cmd(k: int, t: float, agent: int = 1, v: float = 20.0) -> AgentCmd:
-    return AgentCmd(t=t, k=k, team="t0", agent=agent, v=v, omega=7.0)
+def _cmd(k: int, t: float, agent: int = 1, v: float = 20.0) -> AgentPose:
+    """A forged command; since wire schema 3 a command rides on its agent's pose, which the world reads."""
+    return dataclasses.replace(_pose(k, t, agent), cmd=AgentCmd(t=t, k=k, team="t0", agent=agent, v=v, omega=7.0))
 
 
 @pytest.mark.timeout(400)

@@ -191,6 +191,7 @@ def test_lockstep_run_reproduces_the_engine(tmp_path, scenario):
     assert res.returncode == 0, res.stderr[-3000:]
     assert_bit_for_bit(out / "run.mcap")
     assert_one_supervisor_message_per_agent_and_tick(out / "run.mcap")
+    assert_one_agent_message_per_tick(out / "run.mcap")
     s = json.loads((out / "summary.json").read_text())
     assert s["mode"] == "lockstep" and s["goal_reached"] and s["collision_free"] and s["proximity_kept"]
     assert s["invalid_messages"] == 0 and s["lost_agents"] == []
@@ -220,6 +221,23 @@ def assert_one_supervisor_message_per_agent_and_tick(mcap: Path) -> None:
         assert (g.sup_p, g.sup_v) == ((pose.p[0], pose.p[1]), (pose.v[0], pose.v[1])), (g.team, g.agent, g.k)
         assert g.patch is None or (g.patch.k, g.patch.agent) == (g.k, g.agent)
     assert any(g.patch is not None for g in guidance)
+
+
+def assert_one_agent_message_per_tick(mcap: Path) -> None:
+    """What an agent sends a tick is one pose carrying its command of the same tick: nothing goes out on the
+    command keys, every recorded pose has its command, and every agent-tick of the run has a command."""
+    rec = load_recording(mcap)
+    ctx = wire.WireContext.from_scenario(rec.scenario)
+    cmd_keys = {rec.keys.cmd(t, i) for t, i in rec.scenario.agent_ids()}
+    poses = 0
+    for r in read_records(mcap):
+        assert r.key not in cmd_keys, f"a message on the command key {r.key}"
+        info = wire.kind_of_key(rec.keys, r.key)
+        if info is not None and info.kind == "pose":
+            _, obj, _ = wire.decode_sample(rec.keys, r.key, r.payload, ctx)
+            assert obj.cmd is not None and (obj.cmd.k, obj.cmd.team, obj.cmd.agent) == (obj.k, obj.team, obj.agent)
+            poses += 1
+    assert poses > 0 and np.isfinite(rec.log.arrays().cmd).all()
 
 
 # ---------------------------------------------------------------------------
@@ -339,16 +357,23 @@ def test_garbage_on_every_key_only_changes_counters(tmp_path):
     keys, sc = run.keys, run.sc
     engine = Engine(sc)
     samples: dict[str, object] = {}
-    engine.bus.tap(lambda key, msg: samples.setdefault(wire.kind_of(msg), msg))
+    from supcov.messages import AgentCmd, NodeStats
+
+    def tap(key, msg):
+        if isinstance(msg, AgentCmd):   # the engine's own key for it; on the wire it rides on the pose (schema 3)
+            if samples["pose"].cmd is None:
+                samples["pose"] = dataclasses.replace(samples["pose"], cmd=msg)
+            return
+        samples.setdefault(wire.kind_of(msg), msg)
+    engine.bus.tap(tap)
     engine.run(max_ticks=3)
-    from supcov.messages import NodeStats
 
     samples["stats"] = NodeStats(t=1.0, k=20, role="agent", name="t0/0", invalid=0, dropped=0, deadline_misses=0,
                                  final=False)
     targets = {keys.clock(): "clock", keys.supervisor_pose("t0"): "supervisor_pose", keys.status("t0"): "status",
                keys.stats("agent", "t0/0"): "stats"}
     for i in range(3):
-        targets |= {keys.state("t0", i): "state", keys.pose("t0", i): "pose", keys.cmd("t0", i): "cmd",
+        targets |= {keys.state("t0", i): "state", keys.pose("t0", i): "pose",
                     keys.guidance("t0", i): "guidance", keys.patch("t0", i): "patch"}
     sent: dict[str, Counter] = {}
     for key, kind in targets.items():

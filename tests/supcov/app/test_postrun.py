@@ -73,9 +73,12 @@ class EngineRun:
         self.messages: list[tuple[str, bytes, object]] = []   # (key, payload, message object)
         seqs: Counter = Counter()
 
+        on_wire = wire.OnTheWire(self.engine.keys)
+
         def tap(key: str, msg) -> None:
-            self.messages.append((key, wire.encode(msg, seqs[key]), msg))
-            seqs[key] += 1
+            for key, msg in on_wire(key, msg):
+                self.messages.append((key, wire.encode(msg, seqs[key]), msg))
+                seqs[key] += 1
 
         self.engine.bus.tap(tap)
         self.engine.run(max_ticks=ticks)
@@ -136,9 +139,12 @@ rec = McapRecorder(path, run_metadata(scenario_name=sc.name, run_id="killed", mo
                    flush_interval_s=0.1, on_flush=lambda i: print("flush", i.messages_durable, flush=True))
 seqs = Counter()
 
+on_wire = wire.OnTheWire(eng.keys)
+
 def tap(key, msg):
-    rec.write(key, wire.encode(msg, seqs[key]), time.time_ns())
-    seqs[key] += 1
+    for key, msg in on_wire(key, msg):
+        rec.write(key, wire.encode(msg, seqs[key]), time.time_ns())
+        seqs[key] += 1
 
 eng.bus.tap(tap)
 rec.start()

@@ -50,12 +50,15 @@ def make_recording(path: Path, scenario: str = "default", ticks: int = TICKS, ru
     seq: Counter = Counter()
     tick = [0, 0]   # ticks seen, messages in this tick
 
+    on_wire = wire.OnTheWire(eng.keys)
+
     def tap(key: str, msg) -> None:
         if isinstance(msg, Clock):
             tick[0], tick[1] = tick[0] + 1, 0
-        msgs.append((key, wire.encode(msg, seq[key]), BASE_NS + tick[0] * TICK_NS + tick[1] * MSG_NS))
-        seq[key] += 1
-        tick[1] += 1
+        for key, msg in on_wire(key, msg):
+            msgs.append((key, wire.encode(msg, seq[key]), BASE_NS + tick[0] * TICK_NS + tick[1] * MSG_NS))
+            seq[key] += 1
+            tick[1] += 1
 
     eng.bus.tap(tap)
     eng.run(max_ticks=ticks)

@@ -37,9 +37,12 @@ def make_recording(path: Path, scenario: str, ticks: int, run_id: str = "rec", m
     msgs: list[tuple[str, bytes]] = []
     seq: Counter = Counter()
 
+    on_wire = wire.OnTheWire(eng.keys)
+
     def tap(key: str, msg) -> None:
-        msgs.append((key, wire.encode(msg, seq[key])))
-        seq[key] += 1
+        for key, msg in on_wire(key, msg):
+            msgs.append((key, wire.encode(msg, seq[key])))
+            seq[key] += 1
 
     eng.bus.tap(tap)
     eng.run(max_ticks=ticks)
@@ -284,9 +287,11 @@ def test_realtime_coverage_the_poses_do_not_explain_is_flagged(single, tmp_path,
     assert ("above what its recorded poses explain" in err) == flagged
 
 
-def test_a_recording_of_an_older_wire_schema_is_refused_naming_its_version(single, tmp_path, capsys):
-    """A recording made before schema 2 (no wire_schema in its metadata, payloads of v = 1) is one clear error
-    for every reader, not a report of nothing but undecodable messages."""
+@pytest.mark.parametrize("old_version", [1, 2])
+def test_a_recording_of_an_older_wire_schema_is_refused_naming_its_version(single, tmp_path, capsys, old_version):
+    """A recording of an older schema (1: no wire_schema in its metadata, payloads of v = 1; 2: the command on
+    its own key, wire_schema 2) is one clear error for every reader, not a report of nothing but undecodable
+    messages."""
     import msgpack
 
     from supcov.app.replay import Source
@@ -294,19 +299,22 @@ def test_a_recording_of_an_older_wire_schema_is_refused_naming_its_version(singl
     path, _ = single
     meta = read_metadata(path)
     meta.pop("recorder", None)
-    assert meta["supcov"].pop("wire_schema") == str(wire.SCHEMA_VERSION) == "2"
+    assert meta["supcov"].pop("wire_schema") == str(wire.SCHEMA_VERSION) == "3"
+    if old_version > 1:
+        meta["supcov"]["wire_schema"] = str(old_version)
     old = tmp_path / "old.mcap"
-    write_mcap(old, meta, [(r.key, msgpack.packb({**msgpack.unpackb(r.payload), "v": 1}))
+    write_mcap(old, meta, [(r.key, msgpack.packb({**msgpack.unpackb(r.payload), "v": old_version}))
                            for r in read_records(path)])
     code, err = _report_err(old, tmp_path / "o", capsys)
-    assert code == 2 and "wire schema version 1" in err and "reads version 2 only" in err, err
+    what = f"wire schema version {old_version}"
+    assert code == 2 and what in err and "reads version 3 only" in err, err
     assert len(err.strip().splitlines()) <= 2 and "Traceback" not in err   # "reading ...", then the error
-    with pytest.raises(ValueError, match="wire schema version 1"):
+    with pytest.raises(ValueError, match=what):
         load_recording(old)
-    with pytest.raises(ValueError, match="wire schema version 1"):
+    with pytest.raises(ValueError, match=what):
         Source.open(old)
     from supcov.analysis.foxglove import export_foxglove
 
-    with pytest.raises(ValueError, match="wire schema version 1"):
+    with pytest.raises(ValueError, match=what):
         export_foxglove(old, tmp_path / "x.mcap")
     assert not (tmp_path / "x.mcap").exists()

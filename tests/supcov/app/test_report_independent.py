@@ -8,6 +8,8 @@ sensing). The runs include γ ramps and tracking.
 
 from __future__ import annotations
 
+import dataclasses
+
 import math
 from collections import Counter
 from pathlib import Path
@@ -21,6 +23,7 @@ from supcov.analysis.recording import load_recording
 from supcov.app import report as rpt
 from supcov.app.engine import Engine
 from supcov.mcap_io import McapRecorder, run_metadata
+from supcov.messages import AgentCmd, AgentPose
 from supcov.scenario import load_scenario, make_grid
 from supcov.transition import Mode
 
@@ -68,7 +71,19 @@ def record(path: Path, scenario: str, max_ticks: int | None) -> FaultyEngine:
     msgs: list[tuple[str, bytes]] = []
     seq: Counter = Counter()
 
+    held: dict = {}
+
     def tap(key: str, msg) -> None:
+        if isinstance(msg, AgentPose):
+            held[msg.team, msg.agent] = msg
+            return
+        if isinstance(msg, AgentCmd):
+            # On the wire (schema 3) the command rides on the pose of its tick: a command whose pose was
+            # withheld (the gap) has nothing to ride on, as a real agent's lost pose takes its command along.
+            pose = held.pop((msg.team, msg.agent), None)
+            if pose is None or pose.k != msg.k:
+                return
+            msg, key = dataclasses.replace(pose, cmd=msg), eng.keys.pose(pose.team, pose.agent)
         msgs.append((key, wire.encode(msg, seq[key])))
         seq[key] += 1
 

@@ -56,10 +56,13 @@ def engine_messages(ticks: int, run_id: str = "seg") -> tuple[dict, list[Record]
     recs: list[Record] = []
     seq: Counter = Counter()
 
+    on_wire = wire.OnTheWire(eng.keys)
+
     def tap(key: str, msg) -> None:
-        recs.append(Record(key, wire.encode(msg, seq[key]), T0_NS + len(recs) * MSG_NS,
-                           T0_NS + len(recs) * MSG_NS, seq[key]))
-        seq[key] += 1
+        for key, msg in on_wire(key, msg):
+            recs.append(Record(key, wire.encode(msg, seq[key]), T0_NS + len(recs) * MSG_NS,
+                               T0_NS + len(recs) * MSG_NS, seq[key]))
+            seq[key] += 1
 
     eng.bus.tap(tap)
     eng.run(max_ticks=ticks)
@@ -139,7 +142,11 @@ def test_segments_read_as_one_recording(run_msgs, single, tmp_path):
     """Killed first segment + a gap + two finished segments: every recorded message once, in log-time order,
     and nothing else; the same through the first segment and through the run folder."""
     meta, recs = run_msgs
-    paths = split(tmp_path / "run", meta, recs, [(0.3, 0.4), (0.7, 0.72)], kill_first=0.6)
+    # The second gap ends before any key's last message (agent 0's patches stop at about 0.70 of the run): a
+    # key that never speaks again cannot show what it lost.
+    paths = split(tmp_path / "run", meta, recs, [(0.3, 0.4), (0.6, 0.62)], kill_first=0.6)
+    last = {r.key: n for n, r in enumerate(recs)}
+    assert min(last.values()) >= int(0.62 * len(recs)), "a key ends inside the gaps: the test would prove less"
     assert not is_finished(paths[0]) and all(is_finished(p) for p in paths[1:])
     per_file = [list(read_records(p)) for p in paths[1:]]
     torn = list(FileOrderReader(paths[0], lambda k: True, segments=False))
@@ -167,7 +174,11 @@ def test_overlapping_segments_are_merged_by_log_time(run_msgs, tmp_path):
 
 def test_gaps_name_exactly_the_messages_lost_per_key(run_msgs, tmp_path):
     meta, recs = run_msgs
-    paths = split(tmp_path / "run", meta, recs, [(0.3, 0.4), (0.7, 0.72)], kill_first=0.6)
+    # The second gap ends before any key's last message (agent 0's patches stop at about 0.70 of the run): a
+    # key that never speaks again cannot show what it lost.
+    paths = split(tmp_path / "run", meta, recs, [(0.3, 0.4), (0.6, 0.62)], kill_first=0.6)
+    last = {r.key: n for n, r in enumerate(recs)}
+    assert min(last.values()) >= int(0.62 * len(recs)), "a key ends inside the gaps: the test would prove less"
     recorded = Counter(k for k, _, _ in FileOrderReader(paths[0], lambda k: True))
     sent = Counter(r.key for r in recs)
     info = postrun.info_dict(tmp_path / "run")
@@ -181,7 +192,7 @@ def test_gaps_name_exactly_the_messages_lost_per_key(run_msgs, tmp_path):
     # Every key the engine published goes on after the last gap, so every missing message is counted.
     assert {k: sent[k] - recorded[k] for k in sent if sent[k] > recorded[k]} == dict(lost)
     # The second gap: exactly the messages not written, per key.
-    a, b = int(0.7 * len(recs)), int(0.72 * len(recs))
+    a, b = int(0.6 * len(recs)), int(0.62 * len(recs))
     assert {k: v["lost"] for k, v in info["gaps"][1]["keys"].items()} == dict(Counter(r.key for r in recs[a:b]))
     text = postrun.format_full_info(info)
     assert "Segments:" in text and "run.seg1.mcap" in text and text.count("\nGap:") == 2
