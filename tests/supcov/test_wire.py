@@ -769,3 +769,36 @@ def test_a_patch_rides_on_its_guidance_and_is_checked_like_a_patch_message():
     reject("guidance", pack(dict(m, patch=dict(m["patch"], a=dict(m["patch"]["a"], data=nan.tobytes())))),
            "guidance.patch.a", "NaN")
     assert wire.decode("guidance", pack(dict(m, patch=None)), CTX)[0].patch is None
+
+
+def test_a_command_rides_on_its_pose_and_is_of_the_poses_own_tick_and_agent():
+    """Wire schema 3: the pose carries the agent's command as [speed, omega], decoded to an AgentCmd of the
+    pose's own t, k, team and agent (a command cannot claim another tick or agent than its pose), bit for bit;
+    nil is a pose without one; there is no cmd message any more."""
+    p = SAMPLES[4]
+    back, _ = wire.decode("pose", wire.encode(p, 3), CTX)
+    assert back.cmd == AgentCmd(t=p.t, k=p.k, team=p.team, agent=p.agent, v=p.cmd.v, omega=p.cmd.omega)
+    assert struct.pack("<2d", back.cmd.v, back.cmd.omega) == struct.pack("<2d", p.cmd.v, p.cmd.omega)
+    m = raw(p)
+    assert m["cmd"] == [p.cmd.v, p.cmd.omega]
+    assert wire.decode("pose", pack(dict(m, cmd=None)), CTX)[0].cmd is None
+    assert "cmd" not in wire.KINDS and AgentCmd not in wire.CLASSES.values()
+    with pytest.raises(WireError, match="not a wire message"):
+        wire.encode(p.cmd, 0)
+
+
+def test_the_engines_messages_on_the_wire_carry_each_command_on_its_pose():
+    """OnTheWire (recordings made from the engine): a pose goes out once the command of its tick comes, carrying
+    it, on the pose key; a command without its pose goes nowhere; every other message passes as it is."""
+    keys = Keys(run="w")
+    on = wire.OnTheWire(keys)
+    pose = dataclasses.replace(SAMPLES[5], cmd=None)
+    cmd = AgentCmd(t=pose.t, k=pose.k, team=pose.team, agent=pose.agent, v=0.5, omega=0.25)
+    assert on(keys.pose(pose.team, pose.agent), pose) == []
+    [(key, out)] = on(keys.cmd(cmd.team, cmd.agent), cmd)
+    assert key == keys.pose(pose.team, pose.agent) and out.cmd is cmd and out.p is pose.p and pose.cmd is None
+    assert on(keys.cmd(cmd.team, cmd.agent), cmd) == []          # its pose withheld: nothing to ride on
+    on(keys.pose(pose.team, pose.agent), pose)
+    assert on(keys.cmd(cmd.team, cmd.agent), dataclasses.replace(cmd, k=cmd.k + 1, t=cmd.t + 0.05)) == []
+    clock = SAMPLES[0]
+    assert on(keys.clock(), clock) == [(keys.clock(), clock)]
