@@ -2,7 +2,10 @@
 
 Writing happens on a dedicated thread fed by a queue, because the MCAP writer does
 blocking file I/O and compression and :meth:`McapRecorder.write` is called from an
-asyncio loop (or a Zenoh callback).  The open chunk is closed and written out
+asyncio loop (or a Zenoh callback).  The thread takes what is queued in batches: it wakes
+every ``BATCH_WAIT_S`` (or sooner, when ``BATCH`` messages wait, the open chunk is due or
+:meth:`McapRecorder.finish` is called), not once per message: a thread wake-up per message
+was most of a recorder's CPU.  The open chunk is closed and written out
 (``Writer.flush``, then ``os.fsync``) ``flush_interval_s`` after the oldest message
 in it was accepted, so a SIGKILLed recorder loses at most the messages of about the
 last interval.
@@ -13,10 +16,10 @@ from __future__ import annotations
 import logging
 import math
 import os
-import queue
 import shutil
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from importlib.util import find_spec
@@ -139,7 +142,10 @@ class McapRecorder:
         self.overwrite = overwrite
         self.on_flush = on_flush
 
-        self._queue: queue.Queue = queue.Queue(maxsize=max_queue)
+        # Accepted, not yet taken by the writer thread: appended under self._lock, taken by the thread alone.
+        self._queue: deque = deque()
+        self.max_queue = max_queue
+        self._wake = threading.Event()   # set: the writer thread should take what is queued now
         self.max_queue_bytes = max_queue_bytes
         self.min_free_bytes = min_free_bytes
         # Set (once, for good) by the writer thread when the disk gets low; write() reads it (a
@@ -244,12 +250,13 @@ class McapRecorder:
             if self._bytes_accepted - self._bytes_done + len(payload) > self.max_queue_bytes:
                 self._dropped += 1
                 return False
-            try:
-                self._queue.put_nowait(item)
-            except queue.Full:
+            if len(self._queue) >= self.max_queue:
                 self._dropped += 1
                 return False
+            self._queue.append(item)
             self._bytes_accepted += len(payload)
+            if len(self._queue) == self.BATCH:
+                self._wake.set()
         return True
 
     def finish(self, timeout_s: float | None = None) -> RecorderStats:
@@ -268,13 +275,10 @@ class McapRecorder:
             if state == _RUNNING:
                 assert self._thread is not None
                 # The stop marker goes behind every accepted message (FIFO), so all of them are
-                # written.  put() may wait for room while the thread drains a full queue.
-                while self._thread.is_alive():
-                    try:
-                        self._queue.put(_STOP, timeout=0.1)
-                        break
-                    except queue.Full:
-                        continue
+                # written (write() accepts nothing more once the state has changed).
+                with self._lock:
+                    self._queue.append(_STOP)
+                self._wake.set()
                 self._thread.join(timeout_s)
                 if self._thread.is_alive():
                     self._set_error(f"writer thread still busy after finish(timeout_s={timeout_s}); "
@@ -304,7 +308,7 @@ class McapRecorder:
             return replace(self._final, dropped=self._dropped)
         return RecorderStats(
             messages_written=self._written, payload_bytes=self._payload_bytes,
-            messages_durable=self._durable, dropped=self._dropped, queued=self._queue.qsize(),
+            messages_durable=self._durable, dropped=self._dropped, queued=len(self._queue),
             channels=len(self._channels), flushes=self._flushes, file_bytes=self._file_bytes,
             finished=self._finished_file, error=self._error)
 
@@ -320,17 +324,19 @@ class McapRecorder:
         last_flush = time.monotonic()
         stop = False
         in_flight = 0  # 1 while an item is being added: if that fails, it is lost too
+        idle = min(self.BATCH_WAIT_S, interval)
         try:
             while not stop:
-                # Sleep until a message arrives or the open chunk is due.
-                timeout = None if oldest is None else max(0.0, oldest + interval - time.monotonic())
-                try:
-                    item = q.get(timeout=timeout)
-                except queue.Empty:
-                    item = None
-                # Drain what is queued without blocking, but check the deadline per message so a
-                # steady stream that never empties the queue is still flushed on time.
-                while item is not None:
+                # Sleep for a batch (woken sooner by a long backlog or finish()), at most until the open chunk
+                # is due.  A message waits here up to ``idle``; the chunk's deadline is anchored on accept times.
+                timeout = idle if oldest is None else min(idle, max(0.0, oldest + interval - time.monotonic()))
+                if not q:
+                    self._wake.wait(timeout)
+                self._wake.clear()
+                # Take what is queued, but check the deadline per message so a steady stream that never
+                # empties the queue is still flushed on time.
+                while q:
+                    item = q.popleft()
                     if item is _STOP:
                         stop = True
                         break
@@ -342,10 +348,6 @@ class McapRecorder:
                         oldest = max(item[5], last_flush)
                     if time.monotonic() - oldest >= interval:
                         break
-                    try:
-                        item = q.get_nowait()
-                    except queue.Empty:
-                        item = None
                 if not stop and oldest is not None and time.monotonic() - oldest >= interval:
                     self._flush()
                     oldest, last_flush = None, time.monotonic()
@@ -405,6 +407,9 @@ class McapRecorder:
                 log.exception("MCAP recorder on_flush callback failed")
 
     DISK_CHECK_BYTES = 64 * 1024 * 1024
+    # The writer thread's batches: it wakes this often (s) while messages come, or once this many wait.
+    BATCH_WAIT_S = 0.05
+    BATCH = 512
 
     def _check_disk(self) -> None:
         self._since_check = 0
@@ -463,8 +468,8 @@ class McapRecorder:
         n = 0
         while True:
             try:
-                item = self._queue.get_nowait()
-            except queue.Empty:
+                item = self._queue.popleft()
+            except IndexError:
                 return n
             if item is not _STOP:
                 n += 1
