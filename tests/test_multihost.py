@@ -300,14 +300,14 @@ def test_a_robot_host_whose_link_goes_down_in_realtime_never_hangs_the_run(net, 
     # The other robot host goes on. Not untouched: while the router still holds the cut host's link
     # (a lease or more), a put towards it can hold up the others (pauses of 0.15–3.9 s seen), so the
     # bound is two leases, not zero: what must not happen is the cut host holding the run for good.
-    stall = longest_gap(times[key % "agent/t0/2/cmd"])
+    stall = longest_gap(times[key % "agent/t0/2/pose"])   # its pose carries its command (wire schema 3)
     assert stall < 2 * NODE_LEASE_MS / 1000, logs
     lost = {d["agent"] for d in summary["lost_agents"]}
     for i in (0, 1):
         stats = times[key % f"stats/agent/t0/{i}"]
         assert any(t > t_up for t in stats), f"agent t0/{i} never reported after the link came back\n{logs}"
         back = min(t for t in stats if t > t_down + 0.9) - t_up  # first report after the outage began
-        cmds = times.get(key % f"agent/t0/{i}/cmd", [])
+        cmds = times.get(key % f"agent/t0/{i}/pose", [])
         resumed = any(t > t_up for t in cmds)
         assert resumed or f"t0/{i}" in lost, f"agent t0/{i} neither resumed nor was declared lost\n{logs}"
         print(f"agent t0/{i}: reports again {back:+.2f} s after the link came back; "

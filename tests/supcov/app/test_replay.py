@@ -282,8 +282,9 @@ def test_replay_delivers_every_message_in_order_with_remapped_keys(recording, ro
 
 def test_filtered_replay_with_start_offset_sends_exactly_the_selection(recording, router):
     path, records = recording
-    opts = rp.ReplayOptions(rate=50.0, topics=("agent/**", "supervisor/*/status"), exclude=("**/cmd",),
-                            start_offset=2.0)
+    # The supervisor's pose is selected, then excluded (since wire schema 3 there is no command key to exclude).
+    opts = rp.ReplayOptions(rate=50.0, topics=("agent/**", "supervisor/*/status", "supervisor/*/pose"),
+                            exclude=("supervisor/*/pose",), start_offset=2.0)
     want = [(s.key, s.record.payload) for s in rp.select(rp.Source.open(path), opts)]
     assert 0 < len(want) < len(records) / 3
     cap = Capture(router)
@@ -294,6 +295,7 @@ def test_filtered_replay_with_start_offset_sends_exactly_the_selection(recording
         cap.close()
     assert [(k, p) for k, p, _ in cap.items] == want
     assert {k.rsplit("/", 1)[1] for k, _ in want} == {"pose", "status"}
+    assert all("/agent/" in k for k, _ in want if k.endswith("/pose")), "an excluded supervisor pose was sent"
 
 
 def _in_order(got: list, want: list) -> bool:
