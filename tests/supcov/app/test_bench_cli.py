@@ -106,9 +106,12 @@ def test_bench_distributed_lockstep_table_follows_from_its_runs(tmp_path):
     mode, n, published, agent, world, supervisor = lines[head + 1].split()
     assert (mode, n) == ("lockstep", "1") and 3.0 <= float(agent) < 3.1, lines[head + 1]
     assert data["lockstep"]["1"]["messages"]["agent"] == pytest.approx(float(agent), abs=0.01)
-    # Published: clock, state, pose, cmd, the supervisor's pose, guidance and status a tick, and each process's
-    # stats every wall second (more of them per tick the slower the loaded machine runs).
-    assert float(published) >= 7.0 and float(world) >= 2.0 and float(supervisor) >= 2.0, lines[head + 1]
+    # Published: clock, state, pose (carrying the command: no message of its own since wire schema 3), the
+    # supervisor's pose, guidance and status a tick, and each process's stats every wall second (more of them
+    # per tick the slower the loaded machine runs, so no upper bound holds under load).
+    # The world hears the agent's pose and the status (its own clock and the stats besides), the supervisor
+    # the agent's pose and the clock.
+    assert float(published) >= 6.0 and float(world) >= 2.0 and float(supervisor) >= 2.0, lines[head + 1]
 
 
 @pytest.mark.timeout(300)
