@@ -51,15 +51,18 @@ def record(path: Path, sc, *, mode: str = "lockstep", liars: tuple[str, ...] = (
     published: list[Status] = []
     team = sc.teams[0].name
 
+    on_wire = wire.OnTheWire(eng.keys)
+
     def tap(key: str, msg) -> None:
-        if isinstance(msg, Status) and msg.team in liars and msg.k >= lie_from:
-            msg = dataclasses.replace(msg, done=True, covered_fraction=max(msg.covered_fraction, sc.run.goal))
-        if isinstance(msg, Status) and msg.team == team:
-            published.append(msg)
-        if isinstance(msg, AgentPose) and msg.team == "t0" and (msg.agent, msg.k) == drop_pose:
-            return
-        msgs.append((key, wire.encode(msg, seq[key])))
-        seq[key] += 1
+        for key, msg in on_wire(key, msg):
+            if isinstance(msg, Status) and msg.team in liars and msg.k >= lie_from:
+                msg = dataclasses.replace(msg, done=True, covered_fraction=max(msg.covered_fraction, sc.run.goal))
+            if isinstance(msg, Status) and msg.team == team:
+                published.append(msg)
+            if isinstance(msg, AgentPose) and msg.team == "t0" and (msg.agent, msg.k) == drop_pose:
+                continue
+            msgs.append((key, wire.encode(msg, seq[key])))
+            seq[key] += 1
 
     eng.bus.tap(tap)
     eng.run(max_ticks=lie_from + 5 if liars else ticks)
