@@ -39,7 +39,8 @@ class CheckpointError(Exception):
 
 @dataclass(frozen=True)
 class Identity:
-    """What a checkpoint must match to be resumed: the same run, scenario, seed, strategy and time mode."""
+    """What a checkpoint must match to be resumed: the same run, scenario, seed, strategy and time mode, and
+    a supcov of the same wire schema (the state holds its messages: an older one's cannot be restored)."""
 
     run_id: str
     role: str
@@ -48,6 +49,7 @@ class Identity:
     seed: int
     strategy: str
     mode: str
+    wire_schema: int | None = None   # None in a checkpoint written before it was kept
 
 
 def scenario_sha(source: str) -> str:
@@ -124,6 +126,10 @@ class StateDir:
         if ident != self.ident:
             diff = [f for f in ("run_id", "scenario_sha", "seed", "strategy", "mode")
                     if getattr(ident, f, None) != getattr(self.ident, f)]
+            if not diff and getattr(ident, "wire_schema", None) != self.ident.wire_schema:
+                raise CheckpointError(f"{self.root}/{self.stem}.ckpt: written by a supcov of wire schema "
+                                      f"{getattr(ident, 'wire_schema', None) or 'before 3'}, this one is "
+                                      f"{self.ident.wire_schema}; remove it or use another --state-dir")
             raise CheckpointError(f"{self.root}/{self.stem}.ckpt: a checkpoint of another run (differs in "
                                   f"{', '.join(diff) or 'role'}); remove it or use another --state-dir")
         return state

@@ -472,7 +472,8 @@ class Runtime:
 
         return StateDir(self.cfg.state_dir, Identity(run_id=self.cfg.run_id, role=self.role, name=self.name,
                                                      scenario_sha=scenario_sha(self.sc.source), seed=self.seed,
-                                                     strategy=self.cfg.strategy, mode=self.cfg.mode))
+                                                     strategy=self.cfg.strategy, mode=self.cfg.mode,
+                                                     wire_schema=wire.SCHEMA_VERSION))
 
     def counters(self) -> dict:
         """What a checkpoint keeps of this process's counts, so a restarted process counts on."""

@@ -36,6 +36,17 @@ def test_a_checkpoint_of_another_run_is_refused_naming_the_difference(tmp_path, 
         StateDir(tmp_path, ident(**{field: value})).load()
 
 
+def test_a_checkpoint_of_another_wire_schema_is_refused_in_one_error_naming_it(tmp_path):
+    """A state directory left by an older supcov (a checkpoint holds that version's messages) is one clear
+    error, not a KeyError from deep in a restore; so is one from before the schema was kept."""
+    StateDir(tmp_path / "a", ident(wire_schema=2)).save({"k": 1})
+    with pytest.raises(CheckpointError, match="wire schema 2, this one is 3"):
+        StateDir(tmp_path / "a", ident(wire_schema=3)).load()
+    StateDir(tmp_path / "b", ident()).save({"k": 1})   # written without the field
+    with pytest.raises(CheckpointError, match="wire schema before 3"):
+        StateDir(tmp_path / "b", ident(wire_schema=3)).load()
+
+
 def test_a_torn_newest_checkpoint_falls_back_to_the_previous_one(tmp_path):
     d = StateDir(tmp_path, ident())
     d.save({"k": 1})
