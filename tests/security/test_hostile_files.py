@@ -7,41 +7,23 @@ this process through the CLI's ``main`` (a traceback would be an exception escap
 
 from __future__ import annotations
 
-import contextlib
-import importlib.util
-import io
+import sys
 import struct
 from pathlib import Path
 
 import pytest
 
-from supcov.app.cli import main
 from supcov.mcap_io import McapRecorder, read_metadata, read_records
 from supcov.wire import SCHEMA_VERSION
 
 REPO = Path(__file__).resolve().parents[2]
 TINY = str(REPO / "tests" / "data" / "tiny.toml")
 
-
-def _report_tests():
-    # tests are not a package (--import-mode=importlib): load the sibling module by path for its helpers.
-    spec = importlib.util.spec_from_file_location("_report_tests", REPO / "tests" / "supcov" / "app" / "test_report.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from cli_helpers import report_tests, run_cli  # noqa: E402  (one in-process CLI call for the hostile-file tests)
 
 
-_rep = _report_tests()
-
-
-def run_cli(*args: str) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            rc = main(list(args))
-        except SystemExit as exc:  # argparse
-            rc = exc.code
-    return rc, out.getvalue(), err.getvalue()
+_rep = report_tests()
 
 
 @pytest.fixture(scope="module")

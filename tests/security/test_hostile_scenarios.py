@@ -7,27 +7,18 @@ escaping it); each fails while loading the scenario, before it opens a session o
 
 from __future__ import annotations
 
-import contextlib
-import io
+import sys
 import os
 from pathlib import Path
 
 import pytest
 
-from supcov.app.cli import main
 
 REPO = Path(__file__).resolve().parents[2]
 TINY = REPO / "tests" / "data" / "tiny.toml"
 
-
-def run_cli(*args: str) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            rc = main(list(args))
-        except SystemExit as exc:  # argparse
-            rc = exc.code
-    return rc, out.getvalue(), err.getvalue()
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from cli_helpers import run_cli  # noqa: E402  (one in-process CLI call for the hostile-file tests)
 
 
 def hostile_files(d: Path) -> dict[str, Path]:

@@ -9,17 +9,14 @@ the run's private keys, are checked in tests/security/test_secure_run.py.
 
 from __future__ import annotations
 
-import contextlib
-import importlib.util
-import io
 import json
 import os
 import shutil
+import sys
 from pathlib import Path
 
 import pytest
 
-from supcov.app.cli import main
 from supcov.mcap_io import McapRecorder, read_metadata, read_records
 from supcov.scenario import load_scenario
 from supcov.security.certs import identity, paths, run_identities, write_certs
@@ -28,22 +25,8 @@ from supcov.security.signing import signature_path, sign_recording, verify_recor
 REPO = Path(__file__).resolve().parents[2]
 TINY = str(REPO / "tests" / "data" / "tiny.toml")
 
-
-def _report_tests():
-    spec = importlib.util.spec_from_file_location("_report_tests", REPO / "tests" / "supcov" / "app" / "test_report.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def run_cli(*args: str) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            rc = main(list(args))
-        except SystemExit as exc:
-            rc = exc.code
-    return rc, out.getvalue(), err.getvalue()
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from cli_helpers import report_tests, run_cli  # noqa: E402  (one in-process CLI call for the hostile-file tests)
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +34,7 @@ def signed(tmp_path_factory) -> Path:
     """A run folder as a secure run leaves it, its recording signed by the run's recorder."""
     d = tmp_path_factory.mktemp("signed")
     write_certs(d / "certs", run_identities(load_scenario(TINY)))
-    _report_tests().make_recording(d / "run.mcap", TINY, 20)
+    report_tests().make_recording(d / "run.mcap", TINY, 20)
     rec = paths(d / "certs", identity("recorder"))
     sign_recording(d / "run.mcap", rec.cert, rec.key)
     return d
