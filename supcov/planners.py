@@ -31,6 +31,10 @@ scheme is still the paper's.
 sensing still owed within 2R of them per second of deployment instead of by nearness, and lands on the
 edge of that uncovered ground. It is slower than ``swift`` on the shipped scenarios (docs/choices.md
 says by how much and why); it stays a named option for that comparison.
+
+``ends`` (ours, docs/choices.md) has swift's dwell rule, references and cascade, but of the cells about
+as near it takes the one with the least uncovered ground around it: loose ends (specks, slivers) before
+the body of a region, so what the coverage law leaves behind is collected while the agent is beside it.
 """
 
 from __future__ import annotations
@@ -223,6 +227,46 @@ def richest(ctx: PlanContext) -> np.ndarray | None:
 
 
 
+# Planner ``ends``: metres of extra trip one uncovered neighbourhood (the whole disc of radius
+# ``THIN_RADIUS``·R around a cell uncovered) is worth avoiding.
+THIN_WEIGHT = 2.0
+THIN_RADIUS = 1.0
+
+
+def uncovered_share(ctx: PlanContext, radius: float) -> np.ndarray:
+    """Per cell, the fraction (0–1) of the cells with φ > 0 within ``radius`` (m) of it that are uncovered (A < A*)."""
+    ground = ctx.phi > 0
+    uncovered = (ground & (ctx.a < ctx.cp.a_star)).astype(float)
+    return disk_sums(ctx.grid, uncovered, radius) / np.maximum(disk_sums(ctx.grid, ground.astype(float), radius), 1.0)
+
+
+def ends(ctx: PlanContext) -> np.ndarray | None:
+    """Planner ``ends``: the uncovered cell nearest in d + THIN_WEIGHT·R·(uncovered share within THIN_RADIUS·R).
+
+    ``partition``'s candidates, exclusions and share cascade (so a claimed disc is overlapped only when
+    nothing else is left), but within each level the cell minimising the trip d (m) plus a penalty for
+    landing in the middle of uncovered ground: the share of the ground within R of the cell that is
+    still uncovered, times THIN_WEIGHT·R m. So among cells about as near, the agent takes a speck, a
+    sliver before the body of a region (up to THIN_WEIGHT·R m farther for a wholly uncovered
+    neighbourhood against none): what the coverage law leaves behind is collected while the agent is
+    beside it, instead of by a later trip across the field. Ties: row-major. Projected onto B(p_s, r_p).
+    """
+    candidates = _candidates(ctx)
+    if not candidates.any():
+        return None
+    grid = ctx.grid
+    share = uncovered_share(ctx, THIN_RADIUS * ctx.R)
+    mine = own_share(ctx, candidates)
+    away, unclaimed, anything = _exclusions(ctx, candidates)
+    for keep in (away & mine, unclaimed & mine, away, unclaimed, anything & mine, anything):
+        ii, jj = np.nonzero(keep)
+        if len(ii):
+            d = np.hypot(grid.xc[jj] - ctx.p[0], grid.yc[ii] - ctx.p[1])
+            n = int(np.argmin(d + THIN_WEIGHT * ctx.R * share[ii, jj]))
+            return project_to_disk(np.array([grid.xc[jj[n]], grid.yc[ii[n]]]), ctx.ps, ctx.r_p)
+    return None
+
+
 @dataclass(frozen=True)
 class Planner:
     """Where to deploy a stuck agent, and how long to let it dwell before that."""
@@ -246,6 +290,8 @@ REGISTRY: dict[str, Planner] = {p.name: p for p in (
     Planner("swift", "partition's targets, deployments whose reference peaks at v_max", partition, 0.5, peak=1.0),
     Planner("richest", "the edge of the most uncovered ground within 2R per second of travel, swift's references",
             richest, 0.5, peak=1.0),
+    Planner("ends", "swift, but of cells about as near the one with the least uncovered ground around it "
+            "(specks and slivers first)", ends, 0.5, peak=1.0),
 )}
 NAMES: tuple[str, ...] = tuple(REGISTRY)
 

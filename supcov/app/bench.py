@@ -19,7 +19,7 @@ from pathlib import Path
 from supcov.scenario import PLANNERS, STRATEGIES, ScenarioError, load_scenario, scenario_names
 
 DEFAULT_ROWS = ("supervised/nearest", "supervised/dwell", "supervised/partition", "supervised/swift",
-                "supervised/richest", "supervised-sensing/swift", "switching/nearest", "lawnmower")
+                "supervised/richest", "supervised/ends", "supervised-sensing/swift", "switching/nearest", "lawnmower")
 
 
 def parse_row(row: str) -> tuple[str, str | None]:

@@ -464,9 +464,9 @@ def test_dwell_planner_keeps_an_agent_while_uncovered_ground_is_within_reach():
         assert (Mode.TO_TRACKING in modes) == (not with_speck)
 
 
-@pytest.mark.parametrize("planner", ["swift", "richest", "partition", "nearest"])
+@pytest.mark.parametrize("planner", ["swift", "richest", "ends", "partition", "nearest"])
 def test_deployment_reference_peaks_at_the_planners_speed(planner):
-    """`swift`'s and `richest`'s minimum-jerk references peak at v_max, the paper's planners' at v_ref, and never beyond."""
+    """`swift`'s, `richest`'s and `ends`' minimum-jerk references peak at v_max, the paper's planners' at v_ref, and never beyond."""
     from supcov.planners import REGISTRY as PLANNERS
 
     peak = PLANNERS[planner].peak * SC.robot.v_max or PO.v_ref

@@ -13,7 +13,7 @@ from supcov.field import CoverageParams
 from supcov.grid import Grid
 from supcov import planners
 from supcov.planners import REGISTRY as PLANNERS
-from supcov.planners import PlanContext, disk_sums, nearest, partition, project_to_disk, richest
+from supcov.planners import PlanContext, disk_sums, ends, nearest, partition, project_to_disk, richest
 from supcov.transition import Mode
 
 CP = CoverageParams()
@@ -160,9 +160,9 @@ def test_registry():
 # --- planners `partition` and `swift` (the same targets) -------------------------------
 
 # Planners whose targets must serve uncovered ground from within r_p and keep off claimed discs while
-# other ground is left: partition, swift (partition's targets) and richest. The property tests below
+# other ground is left: partition, swift (partition's targets), richest and ends. The property tests below
 # run on each through the registry, so a planner that stops meeting them is caught.
-SHARE_PLANNERS = ["partition", "swift", "richest"]
+SHARE_PLANNERS = ["partition", "swift", "richest", "ends"]
 
 
 def test_swift_takes_partitions_targets_and_dwells_like_it():
@@ -341,6 +341,101 @@ def test_richest_scores_every_candidate_by_owed_sensing_per_second(seed, density
     assert any(np.allclose(project_to_disk(C[i, j], ps, r_p), target) for i, j in edge or cells)
 
 
+# --- planner `ends` ---------------------------------------------------------------------------
+
+def test_ends_dwells_and_deploys_like_swift():
+    assert PLANNERS["ends"].choose is ends
+    assert PLANNERS["ends"].dwell == PLANNERS["swift"].dwell and PLANNERS["ends"].peak == 1.0
+
+
+def test_ends_takes_a_speck_before_the_body_of_a_region_about_as_near():
+    """A region's edge 5 m away and a speck 3 m farther: swift takes the edge, ends the speck; a speck
+    THIN_WEIGHT·R m farther than the edge is not worth it, and the region's edge is taken."""
+    region = ((20.0, 11.0), 4.0)            # its edge is 5 m south of the agent
+    p = (20.0, 20.0)
+    near_speck, far_speck = ((28.0, 20.0), 0.4), ((20.0 + 5.0 + planners.THIN_WEIGHT * R + 1.0, 20.0), 0.4)
+    for speck, takes_speck in ((near_speck, True), (far_speck, False)):
+        a = field_with_uncovered(blobs(region, speck))
+        c = ctx(a, p=p)
+        assert np.linalg.norm(partition(c) - region[0]) <= region[1] + GRID.h
+        t = ends(c)
+        if takes_speck:
+            assert np.linalg.norm(t - speck[0]) <= speck[1] + GRID.h
+        else:
+            assert np.linalg.norm(t - region[0]) <= region[1] + GRID.h
+            assert np.linalg.norm(t - np.asarray(p)) <= 5.0 + GRID.h     # and its nearest edge
+
+
+def test_ends_takes_a_sliver_before_a_nearer_region_edge():
+    """A region's edge 5 m south and a 0.5 m-wide sliver 6 m east: swift takes the edge, ends the sliver
+    (the coverage law leaves slivers behind; taken now, they need no trip back later)."""
+    region = ((20.0, 11.0), 4.0)
+    sliver = (np.abs(C[:, :, 0] - 26.25) <= 0.25) & (np.abs(C[:, :, 1] - 20.0) <= 6.0)
+    a = field_with_uncovered(blobs(region) | sliver)
+    c = ctx(a, p=(20.0, 20.0))
+    assert np.linalg.norm(partition(c) - region[0]) <= region[1] + GRID.h
+    t = ends(c)
+    assert sliver[GRID.cell_of(*t)]
+    assert np.linalg.norm(t - (20.0, 20.0)) <= 6.25 + GRID.h      # its nearest cell
+
+
+SMALL = Grid(0.0, 0.0, 16.0, 12.0, 0.5)
+SC_ = SMALL.centres()
+
+
+@settings(max_examples=25, deadline=None, database=None)
+@given(seed=st.integers(0, 2 ** 31 - 1), density=st.floats(0.01, 0.3), r_p=st.floats(3.0, 12.0),
+       n_claimed=st.integers(0, 3), n_covering=st.integers(0, 3))
+def test_ends_minimises_trip_plus_uncovered_share_level_by_level(seed, density, r_p, n_claimed, n_covering):
+    """The target is the projection of the cell minimising d + THIN_WEIGHT·R·share over the first non-empty
+    level of partition's cascade, share being the uncovered fraction of φ > 0 ground within THIN_RADIUS·R.
+    Checked cell by cell with direct counts and distances (no FFT, no planner helpers)."""
+    rng = np.random.default_rng(seed)
+    phi = np.where(rng.random(SMALL.shape) < 0.15, 0.0, 1.0)
+    mask = rng.random(SMALL.shape) < density
+    a = np.where(mask, rng.uniform(0.0, CP.a_star, SMALL.shape), 1.01 * CP.a_star)
+    ps, p = rng.uniform(2.0, 14.0, 2), rng.uniform(0.0, 16.0, 2)
+    claimed, covering = rng.uniform(0, 16, (n_claimed, 2)), rng.uniform(0, 16, (n_covering, 2))
+    c = PlanContext(grid=SMALL, a=a, phi=phi, cp=CP, R=R, r_p=r_p, ps=ps, p=p, claimed=claimed, covering=covering)
+    target = ends(c)
+    uncovered = mask & (phi > 0)
+    cand = uncovered & (((SC_ - ps) ** 2).sum(-1) <= (r_p + R / 2) ** 2)
+    if not cand.any():
+        assert target is None
+        return
+
+    def near(points, radius):
+        pts = np.asarray(points).reshape(-1, 2)
+        if not len(pts):
+            return np.zeros(SMALL.shape, dtype=bool)
+        return (((SC_[:, :, None, :] - pts) ** 2).sum(-1) <= radius * radius).any(-1)
+
+    mine_d2 = ((SC_ - p) ** 2).sum(-1)
+    others = np.vstack([claimed.reshape(-1, 2), covering.reshape(-1, 2)])
+    mine = np.ones(SMALL.shape, dtype=bool)
+    for o in others:
+        mine &= ((SC_ - o) ** 2).sum(-1) >= mine_d2
+    away = cand & ~near(claimed, 2 * R) & ~near(covering, 2 * R)
+    unclaimed = cand & ~near(claimed, 2 * R)
+    levels = [away & mine, unclaimed & mine, away, unclaimed, cand & mine, cand]
+    keep = next(lv for lv in levels if lv.any())
+    rad2 = (planners.THIN_RADIUS * R) ** 2
+    best, best_cost = None, np.inf
+    for i, j in zip(*np.nonzero(keep)):                      # row-major: the first minimum wins ties
+        disc = ((SC_ - SC_[i, j]) ** 2).sum(-1) <= rad2
+        share = (disc & uncovered).sum() / max((disc & (phi > 0)).sum(), 1)
+        cost = np.hypot(*(SC_[i, j] - p)) + planners.THIN_WEIGHT * R * share
+        if cost < best_cost - 1e-9:
+            best, best_cost = SC_[i, j], cost
+    expected = project_to_disk(best, ps, r_p)
+    # Round-off in the FFT's share (~1e-12) can swap exact ties: then the cost must tie too.
+    if not np.allclose(target, expected):
+        ti, tj = next((i, j) for i, j in zip(*np.nonzero(keep)) if np.allclose(project_to_disk(SC_[i, j], ps, r_p), target))
+        disc = ((SC_ - SC_[ti, tj]) ** 2).sum(-1) <= rad2
+        share = (disc & uncovered).sum() / max((disc & (phi > 0)).sum(), 1)
+        assert np.hypot(*(SC_[ti, tj] - p)) + planners.THIN_WEIGHT * R * share == pytest.approx(best_cost, abs=1e-9)
+
+
 @functools.lru_cache(maxsize=None)
 def _nearest_on(scenario: str) -> dict:
     """Summary of supervised `nearest` on ``scenario`` seed 0: the continuity baseline, run once per session."""
@@ -351,10 +446,11 @@ def _nearest_on(scenario: str) -> dict:
 
 
 @pytest.mark.timeout(900)
-@pytest.mark.parametrize("name,strategy", [*((n, "supervised") for n in PLANNERS), ("swift", "supervised-sensing")])
+@pytest.mark.parametrize("name,strategy", [*((n, "supervised") for n in PLANNERS), ("swift", "supervised-sensing"),
+                                           ("ends", "supervised-sensing")])
 def test_every_planner_finishes_the_task_safely(name, strategy):
-    """Termination: with each registered planner the supervised scheme (and swift with sensing kept on while
-    tracking) reaches the goal on a small scenario, collision-free and in range, and p99 |du/dt| stays within
+    """Termination: with each registered planner the supervised scheme (and swift and ends with sensing kept on
+    while tracking) reaches the goal on a small scenario, collision-free and in range, and p99 |du/dt| stays within
     2× that of supervised `nearest` (continuity kept)."""
     from pathlib import Path
 
