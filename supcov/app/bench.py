@@ -18,8 +18,9 @@ from pathlib import Path
 
 from supcov.scenario import PLANNERS, STRATEGIES, ScenarioError, load_scenario, scenario_names
 
+# `supervised/richest` is left out: slower than `swift` in every scenario (README), it only lengthened the run.
 DEFAULT_ROWS = ("supervised/nearest", "supervised/dwell", "supervised/partition", "supervised/swift",
-                "supervised/richest", "supervised/ends", "supervised-sensing/swift", "switching/nearest", "lawnmower")
+                "supervised/ends", "supervised-sensing/swift", "switching/nearest", "lawnmower")
 
 
 def parse_row(row: str) -> tuple[str, str | None]:
