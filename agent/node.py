@@ -2,9 +2,9 @@
 
 It listens to its own state, its supervisor's guidance (which carries the
 supervisor's pose and, on the ticks that have one, the agent's patch), and the
-clock; for every state it publishes its pose with its command attached (one message that the world and
-the supervisor both read).  Lockstep: state(k) is
-answered once the guidance of tick k−1 has arrived.  Realtime: the newest state is
+clock; for every state it publishes its pose with its command attached (one message
+that the world and the supervisor both read).  Lockstep: state(k) is answered once
+the guidance of tick k−1 has arrived.  Realtime: the newest state is
 answered at once with whatever guidance is at hand; older pending states are
 dropped (and counted).
 """

@@ -1,8 +1,8 @@
 """The world process: the clock master in lockstep, the wall-clock simulator in realtime.
 
 Lockstep tick k (architecture §3): publish clock(k) and every agent's state(k); wait
-for the command of tick k from every live agent (it rides on the agent's pose(k)) and status(k) — the acknowledgement — from every
-supervisor; integrate to k+1.  Realtime: every dt/speed wall seconds, publish and
+for the command of tick k from every live agent (it rides on the agent's pose(k)) and
+status(k) — the acknowledgement — from every supervisor; integrate to k+1.  Realtime: every dt/speed wall seconds, publish and
 integrate with the latest command of each agent (zero-order hold).  Either way
 the run ends when every supervisor reports done or t_max is reached, with a last
 clock message carrying ``done``.
