@@ -184,27 +184,39 @@ def test_realtime_late_agent_zero_order_hold_drops_and_misses(tmp_path):
     victim = run.info["children"]["agent/t0/1"]
     os.kill(victim, signal.SIGSTOP)
     t0 = run.sim_time()
+    # The fault: the agent frozen for 40 periods of the world's (2 s of simulated time), or 2.5 s of wall
+    # time on a machine so loaded that the world itself runs behind, whichever comes first. The wall
+    # bound keeps the stop inside the agent's 3 s lease, so it is starved, not lost.
+    wall_end = time.monotonic() + 2.5
     try:
-        time.sleep(2.0)  # the fault: 40 periods of 50 ms without this agent (its lease is 3 s)
+        while run.sim_time() < t0 + 2.0 and time.monotonic() < wall_end:
+            time.sleep(0.02)  # polling the world's clock; the stop itself is the fault being injected
     finally:
         os.kill(victim, signal.SIGCONT)
     t1 = run.sim_time()
+    stopped = int(round((t1 - t0) / 0.05))  # world ticks published while the agent was frozen
+    assert stopped >= 20, f"the world advanced only {stopped} ticks in 2.5 s of wall time"
     code, out, err = run.finish(timeout=260)
     assert code == 0, err[-3000:]
-    world = _log(run, "world")
-    per = dict(re.findall(r"(t0/\d)=(\d+)", world.split("deadline misses per agent:")[-1].splitlines()[0]))
-    misses = {k: int(v) for k, v in per.items()}
-    # Its stop costs it up to 40 periods more than the others, whose misses are the machine's noise (fewer
-    # on a loaded machine, where the world itself runs behind the wall clock and resynchronises).
-    assert misses["t0/1"] >= max(misses["t0/0"], misses["t0/2"]) + 10, misses
     s = run.summary()
     assert s["lost_agents"] == [] and s["collision_free"]
     rec = load_recording(run.dir / "run.mcap")
-    # Dropping of superseded states: on waking it answered the newest state, not each queued one.
-    assert rec.stats["agent/t0/1"].dropped >= 10, rec.stats["agent/t0/1"]
     cmd_ks = sorted(c[0] for c in rec.log.cmds[("t0", 1)])
     k_a, k_b = max(zip(cmd_ks, cmd_ks[1:]), key=lambda ab: ab[1] - ab[0])
-    assert k_b - k_a >= 15, f"no command gap for the 2 s stop (largest {k_a}..{k_b})"
+    gap = k_b - k_a - 1  # ticks without a command from the frozen agent
+    # On waking it takes in the states queued meanwhile in bursts, answering the newest of each burst, so
+    # its commands resume before the world's clock is reached: the largest gap is part of the stop, how
+    # much depends on how the burst was split (21 of a 40-tick stop seen at load 2).
+    assert gap >= min(15, stopped // 3), f"no command gap for the {stopped}-tick stop (largest {k_a}..{k_b})"
+    # Each tick of the stop is a deadline miss of that agent (no command of its own in the period; a late
+    # one for an older tick does not count), charged to it by name, whatever the other agents' misses (the
+    # machine's noise) were.
+    world = _log(run, "world")
+    per = dict(re.findall(r"(t0/\d)=(\d+)", world.split("deadline misses per agent:")[-1].splitlines()[0]))
+    misses = {k: int(v) for k, v in per.items()}
+    assert misses["t0/1"] >= stopped - 3, (misses, stopped)
+    # Dropping of superseded states: it answered only the newest of each burst, not each queued state.
+    assert rec.stats["agent/t0/1"].dropped >= stopped // 4, (rec.stats["agent/t0/1"], stopped)
     assert t0 / 0.05 - 40 <= k_a <= t1 / 0.05 + 40, (k_a, t0, t1)
     # Zero-order hold, then the watchdog: the command of tick k_a (the last before the stop) drives the
     # robot over ticks k_a … k_a + hold − 1 (robot.cmd_timeout), after which the world brakes it to a
@@ -228,7 +240,9 @@ def test_realtime_late_agent_zero_order_hold_drops_and_misses(tmp_path):
     last_move = max(moving, default=k_a - 5)
     assert last_move <= k_a + hold, f"the robot still moved {last_move - k_a} ticks after its last command"
     still = [k for k in ticks if k > last_move]
-    assert len(still) >= 8, f"no standstill during the stop (last motion at {last_move}, next command {k_b})"
+    # A standstill over the rest of the gap (ticks k_a + hold + 1 … k_b − 4 are judged: 8 on an unloaded
+    # machine, fewer when the world published fewer ticks during the stop).
+    assert len(still) >= min(8, gap - hold - 5), f"no standstill during the stop (last motion at {last_move}, next command {k_b})"
     # Zero-order hold: within the hold the robot kept one command (judged on the hold's last two ticks).
     if last_move - 1 > k_a:
         held = np.array([arc(k) for k in (last_move - 1, last_move)])
