@@ -43,10 +43,11 @@ def _last_report(out: str) -> dict:
     return rows[-1]
 
 
-@pytest.mark.timeout(120)
+@pytest.mark.timeout(180)
 def test_router_freezes_never_deliver_on_a_wrong_key_and_the_session_recovers():
     port = free_tcp_port()
     procs: list[subprocess.Popen] = []
+    consumed: list[str] = []  # the victim's output lines read while the test waited on them
     watcher = None
     try:
         router = _start("router", port)
@@ -69,7 +70,19 @@ def test_router_freezes_never_deliver_on_a_wrong_key_and_the_session_recovers():
             seen = any(ev.alive and ev.key == "t/alive/victim" for ev in alive.drain())
             time.sleep(0.05)
         assert seen, "the victim's liveliness token did not come back"
-        time.sleep(1.0)  # let the victim count samples on its new session
+        # Read the victim's reports (every 20 puts) until two on its latest session show samples still
+        # counted, bounded: on a starved machine the second report can be seconds away.
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            line = victim.stdout.readline()
+            if not line:
+                break  # the victim exited: its output is judged below
+            consumed.append(line)
+            if line.startswith("{"):
+                rows = [json.loads(x) for x in consumed if x.startswith("{")]
+                same = [r for r in rows if r["reopened"] == rows[-1]["reopened"]]
+                if rows[-1]["reopened"] >= 1 and len(same) >= 2 and same[-1]["ok"] > same[0]["ok"]:
+                    break
     finally:
         for p in reversed(procs):
             if p.poll() is None:
@@ -78,7 +91,7 @@ def test_router_freezes_never_deliver_on_a_wrong_key_and_the_session_recovers():
         outs = [p.communicate(timeout=10)[0] for p in procs]
         if watcher is not None:
             watcher.close()
-    out = outs[-1]
+    out = "".join(consumed) + outs[-1]
     assert "MISDELIVERED" not in out, "\n".join(line for line in out.splitlines() if "MISDELIVERED" in line)[:2000]
     rows = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
     last = rows[-1]
