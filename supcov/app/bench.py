@@ -3,7 +3,8 @@
 Each cell shows medians over the seeds of the ratio T_cov / T_LB (lower is
 better; ∞ when the goal was not reached), of the worst |du/dt| and of its 99th
 percentile (m/s²), and the smallest separation (m, the minimum over seeds).  Runs go through the same
-engine as ``supcov sim``, in a process pool.
+engine as ``supcov sim``, in a process pool.  The JSON (``-o``) also has, for each run that reached its goal,
+the four factors of its ratio (:func:`time_factors`).
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+
+import numpy as np
 
 from supcov.scenario import PLANNERS, STRATEGIES, ScenarioError, load_scenario, scenario_names
 
@@ -37,16 +40,54 @@ def shipped_scenarios() -> list[str]:
     return scenario_names()
 
 
+def time_factors(t: np.ndarray, sense: np.ndarray, masses: np.ndarray, t_cover: float, a: np.ndarray,
+                 phi: np.ndarray, cell_area: float, a_star: float) -> dict[str, float]:
+    """Where T_cov/T_LB comes from: ``blind`` · ``outside`` · ``overshoot`` · ``short`` equals it exactly.
+
+    ``t`` (K,) s and ``sense`` (K, N) are the agents' logged sensing intensities (NaN: no pose),
+    ``masses`` (N,) each agent's sensing per second at full intensity (πMR²/3, m²·s/s), ``a`` the
+    team's final A and ``phi`` φ on the grid (cells of ``cell_area`` m²).
+    ``blind``: what the agents could have sensed in ``t_cover`` s over what they sensed (1: always on);
+    ``outside``: what they sensed over what fell on φ > 0 ground (off-grid and φ = 0 sensing is lost);
+    ``overshoot``: what fell on φ > 0 ground over its useful part, Σ min(A, A*) (1: no cell beyond A*);
+    ``short``: A*·area(φ > 0) over that useful part (≥ 1; > 1 by what the goal leaves uncovered).
+    Sensing goes linearly between consecutive poses, as the supervisor integrates it.
+    """
+    sensed = 0.0
+    for n in range(sense.shape[1]):
+        ok = ~np.isnan(sense[:, n])
+        tn, sn = t[ok], sense[ok, n]
+        if len(tn) > 1:
+            sensed += float(masses[n]) * float(np.sum(np.diff(tn) * 0.5 * (sn[1:] + sn[:-1])))
+    ground = phi > 0
+    inside = float(a[ground].sum()) * cell_area
+    useful = float(np.minimum(a[ground], a_star).sum()) * cell_area
+    need = a_star * float(np.count_nonzero(ground)) * cell_area
+    nan = float("nan")
+    return {"blind": t_cover * float(np.sum(masses)) / sensed if sensed > 0 else nan,
+            "outside": sensed / inside if inside > 0 else nan,
+            "overshoot": inside / useful if useful > 0 else nan,
+            "short": need / useful if useful > 0 else nan}
+
+
 def _one(job: tuple[str, str, str | None, int]) -> dict:
     scenario, strategy, planner, seed = job
     from supcov.app.sim import simulate
-    from supcov.scenario import resolve_run
+    from supcov.scenario import make_grid, make_importance, resolve_run, sensing_masses
 
-    _, s = simulate(resolve_run(scenario, seed=seed, strategy=strategy, planner=planner))
-    return {"scenario": scenario, "row": f"{strategy}/{planner}" if planner else strategy, "seed": seed,
-            "ratio": s["ratio"], "max_du_dt": s["max_du_dt"], "p99_du_dt": s["p99_du_dt"], "min_pair_distance": s["min_pair_distance"],
-            "collision_free": s["collision_free"], "proximity_kept": s["proximity_kept"],
-            "goal_reached": s["goal_reached"], "wall_time": s["wall_time"], "sim_time": s["sim_time"]}
+    spec = resolve_run(scenario, seed=seed, strategy=strategy, planner=planner)
+    result, s = simulate(spec)
+    row = {"scenario": scenario, "row": f"{strategy}/{planner}" if planner else strategy, "seed": seed,
+           "ratio": s["ratio"], "max_du_dt": s["max_du_dt"], "p99_du_dt": s["p99_du_dt"], "min_pair_distance": s["min_pair_distance"],
+           "collision_free": s["collision_free"], "proximity_kept": s["proximity_kept"],
+           "goal_reached": s["goal_reached"], "wall_time": s["wall_time"], "sim_time": s["sim_time"]}
+    if s["t_cover"] is not None:  # the ratio's factors (docs/choices.md, "Where the supervised scheme's time goes")
+        sc = spec.scenario
+        grid = make_grid(sc)
+        arr = result.log.arrays()
+        row.update(time_factors(arr.t, arr.sense, np.asarray(sensing_masses(sc)), s["t_cover"], result.final_field,
+                                make_importance(sc, grid), grid.cell_area, sc.coverage.a_star))
+    return row
 
 
 def _cell(results: list[dict]) -> str:
