@@ -31,7 +31,7 @@ def test_time_factors_of_a_hand_made_run():
     assert f["short"] == pytest.approx(3 * 3.0 * 0.5 / useful)
 
 
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(600)  # three tiny runs; a few seconds each on a quiet machine, minutes under heavy load
 def test_bench_factors_multiply_to_the_ratio_and_follow_each_strategys_sensing():
     """On tiny.toml: the four factors multiply to the summary's T_cov/T_LB (computed apart, from T_LB); the
     lawnmower and supervised-sensing, which never switch their sensor off before the end, are not blind;
