@@ -11,6 +11,7 @@ clock message carrying ``done``.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import math
 import time
 
@@ -19,8 +20,10 @@ from supcov.node import (Alive, NodeConfig, Out, Runtime, Stall, Ticker, add_nod
                          node_config_from_namespace, load_checkpoint, pump, run_role, supervisor_name)
 from supcov.scenario import initial_poses
 from supcov.plausible import time_matches_tick
+from supcov.unicycle import control_point
 from supcov.zenoh_io import Inbox, Message, ZenohNode
 from world.core import WorldCore
+from world.donegate import DoneGate
 
 
 class WorldNode:
@@ -55,6 +58,9 @@ class WorldNode:
         self.limit = int(round(sc.run.t_max / sc.run.dt))
         self._silent_since: dict[tuple[str, int], float] = {}
         self.misses_by = {aid: 0 for aid in self.core.ids}    # realtime: periods without this agent's command
+        # A team's done against its robots' real paths; lockstep supervisors integrate exactly its segments.
+        self.gate = DoneGate(sc, rt.grid, rt.phi, **({"slack": 0.0} if rt.cfg.mode == "lockstep" else {}))
+        self.done_refused: dict[str, int] = {}
         z.declare_token(keys.alive("world"))
 
     # --- inputs ---------------------------------------------------------------
@@ -77,8 +83,21 @@ class WorldNode:
             # for a tick this world has published: a forged k = 2^53 cannot release the barrier.
             if not self.rt.plausible(m.key, kind, obj):
                 return
+            if obj.done:
+                obj = self._gate_done(m.key, obj)
             if obj.team not in self.status or obj.k >= self.status[obj.team].k:
                 self.status[obj.team] = obj
+
+    def _gate_done(self, key: str, st: Status) -> Status:
+        """``st``, or ``st`` without its done if the robots' own paths rule it out (world/donegate.py)."""
+        why = self.gate.judge(st.team)
+        if why is None:
+            return st
+        n = self.done_refused[st.team] = self.done_refused.get(st.team, 0) + 1
+        self.rt.refuse(key, f"team {st.team}'s done at tick {st.k}: {why}")
+        if n == 1:
+            self.rt.log.error("refusing team %s's done at t=%.2f s: %s; the run goes on", st.team, st.t, why)
+        return dataclasses.replace(st, done=False)   # still the tick's acknowledgement
 
     def _on_cmd(self, key: str, cmd: AgentCmd) -> None:
         if not time_matches_tick(cmd.t, cmd.k, self.core.dt):
@@ -127,6 +146,8 @@ class WorldNode:
         self.rt.restore_checkpoint(st, self._outs().__getitem__)
         self.sent_clocks = {(j, False) for j in range(c.k)}
         self.rt.resume_watch(c.k, st["wall"])
+        if c.k:
+            self.rt.log.warning("the done gate never saw ticks 0 … %d: it takes every done from now on", c.k - 1)
         self.rt.t, self.rt.k = c.t, c.k
         return True
 
@@ -183,6 +204,9 @@ class WorldNode:
                              "every supervisor done" if self.finished else "t_max reached")
             if self.store is not None:
                 self.rt.log.info("checkpoints: %s", self.store.cost(self.core.k + 1))
+            if self.done_refused:
+                self.rt.log.error("refused done statuses (the robots' paths rule them out): %s",
+                                  " ".join(f"{t}={n}" for t, n in self.done_refused.items()))
             if cfg.mode == "realtime":
                 self.rt.log.info("deadline misses per agent: %s",
                                  " ".join(f"{t}/{a}={n}" for (t, a), n in self.misses_by.items()))
@@ -196,6 +220,7 @@ class WorldNode:
         self.rt.watch.saw_clock(core.k, time.monotonic())
         self.sent_clocks.add((core.k, False))
         self.clock_out.send(core.clock())
+        self.gate.observe(core.k, control_point(core.state, self.rt.sc.robot.look_ahead))
         for st in core.sense():
             if not core.lost[core.index[(st.team, st.agent)]]:
                 self.state_out[(st.team, st.agent)].send(st)

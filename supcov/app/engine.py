@@ -14,6 +14,7 @@ It is the oracle the distributed lockstep run is compared against.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -28,7 +29,9 @@ from supcov.keys import Keys
 from supcov.messages import Status
 from supcov.scenario import Scenario, initial_poses, make_grid, make_importance, run_seed
 from supervisor.core import SupervisorCore
+from supcov.unicycle import control_point
 from world.core import WorldCore
+from world.donegate import DoneGate
 
 
 class _KeyCache:
@@ -94,11 +97,21 @@ class Engine:
         self._agent_keys = [(self.keys.state(a.team, a.agent), self.keys.pose(a.team, a.agent),
                              self.keys.cmd(a.team, a.agent)) for a in self.agents]
         self.events: list[str] = []
+        # The world process's gate on a team's done (world/donegate.py); a genuine done always passes.
+        self.gate = DoneGate(sc, grid, phi, slack=0.0)   # lockstep
+        self.done_refused = 0
         self._status: dict[str, Status] = {}
         for s in self.supervisors:
             self.bus.subscribe(self.keys.status(s.team), self._on_status)
 
     def _on_status(self, msg: Status) -> None:
+        if msg.done:
+            why = self.gate.judge(msg.team)
+            if why is not None:
+                self.done_refused += 1
+                if self.done_refused == 1:
+                    self.events.append(f"t={msg.t:.2f} s: team {msg.team}'s done refused: {why}")
+                msg = dataclasses.replace(msg, done=False)
         self._status[msg.team] = msg
 
     @property
@@ -126,6 +139,7 @@ class Engine:
     def tick(self) -> None:
         keys, bus, world = self.keys, self.bus, self.world
         bus.publish(keys.clock(), world.clock())
+        self.gate.observe(world.k, control_point(world.state, self.sc.robot.look_ahead))
         for st, agent, (state_key, pose_key, cmd_key) in zip(world.sense(), self.agents, self._agent_keys):
             bus.publish(state_key, st)
             pose, cmd = agent.step(st)

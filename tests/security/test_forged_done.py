@@ -1,4 +1,4 @@
-"""A stranger on an insecure bus ends a lockstep run with a forged `done` status: the result must not say "goal reached".
+"""A stranger on an insecure bus forges a `done`: it must neither end the run early nor pass as "goal reached".
 
 The attacker is tests/supcov/app/test_hostile_bus.py's: a plain Zenoh client on the run's router speaking
 the wire codec.  It waits until the run is past the lower bound T_LB (so the T_cov < T_LB check cannot
@@ -17,28 +17,33 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "supcov" / "app"))
 from test_hostile_bus import Attacker, _status  # noqa: E402
 
 
-@pytest.mark.timeout(300)
-def test_a_forged_done_status_that_ends_the_run_is_flagged_not_a_goal(tmp_path):
-    """Before: the world took the forged done, ended the run at once, and `supcov run` exited 0 with
-    goal_reached true at a T_cov of the attacker's choosing (any tick after T_LB)."""
+@pytest.mark.timeout(600)
+def test_a_forged_done_status_neither_ends_the_run_nor_passes_as_a_goal(tmp_path):
+    """Before the world's gate (world/donegate.py): the world took the forged done and ended the run at
+    once (t ≈ 17 s; the genuine team needs 149.8 s of simulated time).  Before the done-status check,
+    `supcov run` also exited 0 with goal_reached true at a T_cov of the attacker's choosing."""
     run = Attacker(tmp_path)
     t_lb = 15.6   # s: tests/data/tiny.toml's T_LB is 15.51 s
     k0 = int(t_lb / run.dt) + 20
     run.wait_tick(k0)
     # The world overwrites a team's status with any later one of the same tick, so the forgery must land
     # after the supervisor's own: it is sent again and again for whatever tick is current, until the run ends.
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 480
     while run.proc.poll() is None and time.monotonic() < deadline:
         k = run.poll()
         run.put(_status(k, k * run.dt))
         time.sleep(0.002)  # pacing of the stream of forgeries, not a synchronisation
     code, out, err = run.finish()
     s = run.summary()
-    # The forgery did end the run early (the genuine team needs about 150 s of simulated time) ...
-    assert s["sim_time"] < 100.0, "the forged done never ended the run: the test proves nothing"
-    # ... but the result says so: no goal, an impossible result, exit 1.
+    # The world refused the forgery while the robots' paths ruled it out: the run went on (in-process, the
+    # bound allows a done of tiny from about 136 s on; at 20 s it is 0.56 of the square).
+    world_log = (run.dir / "logs" / "world.log").read_text()
+    assert "refusing team t0's done at t=" in world_log and "the run goes on" in world_log, world_log[-2000:]
+    assert s["sim_time"] > 100.0, s["sim_time"]
+    # ... and the result still says what happened: no goal, an impossible result, exit 1.
     assert code == 1, err[-2000:]
     assert not s["goal_reached"] and s["t_cover"] is None
+    assert s["implausible_messages"] > 0
     assert any("statuses were recorded twice" in line for line in s["impossible"]), s["impossible"]
     assert "supcov run: IMPOSSIBLE:" in err and "statuses were recorded twice" in err
 

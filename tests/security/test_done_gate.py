@@ -1,0 +1,140 @@
+"""The world refuses a team's ``done`` that its robots' own paths rule out (world/donegate.py).
+
+With ``--secure`` only a team's supervisor may publish its status, but the holder of that certificate
+can say ``done`` at any tick; before the gate the world took it and ended the run at once (refuted only
+afterwards, by the done check).  The gate's bound B — every robot's sensing at full intensity along the
+world's control-point path — must never be below what a genuine supervisor can have integrated (else
+a genuine ``done`` is refused and lockstep stops being ``supcov sim``), and must be tight enough to
+refuse an early one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from supcov.app.engine import Engine
+from supcov.field import segment_increment
+from supcov.scenario import make_grid, make_importance, parse_scenario
+from world.donegate import DoneGate
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+
+
+def scenario(name: str, goal: float, e_goal: float = 0.0):
+    text = (DATA / f"{name}.toml").read_text().replace("goal = 0.999", f"goal = {goal}")
+    return parse_scenario(text.replace("e_goal = 0.0", f"e_goal = {e_goal}"), origin=name)
+
+
+@pytest.mark.timeout(60)
+def test_the_bound_is_at_least_every_full_power_segment_a_supervisor_can_integrate():
+    """B ≥ Σ segment_increment(s = 1) of the same per-tick segments, in every cell, for walks that leave the
+    grid and jump (several sub-steps); and B is no trivial bound (within 10 % of it in total)."""
+    sc = scenario("tiny", 0.999)
+    grid = make_grid(sc)
+    gate = DoneGate(sc, grid, make_importance(sc, grid))
+    rng = np.random.default_rng(7)
+    n, ticks = 6, 600
+    p = rng.uniform(-3.0, 19.0, size=(n, 2))       # the grid is [0, 16]²: some start outside it
+    exact = np.zeros(grid.shape)
+    prev = None
+    for k in range(ticks):
+        p = p + rng.normal(0.0, 0.05, size=(n, 2))
+        if k % 97 == 50:
+            p[k % n] += rng.uniform(-2.0, 2.0, size=2)   # a jump of a few sub-steps (R/8 = 0.5 m)
+        gate.observe(k, p)
+        if prev is not None:
+            for i in range(n):
+                win, inc = segment_increment(grid, prev[i], p[i], 1.0, 1.0, sc.run.dt, sc.sensor.M, sc.sensor.R)
+                if inc is not None:
+                    exact[win.index] += inc
+        prev = p.copy()
+    b = gate.bound()
+    assert exact.max() > 5 * sc.coverage.a_star   # the walks did cover ground
+    assert (b >= exact).all(), float((b - exact).min())
+    assert b.sum() <= 1.10 * exact.sum()
+
+
+def test_the_judge_refuses_short_allows_met_and_a_gap_leaves_it_blind():
+    sc = scenario("tiny", 0.5)
+    grid = make_grid(sc)
+    phi = make_importance(sc, grid)
+    gate = DoneGate(sc, grid, phi, slack=0.0)
+    still = np.array([[8.0, 8.0]])
+    for k in range(10):
+        gate.observe(k, still)
+    why = gate.judge("t0")
+    assert why is not None and "short of the goal 0.5" in why
+    assert gate.judge("t0") == why   # judged again only a second of simulated time later
+    # Three passes along the square at 0.5 m/s, rows 5.5 m apart: that covers well over half of it.
+    k = 10
+    for y in (2.5, 8.0, 13.5):
+        for x in np.arange(0.0, 16.0, 0.1):
+            for _ in range(4):
+                gate.observe(k, np.array([[x, y]]))
+                k += 1
+    assert gate.stats()[0] >= 0.5
+    assert gate.judge("t0") is None and gate.judge("t1") is None
+    # ... and a gate that missed ticks (a restarted world) cannot refute.
+    blind = DoneGate(sc, grid, phi)
+    blind.observe(500, still)
+    assert blind.blind and blind.judge("t0") is None
+
+
+def test_an_error_goal_counts_as_for_the_supervisor():
+    """With e_goal, a done is possible once B's error is at most e_goal (e only falls as A grows)."""
+    sc = scenario("tiny", 0.999, e_goal=1e9)
+    grid = make_grid(sc)
+    gate = DoneGate(sc, grid, make_importance(sc, grid), slack=0.0)
+    gate.observe(0, np.array([[8.0, 8.0]]))
+    assert gate.judge("t0") is None
+
+
+def lying(eng: Engine, teams: set[str], lie_from: int) -> None:
+    """Make the engine's supervisors of ``teams`` say done from tick ``lie_from`` on (what a compromised one sends)."""
+    for sup in eng.supervisors:
+        if sup.team not in teams:
+            continue
+        real = sup.step
+
+        def step(t, k, real=real):
+            out = real(t, k)
+            if k >= lie_from:
+                out.status = dataclasses.replace(out.status, done=True, covered_fraction=1.0)
+            return out
+
+        sup.step = step
+
+
+@pytest.mark.timeout(120)
+def test_a_supervisors_early_done_does_not_end_the_run():
+    """Before: the engine (like the world process) ended tiny at the liar's tick 200 (10 s; T_LB for the goal
+    0.8 is 12.4 s… of the least area, here ~6 s).  Now the run goes on until the robots' paths allow it."""
+    sc = scenario("tiny", 0.8)
+    honest = Engine(sc)
+    res = honest.run()
+    assert honest.done_refused == 0
+    t_honest = res.ticks
+    eng = Engine(sc)
+    lying(eng, {"t0"}, 200)
+    res = eng.run()
+    assert res.ticks > 200 + 40, "the liar's done ended the run"
+    assert eng.done_refused > 0
+    assert any("t0's done refused" in e and "short of the goal 0.8" in e for e in eng.events), eng.events
+    # The bound passed the goal (that is when the liar's done was taken), no later than the honest end + a rejudge.
+    frac, _ = eng.gate.stats()
+    assert frac >= 0.8
+    assert res.ticks <= t_honest + 21
+
+
+@pytest.mark.timeout(120)
+def test_genuine_dones_of_two_teams_are_never_refused():
+    """Each team's field is its own sensing plus its peer's increments: B, every robot's, bounds both."""
+    sc = scenario("tiny-two-teams", 0.9)
+    eng = Engine(sc)
+    res = eng.run()
+    assert all(s.done for s in eng._status.values()) and res.ticks < int(sc.run.t_max / sc.run.dt)
+    assert eng.done_refused == 0, eng.events
