@@ -184,7 +184,7 @@ class RecorderNode:
 
         p = paths(self.rt.cfg.zenoh.certs, identity("recorder"))
         try:
-            out = sign_recording(self.mcap.path, p.cert, p.key)
+            out = sign_recording(self.mcap.path, p.cert, self.rt.cfg.zenoh.key or p.key)
         except (OSError, ValueError) as exc:
             self.rt.log.error("could not sign %s: %s", self.mcap.path, exc)
         else:

@@ -40,7 +40,8 @@ from supcov.node import NODE_LEASE_MS, Alive, agent_name, stats_key_of, supervis
 from supcov.plausible import Clockwatch, tick_rate
 from supcov.scenario import resolve_run
 from supcov.security.acl import access_control, run_plan
-from supcov.security.certs import identity, run_identities, write_certs
+from supcov.security.certs import identity, identity_of_node, run_identities, write_certs
+from supcov.security.keyfds import KeyFds
 from supcov.wire import WireContext, WireError, decode_sample
 from supcov.zenoh_io import Inbox, ZenohArgs, ZenohNode, install_stop_signals, make_config, open_router
 
@@ -69,6 +70,7 @@ class Child:
     restarts: int = 0
     restart_at: float | None = None   # monotonic time a pending restart is due
     started: float = 0.0              # monotonic time the current process was started
+    fds: tuple[int, ...] = ()         # descriptors it inherits: its private key (supcov.security.keyfds)
 
     @property
     def running(self) -> bool:
@@ -111,7 +113,8 @@ def _public(restarts: list[dict]) -> list[dict]:
 
 def build_children(scenario_path: Path, run_dir: Path, *, run_id: str, endpoint: str, mode: str, speed: float,
                    seed: int, strategy: str, planner: str | None, sc, certs: Path | None = None,
-                   lost_timeout: float = 30.0, view_port: int | None = None, restart: bool = False) -> list[Child]:
+                   lost_timeout: float = 30.0, view_port: int | None = None, restart: bool = False,
+                   keys: KeyFds | None = None) -> list[Child]:
     # Starting a process costs ~0.4 s of CPU: the wait for everyone grows with their number.
     startup = 60.0 + 2.0 * (sc.n_agents + len(sc.teams))
     common = [str(scenario_path), "--run-id", run_id, "--seed", str(seed), "--strategy", strategy,
@@ -142,14 +145,27 @@ def build_children(scenario_path: Path, run_dir: Path, *, run_id: str, endpoint:
         children.append(Child(agent_name(team, i), cli + ["agent", *common, "--team", team, "--agent", str(i)],
                               False, logs / f"agent-{team}-{i}.log"))
     children.append(Child("world", cli + ["world", *common], True, logs / "world.log"))
+    if keys is not None:
+        # Each child reads its own key from the descriptor it inherits, never from the run folder.
+        for c in children:
+            name = _identity_of_child(c.name)
+            c.argv += ["--key", keys.path(name)]
+            c.fds = keys.pass_fds(name)
     return children
+
+
+def _identity_of_child(child: str) -> str:
+    """The certificate identity of a child named as the launcher names it (``agent/t0/1`` → ``agent-t0-1``)."""
+    role, _, rest = child.partition("/")
+    return identity_of_node(role, rest) if rest else identity(role)
 
 
 async def _spawn(c: Child, pgid: int, argv: list[str] | None = None, mode: str = "wb") -> None:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     with open(c.log_path, mode) as fh:
         c.proc = await asyncio.create_subprocess_exec(*(argv or c.argv), stdin=asyncio.subprocess.DEVNULL, stdout=fh,
-                                                      stderr=asyncio.subprocess.STDOUT, env=env, process_group=pgid)
+                                                      stderr=asyncio.subprocess.STDOUT, env=env, process_group=pgid,
+                                                      pass_fds=c.fds)
     c.started = time.monotonic()
 
 
@@ -239,7 +255,7 @@ def _world_waits(children: list[Child]) -> str:
 async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoint: str, progress: Progress,
                     stop: asyncio.Event, timeout: float | None, run_dir: Path, info: dict,
                     certs: Path | None = None, stall_timeout: float | None = None,
-                    lost_timeout: float = 30.0, max_restarts: int = 0) -> LaunchResult:
+                    lost_timeout: float = 30.0, max_restarts: int = 0, launcher_key: str | None = None) -> LaunchResult:
     """Watch the run until it completes, fails, stalls, times out or is interrupted; leaves every child stopped.
 
     Stall detector: once the run has started, a tick must complete every ``stall_timeout``
@@ -260,7 +276,7 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
     required = [c.name for c in children if c.required]
     watch = Watch([c.name for c in children if c.name != "view"])  # the view reports nothing: it only listens
     zargs = ZenohArgs(mode="client", connect=[endpoint], lease_ms=NODE_LEASE_MS, certs=str(certs) if certs else None,
-                      identity=identity("launcher") if certs else None)
+                      identity=identity("launcher") if certs else None, key=launcher_key)
     # Not direct: this process hosts the router, whose receiving threads the callbacks would share.
     with ZenohNode(make_config(zargs), direct=False) as z:
         for team in ctx.teams:
@@ -435,12 +451,16 @@ async def _launch(sc, scenario_path: Path, run_dir: Path, *, mode: str, speed: f
     keys = Keys(run=run_id)
     # The router announces the nodes' lease: with a shorter one, a starved client gives up on its
     # router first and reconnects while the router still holds its old transport (docs/choices.md).
-    router_args, certs = ZenohArgs(lease_ms=NODE_LEASE_MS), None
+    router_args, certs, key_fds = ZenohArgs(lease_ms=NODE_LEASE_MS), None, None
     if secure:
-        # A fresh CA per run: its key is not kept, so no identity can be added to this run later.
+        # A fresh CA per run: its key is not kept, so no identity can be added to this run later.  The private
+        # keys stay in memory (supcov.security.keyfds): the run folder holds certificates only.
         certs = run_dir / "certs"
-        write_certs(certs, run_identities(sc))
-        router_args = ZenohArgs(lease_ms=NODE_LEASE_MS, certs=str(certs),
+        pems: dict[str, bytes] = {}
+        write_certs(certs, run_identities(sc), keys_in=pems)
+        key_fds = KeyFds(pems, certs)
+        pems.clear()
+        router_args = ZenohArgs(lease_ms=NODE_LEASE_MS, certs=str(certs), key=key_fds.path("router"),
                                 access_control=access_control(run_plan(sc, run_id, keys.root)))
     loop = asyncio.get_running_loop()
     stop = asyncio.Event()
@@ -450,16 +470,20 @@ async def _launch(sc, scenario_path: Path, run_dir: Path, *, mode: str, speed: f
         with open_router(args=router_args) as router:
             children = build_children(scenario_path, run_dir, run_id=run_id, endpoint=router.endpoint, mode=mode,
                                       speed=speed, seed=seed, strategy=strategy, planner=planner, sc=sc, certs=certs,
-                                      lost_timeout=lost_timeout, view_port=view_port, restart=restart)
+                                      lost_timeout=lost_timeout, view_port=view_port, restart=restart,
+                                      keys=key_fds)
             try:
                 info = {"scenario": sc.name, "mode": mode, "speed": speed, "seed": seed, "strategy": strategy,
                         "dt": sc.run.dt, "secure": secure, **({"certs": str(certs)} if certs else {})}
                 return await supervise(children, keys, WireContext.from_scenario(sc), router.endpoint, progress,
                                        stop, timeout, run_dir, info, certs=certs, stall_timeout=stall_timeout,
-                                       lost_timeout=lost_timeout, max_restarts=max_restarts if restart else 0)
+                                       lost_timeout=lost_timeout, max_restarts=max_restarts if restart else 0,
+                                       launcher_key=key_fds.path("launcher") if key_fds else None)
             finally:
                 await stop_children(children)
     finally:
+        if key_fds is not None:
+            key_fds.close()
         progress.close()
         signals.remove()
 

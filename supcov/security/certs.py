@@ -116,9 +116,14 @@ def _name(cn: str) -> x509.Name:
                       x509.NameAttribute(NameOID.COMMON_NAME, cn)])
 
 
-def _write_key(path: Path, key: ec.EllipticCurvePrivateKey) -> None:
-    data = key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
+def key_pem(key: ec.EllipticCurvePrivateKey) -> bytes:
+    """A private key as unencrypted PKCS#8 PEM (what Zenoh's TLS reads)."""
+    return key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
                              serialization.NoEncryption())
+
+
+def _write_key(path: Path, key: ec.EllipticCurvePrivateKey) -> None:
+    data = key_pem(key)
     # Created 0600 from the start (no window in which the key is world-readable).
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     with os.fdopen(fd, "wb") as fh:
@@ -127,8 +132,12 @@ def _write_key(path: Path, key: ec.EllipticCurvePrivateKey) -> None:
 
 
 def write_certs(directory: str | os.PathLike, names: Iterable[str], *,
-                router_hosts: Iterable[str] = DEFAULT_ROUTER_HOSTS, valid_days: int = VALID_DAYS) -> list[str]:
+                router_hosts: Iterable[str] = DEFAULT_ROUTER_HOSTS, valid_days: int = VALID_DAYS,
+                keys_in: dict[str, bytes] | None = None) -> list[str]:
     """Write a fresh CA and a certificate for ``router`` plus each of ``names``; returns the names written.
+
+    ``keys_in``: put each private key there (name → PEM bytes) instead of into ``<name>.key``, so that
+    no key ever reaches the directory (``supcov run --secure`` hands them to its children in memory).
 
     ``router_hosts`` are the IP addresses / DNS names clients dial (the router certificate's
     subjectAltNames: a client refuses a router whose certificate does not name the address
@@ -181,7 +190,10 @@ def write_certs(directory: str | os.PathLike, names: Iterable[str], *,
             b = b.add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False)
         cert = b.sign(ca_key, hashes.SHA256())
         p = paths(d, n)
-        _write_key(p.key, key)
+        if keys_in is None:
+            _write_key(p.key, key)
+        else:
+            keys_in[n] = key_pem(key)
         p.cert.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
     return names
 

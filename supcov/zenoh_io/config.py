@@ -101,6 +101,9 @@ class ZenohArgs:
     # refuses to listen on anything but tls/.
     certs: str | None = None
     identity: str | None = None
+    # This process's private key, instead of ``<certs>/<identity>.key`` (e.g. /proc/self/fd/N: a key the
+    # launcher hands over in memory, supcov.security.keyfds).
+    key: str | None = None
     # The router's ``access_control`` section (see supcov.security.acl), or None.
     access_control: dict | None = None
 
@@ -120,6 +123,8 @@ class ZenohArgs:
             raise ZenohConfigError(f"connect_timeout_ms {self.connect_timeout_ms!r}: must be >= -1 (-1 = forever)")
         if self.config_file is not None and not Path(self.config_file).is_file():
             raise ZenohConfigError(f"--config {self.config_file!r}: no such file")
+        if self.key is not None and self.certs is None:
+            raise ZenohConfigError(f"--key {self.key!r}: only with --certs (a key without its certificate and CA)")
         if self.certs is not None:
             for f in self.tls_files().values():
                 if not Path(f).is_file():
@@ -144,7 +149,7 @@ class ZenohArgs:
             raise ZenohConfigError(f"--certs {self.certs!r}: this process has no identity to pick a certificate")
         side = "listen" if self.mode == "router" else "connect"
         return {"root_ca_certificate": str(d / "ca.pem"), f"{side}_certificate": str(d / f"{name}.pem"),
-                f"{side}_private_key": str(d / f"{name}.key")}
+                f"{side}_private_key": self.key or str(d / f"{name}.key")}
 
 
 def _endpoint_type(what: str, allow_port_zero: bool) -> Callable[[str], str]:
@@ -194,6 +199,13 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser, *, default_mode: Mode |
         "named after its role); default endpoints become tls/",
     )
     g.add_argument(
+        "--key",
+        metavar="FILE",
+        default=None,
+        help="with --certs: this process's private key from FILE instead of DIR/<its name>.key "
+        "(`supcov run --secure` passes /proc/self/fd/N: a key kept in memory, never on disk)",
+    )
+    g.add_argument(
         "--config",
         dest="zenoh_config",
         metavar="FILE",
@@ -209,6 +221,7 @@ def zenoh_args_from_namespace(ns: argparse.Namespace, **overrides: Any) -> Zenoh
         listen=list(getattr(ns, "listen", None) or []),
         config_file=getattr(ns, "zenoh_config", None),
         certs=getattr(ns, "certs", None),
+        key=getattr(ns, "key", None),
     )
     for k, v in overrides.items():
         setattr(args, k, v)
@@ -302,7 +315,7 @@ def make_config(args: ZenohArgs | None = None) -> zenoh.Config:
 
 
 def _apply_tls(conf: zenoh.Config, args: ZenohArgs, mode: str) -> None:
-    tls_args = ZenohArgs(mode=mode, certs=args.certs, identity=args.identity)  # type: ignore[arg-type]
+    tls_args = ZenohArgs(mode=mode, certs=args.certs, identity=args.identity, key=args.key)  # type: ignore[arg-type]
     for key, path in tls_args.tls_files().items():
         _insert(conf, f"transport/link/tls/{key}", path, "--certs")
     _insert(conf, "transport/link/tls/enable_mtls", True, "--certs")

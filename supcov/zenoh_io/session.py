@@ -184,6 +184,7 @@ def open_router(
             lease_ms=base.lease_ms,
             certs=base.certs,
             identity="router" if base.certs else None,
+            key=base.key,
             access_control=base.access_control,
         )
         try:

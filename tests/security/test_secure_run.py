@@ -15,8 +15,8 @@ from __future__ import annotations
 import json
 import os
 import select
+import shutil
 import signal
-import stat
 import subprocess
 import sys
 import threading
@@ -73,11 +73,33 @@ def lockstep_equals_engine(mcap: Path) -> None:
 
 
 def check_certs_dir(certs: Path, sc) -> None:
-    """During the run: a certificate and a private key (0600) per identity, and no CA key."""
+    """During the run: a certificate per identity, no private key (they stay in memory), no CA key."""
     for name in ["router", *run_identities(sc)]:
         assert common_name(certs / f"{name}.pem") == name
-        assert stat.S_IMODE((certs / f"{name}.key").stat().st_mode) == 0o600
-    assert not list(certs.glob("ca*.key")), "the CA key must not be kept"
+    assert sorted(p.name for p in certs.glob("*.key")) == [], "no private key may be in the run folder"
+
+
+def stolen_certs(info: dict, dest: Path, identities: list[str]) -> str:
+    """A certificate directory with the keys of ``identities``, read out of their live processes.
+
+    The run folder holds no key (supcov.security.keyfds): each process reads its own from an inherited
+    descriptor, which a process of the same user can still open through /proc/<pid>/fd — the way an
+    attacker on the account gets a certificate holder's key, and this test its "compromised" identities.
+    """
+    certs = Path(info["certs"])
+    dest.mkdir()
+    shutil.copy(certs / "ca.pem", dest / "ca.pem")
+    for ident in identities:
+        role, _, rest = ident.partition("-")
+        child = "/".join([role, *rest.split("-")]) if rest else role
+        pid = info["children"][child]
+        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        fd = argv[argv.index(b"--key") + 1].decode().rsplit("/", 1)[1]
+        shutil.copy(certs / f"{ident}.pem", dest / f"{ident}.pem")
+        key = dest / f"{ident}.key"
+        key.write_bytes(Path(f"/proc/{pid}/fd/{fd}").read_bytes())
+        key.chmod(0o600)
+    return str(dest)
 
 
 def check_finished_secure_run(run_dir: Path, sc, stdout: str) -> None:
@@ -162,10 +184,14 @@ def test_attacks_on_a_secure_lockstep_run_change_nothing(tmp_path):
     try:
         info = wait_for(lambda: (run_dir / "run.json").exists() and json.loads((run_dir / "run.json").read_text()
                                                                                 or "null"), 120, "run.json")
-        ep, certs, run_id = info["router"], info["certs"], info["run_id"]
+        ep, run_id = info["router"], info["run_id"]
         keys = Keys(run=run_id)
         port = ep.rsplit(":", 1)[1]
-        check_certs_dir(Path(certs), sc)
+        check_certs_dir(Path(info["certs"]), sc)
+        wait_for(lambda: (run_dir / "logs" / "world.log").exists()
+                 and "processes are up" in (run_dir / "logs" / "world.log").read_text(), 180, "every process up")
+        certs = stolen_certs(json.loads((run_dir / "run.json").read_text()), tmp_path / "stolen",
+                             ["recorder", "agent-t0-1", "agent-t1-0", "supervisor-t1"])
         watch = LivelinessWatch(ep, certs, "recorder", keys.alive("") + "**")
         common = ["--scenario", TWO_TEAMS, "--run-id", run_id]
         cases = {

@@ -41,6 +41,31 @@ def test_router_listens_on_tls_only(certs):
         make_config(ZenohArgs(mode="router", certs=str(certs), listen=["tls/127.0.0.1:0", "tcp/127.0.0.1:0"]))
 
 
+def test_a_key_handed_over_in_memory_is_used_and_needs_certs(certs, tmp_path):
+    """--key: the launcher's in-memory key (supcov.security.keyfds) replaces DIR/<name>.key, in Zenoh's config and
+    for a router opened with it (the TLS handshake reads the key through /proc/self/fd)."""
+    from supcov.security.keyfds import KeyFds
+
+    held = KeyFds({"world": (certs / "world.key").read_bytes(), "router": (certs / "router.key").read_bytes()},
+                  tmp_path)
+    try:
+        assert held.in_memory and held.path("world").startswith("/proc/self/fd/")
+        conf = make_config(ZenohArgs(mode="client", certs=str(certs), identity="world", key=held.path("world")))
+        assert get(conf, "transport/link/tls/connect_private_key") == held.path("world")
+        with pytest.raises(OSError):   # sealed: nobody holding the descriptor can rewrite the key
+            with open(held.path("world"), "r+b") as fh:
+                fh.write(b"x")
+        with open_router(args=ZenohArgs(certs=str(certs), key=held.path("router"))) as router:
+            s = zenoh.open(make_config(ZenohArgs(mode="client", connect=[router.endpoint], certs=str(certs),
+                                                 identity="world", key=held.path("world"))))
+            s.close()
+    finally:
+        held.close()
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(ZenohConfigError, match="--key .* only with --certs"):
+        make_config(ZenohArgs(mode="client", key="/tmp/some.key"))
+
+
 def test_missing_certificate_names_the_file(certs):
     with pytest.raises(ZenohConfigError, match="no agent-t9-9.pem"):
         make_config(ZenohArgs(mode="client", certs=str(certs), identity="agent-t9-9"))
