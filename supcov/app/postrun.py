@@ -236,6 +236,32 @@ def signature_info(path: str | os.PathLike[str], ca: str | None) -> dict[str, An
             "segments": [{"file": str(seg), **v.as_dict()} for seg, v in verdicts]}
 
 
+BAD_SIGNATURES = ("tampered", "untrusted", "malformed")
+
+
+def source_signature(ns: argparse.Namespace, src: Path) -> dict[str, Any]:
+    """The signature of what ``recover``/``export`` read, checked before they write anything.
+
+    Their output is a new, unsigned file: from a tampered, untrusted or malformed source it would be
+    a clean-looking copy of a forgery, so they refuse one (exit 1) unless ``--ignore-signature``.
+    """
+    try:
+        sig = signature_info(src, ns.ca)
+    except ValueError as exc:   # an unreadable --ca
+        raise CommandError(str(exc)) from None
+    if sig["status"] in BAD_SIGNATURES and not ns.ignore_signature:
+        raise CommandError(f"{src}: the recording's signature is {sig['status']}: {sig['message']}; refusing to "
+                           "write an unsigned copy of it (--ignore-signature to write it anyway)", status=1)
+    return sig
+
+
+def print_unsigned_output(sig: dict[str, Any], dst: Path) -> None:
+    """Say what the source's signature was and that the output has none."""
+    print(f"  source signature: {sig['status']}: {sig['message']}")
+    print(f"  {dst} is not signed (only a --secure run's recorder signs, and only the files it writes): "
+          "keep the source and its .sig to prove what was recorded")
+
+
 def cmd_info(ns: argparse.Namespace) -> int:
     info = _guard(lambda: info_dict(ns.file), ns.file)
     try:
@@ -329,6 +355,7 @@ def cmd_recover(ns: argparse.Namespace) -> int:
     src, dst = Path(ns.file), Path(_output(ns))
     _check_input(src)
     _check_output(src, dst, ns.force)
+    sig = source_signature(ns, src)
     st = _guard(lambda: recover(src, dst, compression=ns.compression, overwrite=ns.force), src, writing=True)
     from supcov.mcap_io.segments import recording_segments
 
@@ -351,6 +378,7 @@ def cmd_recover(ns: argparse.Namespace) -> int:
             print(f"  gap {g['before']} -> {g['after']}: recorder down {dur}, {g['lost']} messages lost "
                   f"(not in any segment; `supcov info {src}` lists them per key)")
     print(f"wrote {dst} ({_human(st.dst_bytes)}, finished)")
+    print_unsigned_output(sig, dst)
     return 0
 
 
@@ -367,6 +395,7 @@ def cmd_export(ns: argparse.Namespace) -> int:
         v = getattr(ns, name)
         if not v >= 0:  # also NaN
             raise CommandError(f"--{name.replace('_', '-')} must be ≥ 0 Hz, got {v}")
+    sig = source_signature(ns, src)
 
     def run():
         try:
@@ -386,6 +415,7 @@ def cmd_export(ns: argparse.Namespace) -> int:
     if teams:
         print(f"  Plot panel: /status/{teams[0]}.covered_fraction, /status/{teams[0]}.e, "
               f"/agent/{teams[0]}/0.gamma, ...")
+    print_unsigned_output(sig, dst)
     return 0
 
 
@@ -446,7 +476,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("recover", help="rewrite an unfinished recording as a finished MCAP file",
                        description="Rewrite an MCAP file whose recorder was killed (no summary, no footer, maybe a "
                        "torn chunk at the end) as a finished file: every complete chunk's messages, channels and "
-                       "metadata, plus a 'recovery' metadata record. A finished input is copied faithfully.")
+                       "metadata, plus a 'recovery' metadata record. A finished input is copied faithfully. The source's "
+                       "signature (a --secure run's) is checked first and printed; the output is not signed.")
     p.add_argument("file", help="MCAP file to recover, or a run folder (its run.mcap); later segments (run.seg1.mcap, "
                    "..., from a recorder restarted with --continue) are read with it, and the output is one finished "
                    "file holding them all")
@@ -456,12 +487,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--compression", choices=["zstd", "lz4", "none"], default=None,
                    help="chunk compression of the output (default: the input's)")
     p.set_defaults(func=_wrap(cmd_recover), command="recover")
+    rec_p = p
 
     p = sub.add_parser("export", help="export a recording for Foxglove",
                        description="Write a second MCAP file for Foxglove: JSON channels with Foxglove's schemas "
                        "(robots and supervisors as foxglove.SceneUpdate, coverage Q as foxglove.Grid rebuilt from "
                        "the recorded poses, poses, transforms, and team and agent status for the Plot panel), so "
-                       "the run opens in Foxglove with no extension.")
+                       "the run opens in Foxglove with no extension. The source's signature (a --secure run's) is "
+                       "checked first and printed; the output is not signed.")
     fmt = p.add_mutually_exclusive_group()
     fmt.add_argument("--foxglove", dest="format", action="store_const", const="foxglove", default="foxglove",
                      help="Foxglove: JSON-encoded channels with Foxglove's JSON schemas (the default and only "
@@ -477,3 +510,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-disks", action="store_true", help="do not draw the sensing disks")
     p.add_argument("--force", action="store_true", help="overwrite the output file if it exists")
     p.set_defaults(func=_wrap(cmd_export), command="export")
+    exp_p = p
+
+    for p in (rec_p, exp_p):
+        p.add_argument("--ca", metavar="FILE", default=None,
+                       help="CA certificate to check the source's signature against (default: certs/ca.pem in its "
+                       "folder); a tampered, untrusted or malformed source is refused (exit 1)")
+        p.add_argument("--ignore-signature", action="store_true",
+                       help="write the output even from a source whose signature is tampered, untrusted or malformed")

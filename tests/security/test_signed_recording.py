@@ -139,3 +139,26 @@ def test_missing_malformed_and_unsigned_are_told_apart(signed, tmp_path):
     assert verify_recording(d / "run.mcap").status == "unsigned"
     rc, out, err = run_cli("info", str(d / "run.mcap"), "--ca", str(tmp_path / "nope.pem"))
     assert rc != 0 and "nope.pem" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("command", ["recover", "export"])
+def test_recover_and_export_check_the_source_signature_and_say_their_output_is_unsigned(signed, tmp_path, command):
+    """Before: both read a tampered recording without a word and wrote a new, clean-looking (unsigned) file of it."""
+    rc, out, err = run_cli(command, str(signed / "run.mcap"), "-o", str(tmp_path / "good.mcap"))
+    assert rc == 0, err
+    assert "source signature: valid: signed by the run's recorder" in out, out
+    assert f"{tmp_path / 'good.mcap'} is not signed" in out
+    d = copy_run(signed, tmp_path / "run")
+    rewrite(d / "run.mcap")
+    rc, out, err = run_cli(command, str(d / "run.mcap"), "-o", str(tmp_path / "bad.mcap"))
+    assert rc == 1 and "signature is tampered" in err and "refusing to write an unsigned copy" in err, (rc, err)
+    assert not (tmp_path / "bad.mcap").exists()
+    rc, out, err = run_cli(command, str(d / "run.mcap"), "-o", str(tmp_path / "bad.mcap"), "--ignore-signature")
+    assert rc == 0 and "source signature: tampered" in out and (tmp_path / "bad.mcap").exists(), (rc, err)
+    # Another CA than the folder's makes the genuine file untrusted: --ca is honoured.
+    other = tmp_path / "other"
+    write_certs(other, ["recorder"])
+    rc, out, err = run_cli(command, str(signed / "run.mcap"), "-o", str(tmp_path / "o.mcap"), "--ca",
+                           str(other / "ca.pem"))
+    assert rc == 1 and "signature is untrusted" in err, (rc, err)
