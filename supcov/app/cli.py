@@ -264,7 +264,8 @@ def build_parser(only_role: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("--secure", action="store_true",
                    help="mutual TLS and least-privilege access control: a fresh CA and one certificate per process "
-                   "in <run folder>/certs/, the router on tls/ only with an ACL generated from the scenario")
+                   "in <run folder>/certs/ (private keys only in memory, each child given its own), the router on tls/ "
+                   "only with an ACL generated from the scenario")
     p.add_argument("--view", type=int, default=None, metavar="PORT",
                    help="also serve the run live to Foxglove on ws://127.0.0.1:PORT (`supcov view` as a child)")
     p.add_argument("--restart", action=argparse.BooleanOptionalAction, default=False,

@@ -555,6 +555,7 @@ def forget_private_keys(certs: Path) -> list[Path]:
 
     Every process of the run is gone: no key is needed any more, and one left behind would let whoever
     reads it act as that process, or sign a rewritten recording as the recorder (supcov.security.signing).
+    Keys are files only where ``memfd_create`` is missing (supcov.security.keyfds); elsewhere none is found.
     """
     gone = []
     for key in sorted(certs.glob("*.key")):

@@ -5,8 +5,9 @@ writer recomputes the chunk CRCs), and every after-the-run verdict is then the r
 a ``--secure`` run the recorder holds a certificate of the run's own CA (common name ``recorder``);
 when it has finished a file it signs the file's SHA-256 with that certificate's key (ECDSA P-256)
 and writes a sidecar ``<file>.sig`` (JSON: digest, size, the certificate, the signature).  The
-launcher deletes every private key of the run once its processes are gone, and the CA's key was
-never kept, so after the run nobody can sign a rewritten file as this run's recorder.
+recorder's key never reaches the run folder (``supcov run --secure`` hands it over in memory,
+:mod:`supcov.security.keyfds`) and the CA's key was never kept, so whoever can rewrite the file
+cannot sign it as this run's recorder, during the run or after it.
 
 Verifying needs a CA to trust: ``--ca FILE``, or else ``certs/ca.pem`` in the recording's run folder
 (which whoever can rewrite the file may replace as well: compare its fingerprint, printed by
