@@ -188,9 +188,8 @@ def test_attacks_on_a_secure_lockstep_run_change_nothing(tmp_path):
         keys = Keys(run=run_id)
         port = ep.rsplit(":", 1)[1]
         check_certs_dir(Path(info["certs"]), sc)
-        wait_for(lambda: (run_dir / "logs" / "world.log").exists()
-                 and "processes are up" in (run_dir / "logs" / "world.log").read_text(), 180, "every process up")
-        certs = stolen_certs(json.loads((run_dir / "run.json").read_text()), tmp_path / "stolen",
+        # At once, as before with the run folder's keys: the children hold theirs from their first instruction.
+        certs = stolen_certs(info, tmp_path / "stolen",
                              ["recorder", "agent-t0-1", "agent-t1-0", "supervisor-t1"])
         watch = LivelinessWatch(ep, certs, "recorder", keys.alive("") + "**")
         common = ["--scenario", TWO_TEAMS, "--run-id", run_id]
