@@ -12,7 +12,7 @@ is above it) is refused.
 
 ``B`` is kept as a histogram, not a field: each tick adds each robot's segment midpoint (the
 point ``segment_increment`` samples a segment of one sub-step at) to one of Q² sub-cell
-classes of the cell it lies in, weighted by the segment's duration (s).  Judging convolves
+classes of the cell it lies in (fewer on a huge grid, :data:`MAX_BINS`), weighted by the segment's duration (s).  Judging convolves
 each class with its stamp, the sensor profile at the *nearest* point of that class's box of
 side h/Q to each cell centre — an upper bound of the profile anywhere in the box — so ``B``
 bounds the true full-intensity sensing from above.  A tick costs one scatter-add of N
@@ -34,7 +34,8 @@ from supcov.scenario import Scenario
 
 SLACK = 0.01     # covered fraction a team's done may claim above B's: a realtime supervisor integrates
                  # chords between the poses that reached it, not the world's tick-by-tick segments
-Q = 4            # sub-cell classes per axis: the stamp's box is h/Q wide (0.0625 m at h = 0.25 m)
+Q = 4            # sub-cell classes per axis: the stamp's box is h/Q wide (0.0625 m at h = 0.25 m) ...
+MAX_BINS = 1 << 22   # ... fewer (2, then 1) where Q² × lattice cells would exceed this (32 MiB of float64)
 REJUDGE = 1.0    # s of simulated time before a refused team's done is judged again
 SUB_STEP = 8.0   # segment_increment's sub-step: no longer than R/8
 
@@ -51,35 +52,47 @@ class DoneGate:
         self.sc, self.grid, self.phi, self.slack = sc, grid, phi, slack
         self.m, self.r = sc.sensor.M, sc.sensor.R
         self.dt = sc.run.dt
-        self.pad = int(math.ceil(self.r / grid.h)) + 1   # cells beyond the grid a sensor still reaches it from
+        # Lattice: the grid plus a margin a sensor still reaches it from.  A sample beyond it is moved to its
+        # nearest point (the projection onto a box never moves a point away from one inside it, so the bound
+        # holds); a margin capped at the grid's size keeps a huge R from making the lattice huge.
+        self.reach = int(math.ceil(self.r / grid.h)) + 1   # cells
+        self.pad = min(self.reach, max(grid.ny, grid.nx))
         self.ly, self.lx = grid.ny + 2 * self.pad, grid.nx + 2 * self.pad
-        self.hist = np.zeros(Q * Q * self.ly * self.lx)   # (class, row, col) flattened: seconds sensed
+        # The stamp's half-width: no further than from one end of the lattice to the other.  Transforms of the
+        # lattice plus that width make the convolution linear (nothing wraps onto the grid).
+        self.wy, self.wx = min(self.reach, self.ly - 1), min(self.reach, self.lx - 1)
+        self.fy, self.fx = self.ly + self.wy, self.lx + self.wx
+        self.q = next(q for q in (Q, 2, 1) if q == 1 or q * q * self.fy * self.fx <= MAX_BINS)
+        self.hist = np.zeros(self.q * self.q * self.ly * self.lx)   # (class, row, col) flattened: seconds sensed
         self.prev: np.ndarray | None = None   # control points of the last tick observed, (N, 2) m
         self.k = -1                           # that tick
         self.blind = False                    # ticks were missed (a restarted world): no bound
         self._stamps = self._make_stamps()
         self._origin = np.array([grid.x0 - self.pad * grid.h, grid.y0 - self.pad * grid.h])   # lattice (0, 0), m
         self._inv_h = 1.0 / grid.h
-        self._shape_xy = np.array([self.lx, self.ly])
+        self._top = np.array([self.lx, self.ly]) * (1 - 1e-12)   # the lattice's far edge, just inside
         self._cache: tuple[int, float, float] | None = None   # (tick, covered fraction, e) of B
         self._refused_at: dict[str, int] = {}                 # team → tick of its last refusal
         self._why = ""
 
     # --- the bound ---------------------------------------------------------------
     def _make_stamps(self) -> np.ndarray:
-        """rfft2 of each class's stamp on the padded lattice: the profile's max over the class's box."""
-        w, h, r2 = self.pad, self.grid.h, self.r * self.r
-        off = np.arange(-w, w + 1) + 0.5          # cell centres relative to the sample's cell corner, in cells
-        stamps = np.zeros((Q * Q, self.ly, self.lx))
-        for cy in range(Q):
-            dy = np.maximum(0.0, np.maximum(cy / Q - off, off - (cy + 1) / Q)) * h
-            for cx in range(Q):
-                dx = np.maximum(0.0, np.maximum(cx / Q - off, off - (cx + 1) / Q)) * h
+        """rfft2 of each class's stamp, the profile's max over the class's box, offset (di, dj) at
+        (di mod fy, dj mod fx)."""
+        q, h, r2 = self.q, self.grid.h, self.r * self.r
+        oy, ox = np.arange(-self.wy, self.wy + 1), np.arange(-self.wx, self.wx + 1)
+        cy_off, cx_off = oy + 0.5, ox + 0.5    # cell centres relative to the sample's cell corner, in cells
+        rows, cols = np.ix_(oy % self.fy, ox % self.fx)
+        out = []
+        for cy in range(q):
+            dy = np.maximum(0.0, np.maximum(cy / q - cy_off, cy_off - (cy + 1) / q)) * h
+            for cx in range(q):
+                dx = np.maximum(0.0, np.maximum(cx / q - cx_off, cx_off - (cx + 1) / q)) * h
                 g = np.maximum(0.0, r2 - (dy * dy)[:, None] - (dx * dx)[None, :])
-                s = (self.m / self.r ** 4) * g * g
-                # Circular layout: offset (di, dj) lands at index (di mod ly, dj mod lx).
-                stamps[cy * Q + cx][np.ix_(np.arange(-w, w + 1) % self.ly, np.arange(-w, w + 1) % self.lx)] = s
-        return np.fft.rfft2(stamps)
+                stamp = np.zeros((self.fy, self.fx))
+                stamp[rows, cols] = (self.m / self.r ** 4) * g * g
+                out.append(np.fft.rfft2(stamp))
+        return np.stack(out)
 
     def observe(self, k: int, cps: np.ndarray) -> None:
         """The world's control points (N, 2) m of tick ``k``: every robot's segment since the last tick seen."""
@@ -93,24 +106,28 @@ class DoneGate:
     def _add(self, p0: np.ndarray, p1: np.ndarray, seconds: float) -> None:
         # segment_increment cuts a segment into n sub-steps of at most R/8 and samples each at its midpoint;
         # one tick's motion is far shorter than R/8, so n is 1 but after a jump.
-        d = p1 - p0
+        d, q = p1 - p0, self.q
         n = max(1, math.ceil(math.sqrt(float(np.max(np.einsum("ij,ij->i", d, d)))) / (self.r / SUB_STEP)))
         for i in range(n):
             uv = (p0 + ((i + 0.5) / n) * d - self._origin) * self._inv_h   # lattice coordinates, cells
-            cell = np.floor(uv)
-            ok = (cell >= 0).all(axis=1) & (cell < self._shape_xy).all(axis=1)   # NaN fails both
+            np.clip(uv, 0.0, self._top, out=uv)   # onto the lattice (see __init__); NaN stays NaN
+            ok = np.isfinite(uv).all(axis=1)
             if not ok.all():
-                uv, cell = uv[ok], cell[ok]
-            cls = ((uv - cell) * Q).astype(np.int64)
-            np.minimum(cls, Q - 1, out=cls)
+                uv = uv[ok]
+            cell = np.floor(uv)
+            cls = ((uv - cell) * q).astype(np.int64)
+            np.minimum(cls, q - 1, out=cls)
             cell = cell.astype(np.int64)
-            idx = ((cls[:, 1] * Q + cls[:, 0]) * self.ly + cell[:, 1]) * self.lx + cell[:, 0]
+            idx = ((cls[:, 1] * q + cls[:, 0]) * self.ly + cell[:, 1]) * self.lx + cell[:, 0]
             np.add.at(self.hist, idx, seconds / n)
 
     def bound(self) -> np.ndarray:
         """B on the grid (ny, nx): the most sensing any team's field can hold at the tick last observed."""
-        h = np.fft.rfft2(self.hist.reshape(Q * Q, self.ly, self.lx))
-        full = np.fft.irfft2((h * self._stamps).sum(axis=0), s=(self.ly, self.lx))
+        hist = self.hist.reshape(self.q * self.q, self.ly, self.lx)
+        acc = np.zeros(self._stamps.shape[1:], dtype=complex)
+        for c in range(self.q * self.q):   # one class at a time: a transform of the lattice in memory, not q²
+            acc += np.fft.rfft2(hist[c], s=(self.fy, self.fx)) * self._stamps[c]
+        full = np.fft.irfft2(acc, s=(self.fy, self.fx))
         # The stamp's centre sits at offset 0: a sample in lattice cell (i, j) lands on (i, j), i.e. grid
         # cell (i − pad, j − pad).  FFT round-off is ~1e-15 of the largest value: lifted above it.
         b = full[self.pad:self.pad + self.grid.ny, self.pad:self.pad + self.grid.nx]

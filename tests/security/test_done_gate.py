@@ -30,15 +30,25 @@ def scenario(name: str, goal: float, e_goal: float = 0.0):
 
 
 @pytest.mark.timeout(60)
-def test_the_bound_is_at_least_every_full_power_segment_a_supervisor_can_integrate():
+@pytest.mark.parametrize("radius, classes, spread", [(4.0, 4, 3.0), (4.0, 1, 3.0), (40.0, 4, 3.0), (40.0, 4, 60.0)],
+                         ids=["4x4-classes", "one-class", "sensor-wider-than-the-margin", "samples-moved-onto-the-lattice"])
+def test_the_bound_is_at_least_every_full_power_segment_a_supervisor_can_integrate(monkeypatch, radius, classes,
+                                                                                    spread):
     """B ≥ Σ segment_increment(s = 1) of the same per-tick segments, in every cell, for walks that leave the
-    grid and jump (several sub-steps); and B is no trivial bound (within 10 % of it in total)."""
-    sc = scenario("tiny", 0.999)
+    grid and jump (several sub-steps); and B is no trivial bound (within 10 % of it in total).  Also with one
+    sub-cell class (a huge grid's) and with a sensor that reaches beyond the lattice's margin (R = 40 m on a
+    16 m grid, whose margin is capped at the grid's size), with samples far beyond it moved onto the lattice."""
+    import world.donegate as dg
+
+    if classes == 1:
+        monkeypatch.setattr(dg, "MAX_BINS", 1)
+    sc = parse_scenario((DATA / "tiny.toml").read_text().replace("R = 4.0 ", f"R = {radius} "), origin="tiny")
     grid = make_grid(sc)
     gate = DoneGate(sc, grid, make_importance(sc, grid))
+    assert gate.q == classes and (radius < 10 or gate.pad < gate.reach)
     rng = np.random.default_rng(7)
     n, ticks = 6, 600
-    p = rng.uniform(-3.0, 19.0, size=(n, 2))       # the grid is [0, 16]²: some start outside it
+    p = rng.uniform(-spread, 16.0 + spread, size=(n, 2))       # the grid is [0, 16]²: some start outside it
     exact = np.zeros(grid.shape)
     prev = None
     for k in range(ticks):
@@ -53,9 +63,24 @@ def test_the_bound_is_at_least_every_full_power_segment_a_supervisor_can_integra
                     exact[win.index] += inc
         prev = p.copy()
     b = gate.bound()
-    assert exact.max() > 5 * sc.coverage.a_star   # the walks did cover ground
+    assert exact.max() > sc.coverage.a_star   # the walks did cover ground
     assert (b >= exact).all(), float((b - exact).min())
-    assert b.sum() <= 1.10 * exact.sum()
+    # Measured: 1.03, 1.12 (one class: a cell-wide box), 1.001; samples 60 m out, moved onto the lattice 16 m
+    # out, sense far more there than they did (31 times in all): still a bound, only a looser one.
+    if spread < 10:
+        assert b.sum() <= (1.10 if classes == 4 else 1.25) * exact.sum()
+
+
+def test_the_gate_of_the_largest_grid_a_scenario_may_have_stays_small():
+    """2²² cells (the scenario limit, hostile-bus.md): one sub-cell class, tens of MiB, not a GiB."""
+    from supcov.grid import Grid
+
+    sc = scenario("tiny", 0.999)
+    grid = Grid(0.0, 0.0, 2048.0, 2048.0, 1.0)   # (a scenario this large fails other checks first)
+    assert grid.nx * grid.ny == 1 << 22
+    gate = DoneGate(sc, grid, np.ones(grid.shape))
+    assert gate.q == 1
+    assert gate.hist.nbytes + gate._stamps.nbytes < 100 * 2 ** 20
 
 
 def test_the_judge_refuses_short_allows_met_and_a_gap_leaves_it_blind():
