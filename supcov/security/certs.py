@@ -198,9 +198,32 @@ def write_certs(directory: str | os.PathLike, names: Iterable[str], *,
     return names
 
 
+MAX_PEM_BYTES = 1 << 20   # a certificate or key is about 1 KiB; a CA bundle some hundreds
+
+
+def read_pem_file(path: str | os.PathLike) -> bytes:
+    """A certificate or key file's bytes; ValueError if it is not a regular file of at most MAX_PEM_BYTES.
+
+    Whoever hands over a run folder decides what its ``certs/ca.pem`` is: a FIFO would block the read
+    for ever, a sparse file of gigabytes would be read whole into memory.
+    """
+    import stat as _stat
+
+    st = os.stat(path)
+    if not _stat.S_ISREG(st.st_mode):
+        raise ValueError(f"{path} is not a regular file")
+    if st.st_size > MAX_PEM_BYTES:
+        raise ValueError(f"{path} has {st.st_size} bytes, more than a PEM file's {MAX_PEM_BYTES}")
+    with open(path, "rb") as fh:
+        data = fh.read(MAX_PEM_BYTES + 1)
+    if len(data) > MAX_PEM_BYTES:
+        raise ValueError(f"{path} grew beyond {MAX_PEM_BYTES} bytes while read")
+    return data
+
+
 def common_name(cert_path: str | os.PathLike) -> str:
     """The common name of a PEM certificate (for checks and error messages)."""
-    cert = x509.load_pem_x509_certificate(Path(cert_path).read_bytes())
+    cert = x509.load_pem_x509_certificate(read_pem_file(cert_path))
     return cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value
 
 
@@ -211,7 +234,7 @@ def pem_problem(path: str | os.PathLike, kind: str, name: str | None = None) -> 
     not up: checking first names the file instead.
     """
     try:
-        data = Path(path).read_bytes()
+        data = read_pem_file(path)
         if kind == "key":
             serialization.load_pem_private_key(data, password=None)
             return None

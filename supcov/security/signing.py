@@ -39,6 +39,8 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import NameOID
 
+from supcov.security.certs import read_pem_file
+
 FORMAT = "supcov-recording-signature/1"
 SIGNER = "recorder"
 # What the signature covers: a fixed context (a signature over a bare digest could be replayed as some
@@ -72,10 +74,10 @@ def sign_recording(recording: str | os.PathLike, cert_path: str | os.PathLike,
                    key_path: str | os.PathLike) -> Path:
     """Sign a finished recording with a certificate's key; returns the sidecar written (atomically)."""
     digest, size = file_digest(recording)
-    key = serialization.load_pem_private_key(Path(key_path).read_bytes(), password=None)
+    key = serialization.load_pem_private_key(read_pem_file(key_path), password=None)
     if not isinstance(key, ec.EllipticCurvePrivateKey):
         raise ValueError(f"{key_path}: not an EC private key")
-    cert_pem = Path(cert_path).read_bytes()
+    cert_pem = read_pem_file(cert_path)
     signature = key.sign(_CONTEXT + bytes.fromhex(digest), ec.ECDSA(hashes.SHA256()))
     doc = {"format": FORMAT, "file": Path(recording).name, "sha256": digest, "size": size,
            "certificate": cert_pem.decode("ascii"), "signature": base64.b64encode(signature).decode("ascii")}
@@ -109,7 +111,7 @@ def fingerprint(cert: x509.Certificate) -> str:
 
 def _load_ca(ca: Path) -> x509.Certificate:
     try:
-        return x509.load_pem_x509_certificate(ca.read_bytes())
+        return x509.load_pem_x509_certificate(read_pem_file(ca))
     except (OSError, ValueError) as exc:
         raise ValueError(f"CA certificate {ca} cannot be read: {exc}") from None
 

@@ -162,3 +162,19 @@ def test_recover_and_export_check_the_source_signature_and_say_their_output_is_u
     rc, out, err = run_cli(command, str(signed / "run.mcap"), "-o", str(tmp_path / "o.mcap"), "--ca",
                            str(other / "ca.pem"))
     assert rc == 1 and "signature is untrusted" in err, (rc, err)
+
+
+@pytest.mark.timeout(60)
+def test_a_ca_that_is_a_fifo_or_huge_is_one_line_not_a_hang(signed, tmp_path):
+    """Before: `--ca FIFO` blocked for ever; a sparse 3 GiB `ca.pem` (in the folder someone hands you, the
+    default CA) was read whole: 3.2 GB of memory and 45 s before the error.  Now one line, exit 2, at once."""
+    fifo = tmp_path / "ca.fifo"
+    os.mkfifo(fifo)
+    rc, out, err = run_cli("info", str(signed / "run.mcap"), "--ca", str(fifo))
+    assert rc == 2 and "is not a regular file" in err, (rc, err)
+    d = copy_run(signed, tmp_path / "run")
+    with open(d / "certs" / "ca.pem", "r+b") as fh:
+        fh.truncate(3 << 30)   # sparse: no disk used
+    for command in (["info"], ["export", "-o", str(tmp_path / "x.mcap")]):
+        rc, out, err = run_cli(command[0], str(d / "run.mcap"), *command[1:])
+        assert rc == 2 and f"has {3 << 30} bytes, more than a PEM file's" in err, (command, rc, err)
