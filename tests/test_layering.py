@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parent.parent
 PROCESS = ("agent", "world", "supervisor", "recorder")
 TRANSPORT = ("zenoh", "msgpack", "asyncio", "mcap")
 # Modules that must be pure: every process package's core and its helpers, and supcov's math.
-PURE = ["agent/core.py", "world/core.py", "supervisor/core.py", "supervisor/modes.py", "supcov/planners.py", "supervisor/motion.py",
+PURE = ["agent/core.py", "world/core.py", "world/donegate.py", "supervisor/core.py", "supervisor/modes.py", "supcov/planners.py", "supervisor/motion.py",
         "supervisor/lawnmower.py", "supcov/field.py", "supcov/grid.py", "supcov/transition.py",
         "supcov/reference.py", "supcov/control.py", "supcov/unicycle.py", "supcov/strategy.py",
         "supcov/messages.py", "supcov/keys.py", "supcov/bus.py"]
