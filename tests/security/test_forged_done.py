@@ -17,18 +17,22 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "supcov" / "app"))
 from test_hostile_bus import Attacker, _status  # noqa: E402
 
 
-@pytest.mark.timeout(600)
+@pytest.mark.timeout(500)
 def test_a_forged_done_status_neither_ends_the_run_nor_passes_as_a_goal(tmp_path):
     """Before the world's gate (world/donegate.py): the world took the forged done and ended the run at
-    once (t ≈ 17 s; the genuine team needs 149.8 s of simulated time).  Before the done-status check,
+    once (t ≈ 17 s; the genuine team needs 69 s of simulated time for this goal).  Before the done-status check,
     `supcov run` also exited 0 with goal_reached true at a T_cov of the attacker's choosing."""
-    run = Attacker(tmp_path)
-    t_lb = 15.6   # s: tests/data/tiny.toml's T_LB is 15.51 s
+    # tests/data/tiny.toml to a covered fraction of 0.8 (honest: done at 69 s): a shorter run than to 0.999.
+    scenario = tmp_path / "tiny-0.8.toml"
+    scenario.write_text((Path(__file__).resolve().parents[1] / "data" / "tiny.toml").read_text()
+                        .replace("goal = 0.999", "goal = 0.8"))
+    run = Attacker(tmp_path, scenario=str(scenario))
+    t_lb = 15.6   # s: above tiny's T_LB of the whole square (15.51 s), so no T_LB check can catch it
     k0 = int(t_lb / run.dt) + 20
     run.wait_tick(k0)
     # The world overwrites a team's status with any later one of the same tick, so the forgery must land
     # after the supervisor's own: it is sent again and again for whatever tick is current, until the run ends.
-    deadline = time.monotonic() + 480
+    deadline = time.monotonic() + 400
     while run.proc.poll() is None and time.monotonic() < deadline:
         k = run.poll()
         run.put(_status(k, k * run.dt))
@@ -36,10 +40,10 @@ def test_a_forged_done_status_neither_ends_the_run_nor_passes_as_a_goal(tmp_path
     code, out, err = run.finish()
     s = run.summary()
     # The world refused the forgery while the robots' paths ruled it out: the run went on (in-process, the
-    # bound allows a done of tiny from about 136 s on; at 20 s it is 0.56 of the square).
+    # bound allows a done of this goal from about 59 s on; at 20 s it covers 0.56 of the square).
     world_log = (run.dir / "logs" / "world.log").read_text()
     assert "refusing team t0's done at t=" in world_log and "the run goes on" in world_log, world_log[-2000:]
-    assert s["sim_time"] > 100.0, s["sim_time"]
+    assert s["sim_time"] > 40.0, s["sim_time"]
     # ... and the result still says what happened: no goal, an impossible result, exit 1.
     assert code == 1, err[-2000:]
     assert not s["goal_reached"] and s["t_cover"] is None
