@@ -116,9 +116,14 @@ def _name(cn: str) -> x509.Name:
                       x509.NameAttribute(NameOID.COMMON_NAME, cn)])
 
 
-def _write_key(path: Path, key: ec.EllipticCurvePrivateKey) -> None:
-    data = key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
+def key_pem(key: ec.EllipticCurvePrivateKey) -> bytes:
+    """A private key as unencrypted PKCS#8 PEM (what Zenoh's TLS reads)."""
+    return key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
                              serialization.NoEncryption())
+
+
+def _write_key(path: Path, key: ec.EllipticCurvePrivateKey) -> None:
+    data = key_pem(key)
     # Created 0600 from the start (no window in which the key is world-readable).
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     with os.fdopen(fd, "wb") as fh:
@@ -127,8 +132,12 @@ def _write_key(path: Path, key: ec.EllipticCurvePrivateKey) -> None:
 
 
 def write_certs(directory: str | os.PathLike, names: Iterable[str], *,
-                router_hosts: Iterable[str] = DEFAULT_ROUTER_HOSTS, valid_days: int = VALID_DAYS) -> list[str]:
+                router_hosts: Iterable[str] = DEFAULT_ROUTER_HOSTS, valid_days: int = VALID_DAYS,
+                keys_in: dict[str, bytes] | None = None) -> list[str]:
     """Write a fresh CA and a certificate for ``router`` plus each of ``names``; returns the names written.
+
+    ``keys_in``: put each private key there (name → PEM bytes) instead of into ``<name>.key``, so that
+    no key ever reaches the directory (``supcov run --secure`` hands them to its children in memory).
 
     ``router_hosts`` are the IP addresses / DNS names clients dial (the router certificate's
     subjectAltNames: a client refuses a router whose certificate does not name the address
@@ -181,14 +190,40 @@ def write_certs(directory: str | os.PathLike, names: Iterable[str], *,
             b = b.add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False)
         cert = b.sign(ca_key, hashes.SHA256())
         p = paths(d, n)
-        _write_key(p.key, key)
+        if keys_in is None:
+            _write_key(p.key, key)
+        else:
+            keys_in[n] = key_pem(key)
         p.cert.write_bytes(cert.public_bytes(serialization.Encoding.PEM))
     return names
 
 
+MAX_PEM_BYTES = 1 << 20   # a certificate or key is about 1 KiB; a CA bundle some hundreds
+
+
+def read_pem_file(path: str | os.PathLike) -> bytes:
+    """A certificate or key file's bytes; ValueError if it is not a regular file of at most MAX_PEM_BYTES.
+
+    Whoever hands over a run folder decides what its ``certs/ca.pem`` is: a FIFO would block the read
+    for ever, a sparse file of gigabytes would be read whole into memory.
+    """
+    import stat as _stat
+
+    st = os.stat(path)
+    if not _stat.S_ISREG(st.st_mode):
+        raise ValueError(f"{path} is not a regular file")
+    if st.st_size > MAX_PEM_BYTES:
+        raise ValueError(f"{path} has {st.st_size} bytes, more than a PEM file's {MAX_PEM_BYTES}")
+    with open(path, "rb") as fh:
+        data = fh.read(MAX_PEM_BYTES + 1)
+    if len(data) > MAX_PEM_BYTES:
+        raise ValueError(f"{path} grew beyond {MAX_PEM_BYTES} bytes while read")
+    return data
+
+
 def common_name(cert_path: str | os.PathLike) -> str:
     """The common name of a PEM certificate (for checks and error messages)."""
-    cert = x509.load_pem_x509_certificate(Path(cert_path).read_bytes())
+    cert = x509.load_pem_x509_certificate(read_pem_file(cert_path))
     return cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value
 
 
@@ -199,7 +234,7 @@ def pem_problem(path: str | os.PathLike, kind: str, name: str | None = None) -> 
     not up: checking first names the file instead.
     """
     try:
-        data = Path(path).read_bytes()
+        data = read_pem_file(path)
         if kind == "key":
             serialization.load_pem_private_key(data, password=None)
             return None

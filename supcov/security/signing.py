@@ -5,8 +5,9 @@ writer recomputes the chunk CRCs), and every after-the-run verdict is then the r
 a ``--secure`` run the recorder holds a certificate of the run's own CA (common name ``recorder``);
 when it has finished a file it signs the file's SHA-256 with that certificate's key (ECDSA P-256)
 and writes a sidecar ``<file>.sig`` (JSON: digest, size, the certificate, the signature).  The
-launcher deletes every private key of the run once its processes are gone, and the CA's key was
-never kept, so after the run nobody can sign a rewritten file as this run's recorder.
+recorder's key never reaches the run folder (``supcov run --secure`` hands it over in memory,
+:mod:`supcov.security.keyfds`) and the CA's key was never kept, so whoever can rewrite the file
+cannot sign it as this run's recorder, during the run or after it.
 
 Verifying needs a CA to trust: ``--ca FILE``, or else ``certs/ca.pem`` in the recording's run folder
 (which whoever can rewrite the file may replace as well: compare its fingerprint, printed by
@@ -37,6 +38,8 @@ from cryptography.exceptions import InvalidSignature
 from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import NameOID
+
+from supcov.security.certs import read_pem_file
 
 FORMAT = "supcov-recording-signature/1"
 SIGNER = "recorder"
@@ -71,10 +74,10 @@ def sign_recording(recording: str | os.PathLike, cert_path: str | os.PathLike,
                    key_path: str | os.PathLike) -> Path:
     """Sign a finished recording with a certificate's key; returns the sidecar written (atomically)."""
     digest, size = file_digest(recording)
-    key = serialization.load_pem_private_key(Path(key_path).read_bytes(), password=None)
+    key = serialization.load_pem_private_key(read_pem_file(key_path), password=None)
     if not isinstance(key, ec.EllipticCurvePrivateKey):
         raise ValueError(f"{key_path}: not an EC private key")
-    cert_pem = Path(cert_path).read_bytes()
+    cert_pem = read_pem_file(cert_path)
     signature = key.sign(_CONTEXT + bytes.fromhex(digest), ec.ECDSA(hashes.SHA256()))
     doc = {"format": FORMAT, "file": Path(recording).name, "sha256": digest, "size": size,
            "certificate": cert_pem.decode("ascii"), "signature": base64.b64encode(signature).decode("ascii")}
@@ -108,7 +111,7 @@ def fingerprint(cert: x509.Certificate) -> str:
 
 def _load_ca(ca: Path) -> x509.Certificate:
     try:
-        return x509.load_pem_x509_certificate(ca.read_bytes())
+        return x509.load_pem_x509_certificate(read_pem_file(ca))
     except (OSError, ValueError) as exc:
         raise ValueError(f"CA certificate {ca} cannot be read: {exc}") from None
 
