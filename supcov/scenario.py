@@ -208,10 +208,25 @@ def make_grid(sc: Scenario) -> Grid:
     return Grid(x0, y0, x1, y1, sc.domain.cell)
 
 
-def make_importance(sc: Scenario, grid: Grid) -> np.ndarray:
-    """φ on the grid: zero outside the polygon and in holes, capped at 1."""
-    c = grid.centres()
-    phi = np.full(grid.shape, sc.domain.importance_base)
+# Rows of cells per block in the grid-wide computations below.  Every process builds φ and checks the
+# scenario when it starts: done on the whole grid at once, the (ny, nx, 2) centres and their temporaries
+# were about 90 MB at a 200 m × 200 m field of 0.25 m cells, a peak each of 100 agent processes paid and
+# kept (freed heap that the allocator does not return).  Block by block the same element-wise operations
+# give the same values to the bit, in a few MB.
+_ROWS = 32
+
+
+def _row_blocks(grid: Grid):
+    """(i0, i1, centres of rows i0..i1−1 as an (i1−i0, nx, 2) array, m), block after block."""
+    for i0 in range(0, grid.ny, _ROWS):
+        i1 = min(grid.ny, i0 + _ROWS)
+        xx, yy = np.meshgrid(grid.xc, grid.yc[i0:i1])
+        yield i0, i1, np.stack([xx, yy], axis=-1)
+
+
+def _importance_rows(sc: Scenario, c: np.ndarray) -> np.ndarray:
+    """φ at the cell centres ``c`` (..., 2): zero outside the polygon and in holes, capped at 1."""
+    phi = np.full(c.shape[:-1], sc.domain.importance_base)
     for b in sc.domain.bumps:
         d2 = ((c - np.asarray(b.center)) ** 2).sum(axis=-1)
         phi += b.weight * np.exp(-d2 / (2.0 * b.sigma ** 2))
@@ -220,6 +235,14 @@ def make_importance(sc: Scenario, grid: Grid) -> np.ndarray:
         phi[~points_in_polygon(c, np.asarray(sc.domain.polygon))] = 0.0
     for hole in sc.domain.holes:
         phi[points_in_polygon(c, np.asarray(hole))] = 0.0
+    return phi
+
+
+def make_importance(sc: Scenario, grid: Grid) -> np.ndarray:
+    """φ on the grid: zero outside the polygon and in holes, capped at 1 (built in blocks of rows)."""
+    phi = np.empty(grid.shape)
+    for i0, i1, c in _row_blocks(grid):
+        phi[i0:i1] = _importance_rows(sc, c)
     return phi
 
 
@@ -643,14 +666,21 @@ def validate(sc: Scenario) -> None:
 def _check_importance(sc: Scenario) -> None:
     """φ must stay in [0, 1]: a negative bump may lower the base, never below zero (ℓ̂ and e assume φ ≥ 0)."""
     grid = make_grid(sc)
-    c = grid.centres()
-    phi = np.full(grid.shape, sc.domain.importance_base)
+    # Per bump, the lowest φ after it and its first cell in row-major order, over all blocks of rows.
+    low = [(math.inf, (0, 0))] * len(sc.domain.bumps)
+    for i0, _, c in _row_blocks(grid):
+        phi = np.full(c.shape[:-1], sc.domain.importance_base)
+        for i, b in enumerate(sc.domain.bumps):
+            phi += b.weight * np.exp(-((c - np.asarray(b.center)) ** 2).sum(axis=-1) / (2.0 * b.sigma ** 2))
+            if b.weight < 0:
+                n = np.unravel_index(np.argmin(phi), phi.shape)
+                if phi[n] < low[i][0]:
+                    low[i] = (float(phi[n]), (i0 + int(n[0]), int(n[1])))
     for i, b in enumerate(sc.domain.bumps):
-        phi += b.weight * np.exp(-((c - np.asarray(b.center)) ** 2).sum(axis=-1) / (2.0 * b.sigma ** 2))
-        if b.weight < 0 and phi.min() < 0:
-            n = np.unravel_index(np.argmin(phi), phi.shape)
-            x, y = c[n]
-            raise ScenarioError(f"[domain.importance.bumps[{i}]] weight: {b.weight:g} makes φ = {phi[n]:.3g} < 0 "
+        if b.weight < 0 and low[i][0] < 0:
+            i_row, j_col = low[i][1]
+            x, y = grid.xc[j_col], grid.yc[i_row]
+            raise ScenarioError(f"[domain.importance.bumps[{i}]] weight: {b.weight:g} makes φ = {low[i][0]:.3g} < 0 "
                                 f"at ({x:g}, {y:g}) m; φ must stay ≥ 0")
 
 
@@ -670,20 +700,25 @@ def _outside_domain(sc: Scenario, xy: np.ndarray) -> str | None:
 def _check_feasible(sc: Scenario) -> None:
     """method §5: every cell with φ > 0 lies within r_p + R/2 of a position the supervisor takes."""
     grid = make_grid(sc)
-    phi = make_importance(sc, grid)
-    if not (phi > 0).any():
-        raise ScenarioError("[domain]: no cell has importance > 0")
-    c = grid.centres()
     reach = sc.proximity.r_p + sc.sensor.R / 2
-    best = np.full(grid.shape, np.inf)
-    for t in sc.teams:
-        best = np.minimum(best, distance_to_polyline(c, np.asarray(t.supervisor.path)))
-    bad = (phi > 0) & (best > reach)
-    if bad.any():
-        pts = c[bad]
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
+    important = bad = 0
+    lo, hi = np.full(2, np.inf), np.full(2, -np.inf)
+    for _, _, c in _row_blocks(grid):
+        phi = _importance_rows(sc, c)
+        important += int((phi > 0).sum())
+        best = np.full(c.shape[:-1], np.inf)
+        for t in sc.teams:
+            best = np.minimum(best, distance_to_polyline(c, np.asarray(t.supervisor.path)))
+        out = (phi > 0) & (best > reach)
+        if out.any():
+            pts = c[out]
+            bad += len(pts)
+            lo, hi = np.minimum(lo, pts.min(axis=0)), np.maximum(hi, pts.max(axis=0))
+    if not important:
+        raise ScenarioError("[domain]: no cell has importance > 0")
+    if bad:
         raise ScenarioError(
-            f"[proximity] r_p: {int(bad.sum())} cells with φ > 0 lie farther than r_p + R/2 = {reach:g} m from "
+            f"[proximity] r_p: {bad} cells with φ > 0 lie farther than r_p + R/2 = {reach:g} m from "
             f"every supervisor position, in x ∈ [{lo[0]:g}, {hi[0]:g}] m, y ∈ [{lo[1]:g}, {hi[1]:g}] m")
 
 
