@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import enum
 import math
@@ -802,3 +803,132 @@ def test_the_engines_messages_on_the_wire_carry_each_command_on_its_pose():
     assert on(keys.cmd(cmd.team, cmd.agent), dataclasses.replace(cmd, k=cmd.k + 1, t=cmd.t + 0.05)) == []
     clock = SAMPLES[0]
     assert on(keys.clock(), clock) == [(keys.clock(), clock)]
+
+
+# --- fast paths of the hot kinds ----------------------------------------------------------------------------
+# wire._FAST decodes a valid clock, state, guidance or pose without the per-field calls and hands anything it
+# does not accept as it is to the declarative path.  Two properties: on every valid sample it is the path
+# taken and gives the declarative path's message bit for bit; on mutated payloads it never accepts what the
+# declarative path refuses, nor gives another message than it.
+
+HOT = [m for m in SAMPLES if wire.kind_of(m) in wire._FAST]
+_NAN8, _INF8 = struct.pack("<d", math.nan), struct.pack("<d", math.inf)
+HOSTILE = [None, True, False, 0, 1, -1, 2, 5, 60, 2 ** 53, 2 ** 53 + 1, 2 ** 63, -0.0, 0.0, 0.5, 1.0, 1.5, -1e300,
+           math.nan, math.inf, -math.inf, "", "red", "blue-2", "green", "<f8", "<f4", "state", "pose", b"",
+           b"\x00" * 8, b"\x00" * 16, _NAN8 * 2, _INF8 + b"\x00" * 8, struct.pack("<2d", 1e308, 1e308), [], [1.0],
+           [1.0, 2.0], [1.0, math.nan], [1, 2], [0, 2], [1, 2, 3], [2.0, 1.0, 0.5], {}, {"a": 1}]
+
+
+def _map_of(msg) -> dict:
+    return msgpack.unpackb(wire.encode(msg, 7), raw=False)
+
+
+def _paths(v, path=()):
+    """Every (container path, key or index) inside an unpacked payload."""
+    items = v.items() if isinstance(v, dict) else enumerate(v) if isinstance(v, list) else ()
+    for k, x in items:
+        yield path, k
+        yield from _paths(x, path + (k,))
+
+
+def _at(m, path):
+    for k in path:
+        m = m[k]
+    return m
+
+
+def _generic(kind, m):
+    try:
+        return wire._decode_map(wire._BY_KIND[kind], m, CTX)
+    except WireError as e:
+        return e
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("n", range(len(HOT)))
+def test_a_valid_hot_message_takes_the_fast_path_and_equals_the_declarative_decoding(n):
+    msg = HOT[n]
+    kind, m = wire.kind_of(msg), _map_of(msg)
+    fast = wire._FAST[kind](m, CTX)
+    assert fast is not None, f"the fast path refused a valid {kind}"
+    generic = wire._decode_map(wire._BY_KIND[kind], m, CTX)
+    assert fast[1] == generic[1] == 7
+    assert_same(generic[0], fast[0])
+    assert_same(msg, fast[0])
+
+
+def _check_fast_against_generic(kind, m):
+    generic = _generic(kind, m)
+    try:
+        fast = wire._FAST[kind](m, CTX)
+    except Exception:  # noqa: BLE001 - allowed: wire._decode then takes the declarative path
+        fast = None
+    if fast is not None:
+        assert not isinstance(generic, WireError), f"fast path accepted what the codec refuses: {generic}"
+        assert fast[1] == generic[1]
+        assert_same(generic[0], fast[0])
+    # And through the public entry point: the same message, or the same error.
+    try:
+        public = wire.decode(kind, msgpack.packb(m, use_bin_type=True), CTX)
+    except WireError as e:
+        assert isinstance(generic, WireError) and str(e) == f"{generic}"
+    else:
+        assert not isinstance(generic, WireError), f"decode accepted what the codec refuses: {generic}"
+        assert_same(generic[0], public[0])
+    return fast is not None, not isinstance(generic, WireError)
+
+
+@pytest.mark.timeout(120)
+def test_every_single_field_mutation_of_a_hot_message_decodes_as_the_declarative_path_says():
+    """Each field of each sample (nested ones too) set to each hostile value, dropped, or joined by an extra
+    field: the fast path accepts only what the declarative path accepts, as the same message."""
+    outcomes = set()
+    for msg in HOT:
+        kind, base = wire.kind_of(msg), _map_of(msg)
+        for path, k in list(_paths(base)):
+            here = _at(base, path + (k,))
+            # Array data of the right length with a NaN or an infinity in it, besides the hostile values.
+            poisoned = [bad + here[8:] for bad in (_NAN8, _INF8)] if isinstance(here, bytes) and len(here) >= 8 else []
+            for value in [*HOSTILE, *poisoned, "drop"]:
+                m = copy.deepcopy(base)
+                parent = _at(m, path)
+                if isinstance(value, str) and value == "drop":
+                    if isinstance(parent, dict):
+                        del parent[k]
+                    else:
+                        parent.pop(k)
+                else:
+                    parent[k] = copy.deepcopy(value)
+                outcomes.add(_check_fast_against_generic(kind, m))
+            if isinstance(_at(base, path + (k,)), dict):
+                m = copy.deepcopy(base)
+                _at(m, path + (k,))["extra"] = 1.0
+                outcomes.add(_check_fast_against_generic(kind, m))
+    # Mutations the codec accepts (another valid value) and refuses both occurred, and the fast path took some.
+    assert outcomes >= {(True, True), (False, False)}
+
+
+@pytest.mark.timeout(120)
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.data())
+def test_the_fast_path_never_accepts_what_the_declarative_path_refuses_nor_decodes_otherwise(data):
+    msg = data.draw(st.sampled_from(HOT), label="sample")
+    kind, m = wire.kind_of(msg), _map_of(msg)
+    for _ in range(data.draw(st.integers(1, 3), label="mutations")):
+        paths = list(_paths(m))
+        op = data.draw(st.sampled_from(["set", "set", "set", "drop", "add"]), label="op")
+        if op == "add" or not paths:
+            where = _at(m, data.draw(st.sampled_from([()] + [p + (k,) for p, k in paths
+                                                            if isinstance(_at(m, p + (k,)), dict)]), label="in"))
+            where[data.draw(st.sampled_from(["extra", "t", "dtype", "sp", "k"]), label="key")] = 1.0
+            continue
+        path, k = data.draw(st.sampled_from(paths), label="at")
+        parent = _at(m, path)
+        if op == "drop":
+            if isinstance(parent, dict):
+                del parent[k]
+            else:
+                parent.pop(k)
+        else:
+            parent[k] = copy.deepcopy(data.draw(st.sampled_from(HOSTILE), label="value"))  # HOSTILE stays as is
+    _check_fast_against_generic(kind, m)
