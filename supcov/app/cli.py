@@ -13,7 +13,6 @@ import os
 import sys
 from typing import Callable
 
-from supcov.app.bench import DEFAULT_ROWS
 from supcov.flags import add_output_file, add_time_mode, non_negative_int
 from supcov import planners as planner_registry
 from supcov import strategy as strategy_registry
@@ -336,6 +335,10 @@ def build_parser(only_role: str | None = None) -> argparse.ArgumentParser:
     q.add_argument("name", help="scenario name (see `supcov scenarios`)")
     q.add_argument("--path", dest="path_only", action="store_true", help="print only where the file is")
     q.set_defaults(func=_cmd_scenario_show)
+
+    # Here, not at the top: a role process (agent, world, ...) builds only its own command, and bench's
+    # imports (multiprocessing for its process pool, statistics) cost each of them about 3.6 MB resident.
+    from supcov.app.bench import DEFAULT_ROWS
 
     p = sub.add_parser("bench", help="benchmarks (printed side by side, medians over seeds)")
     p.add_argument("what", choices=["coverage", "speed", "distributed", "view", "restart"],
