@@ -196,21 +196,3 @@ def test_no_import_cycles_between_packages():
     rank = {"supcov": 0, "agent": 1, "world": 1, "supervisor": 1, "recorder": 1, "app": 2}
     for a, b in edges:
         assert rank[a] > rank[b], f"{a} imports {b}: against the layering shared ← process ← app"
-
-
-@pytest.mark.timeout(60)
-@pytest.mark.parametrize("role", ["agent", "world", "supervisor"])
-def test_a_role_process_imports_only_what_its_role_needs(role):
-    """A role process builds only its own command: the benchmarks' process pool (multiprocessing, about
-    3.6 MB resident in every one of 100 agent processes), the recorder's MCAP writer and the certificate code
-    stay out of it.  Its own node module is in (so the check looks at a process that did load its role)."""
-    code = ("import json, sys\nfrom supcov.app import cli\n"
-            f"try:\n    cli.main([{role!r}, '--help'])\nexcept SystemExit:\n    pass\n"
-            "print(json.dumps(sorted(sys.modules)))\n")
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
-    assert out.returncode == 0, out.stderr
-    mods = set(json.loads(out.stdout.strip().splitlines()[-1]))
-    assert f"{role}.node" in mods
-    unwanted = {m for m in mods if m.split(".")[0] in ("multiprocessing", "cryptography", "mcap")
-                or m in ("supcov.app.bench", "concurrent.futures.process", "supcov.mcap_io.writer")}
-    assert not unwanted, f"a {role} process imports {sorted(unwanted)}"

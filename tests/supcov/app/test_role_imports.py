@@ -3,7 +3,7 @@
 Each agent, world and supervisor process is started as ``python -m supcov.app.cli <role> ...``;
 building the whole command line there imported the recorder's MCAP code, the certificate code
 (cryptography) and the view's Foxglove schemas into every one of them (about 16 MB and 0.6 s
-of imports per process).
+of imports per process), and the benchmarks' module its process pool (multiprocessing).
 """
 
 from __future__ import annotations
@@ -18,7 +18,9 @@ from supcov.app.cli import ROLES, build_parser
 
 # Modules a plain (not secure) agent, world or supervisor never uses.
 FOREIGN = ("mcap", "zstandard", "cryptography", "supcov.mcap_io", "supcov.analysis", "supcov.viewer",
-           "supcov.security.certs", "supcov.app.launch", "matplotlib")
+           "supcov.security.certs", "supcov.app.launch", "matplotlib",
+           # the benchmarks' process pool: about 3.6 MB resident in each of 100 agent processes
+           "supcov.app.bench", "multiprocessing", "concurrent.futures.process")
 
 PROBE = ("import json, runpy, sys\n"
          "sys.argv = ['supcov', sys.argv[1], '--help']\n"
