@@ -405,7 +405,38 @@ def load_scenario(name_or_path: str = "default") -> Scenario:
     return parse_scenario(f.read_text(), origin=f.location)
 
 
+# Scenarios parsed ahead of use, by (text, origin).  The launcher's fork server (supcov.app.forkserver)
+# parses the run's scenario once before it forks the run's processes, each of which would otherwise parse
+# and validate the same file again: about 0.1-0.2 s of CPU each at 100 agents on a 200 m field (the
+# feasibility check and the drawn start poses), times every process.  Empty in every other process.
+# Scenarios are frozen, so one parsed object serves every caller.
+_PRELOADED: dict[tuple[str, str], "Scenario"] = {}
+
+
+def preload_scenario(name_or_path: str) -> Scenario:
+    """Parse a scenario (as :func:`load_scenario`) and keep it: a later parse of the same text and origin
+    returns it without parsing again."""
+    _PRELOADING.append(True)
+    try:
+        return load_scenario(name_or_path)
+    finally:
+        _PRELOADING.pop()
+
+
+_PRELOADING: list[bool] = []
+
+
 def parse_scenario(text: str, origin: str = "<string>") -> Scenario:
+    hit = _PRELOADED.get((text, origin))
+    if hit is not None:
+        return hit
+    sc = _parse_scenario(text, origin)
+    if _PRELOADING:
+        _PRELOADED[(text, origin)] = sc
+    return sc
+
+
+def _parse_scenario(text: str, origin: str) -> Scenario:
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -229,29 +229,60 @@ def _threads(pid: int) -> int:
         return 0
 
 
-def _private_mb(pid: int) -> float:
-    """Memory only this process holds (Private_Clean + Private_Dirty of smaps_rollup), MB; NaN if unreadable.
+def _smaps_mb(pid: int) -> tuple[float, float]:
+    """(private, PSS) of ``pid`` from smaps_rollup, MB (10^6 bytes); NaN, NaN if unreadable.
 
-    What one more process of the run costs: the shared libraries (Python, numpy, Zenoh) that
-    RSS counts in full for every process are mapped once for all of them.
+    Private (Private_Clean + Private_Dirty) is the memory only this process holds: what one more
+    process of the run costs.  PSS (proportional set size) adds each shared page divided by the
+    number of processes sharing it, so the PSS of all the processes of a run sum to what they use
+    together; RSS counts the shared libraries, and the pages a fork server's children share
+    copy-on-write, in full in every process.
     """
-    total = 0
+    private = pss = 0
     try:
         with open(f"/proc/{pid}/smaps_rollup", encoding="utf-8", errors="replace") as fh:
             for line in fh:
                 if line.startswith(("Private_Clean:", "Private_Dirty:")):
-                    total += int(line.split()[1])
+                    private += int(line.split()[1])
+                elif line.startswith("Pss:"):
+                    pss += int(line.split()[1])
     except OSError:
-        return math.nan
-    return total * 1024 / 1e6
+        return math.nan, math.nan
+    return private * 1024 / 1e6, pss * 1024 / 1e6
+
+
+def _private_mb(pid: int) -> float:
+    """Memory only this process holds, MB (see :func:`_smaps_mb`); NaN if unreadable."""
+    return _smaps_mb(pid)[0]
 
 
 def _role_of(pid: int) -> str | None:
+    """The role of a process of a run, from its command line; a process forked by the launcher's fork
+    server keeps the server's command line, and is told by its name ``supcov-<role>`` instead."""
     try:
         with open(f"/proc/{pid}/cmdline", "rb") as fh:
             argv = fh.read().decode(errors="replace").split("\0")
     except OSError:
         return None
+    if "supcov.app.forkserver" in argv:
+        try:
+            with open(f"/proc/{pid}/comm", encoding="utf-8", errors="replace") as fh:
+                comm = fh.read().strip()
+        except OSError:
+            return None
+        for word, role in _ROLE_WORDS.items():
+            if comm == f"supcov-{word}"[:15]:   # the kernel keeps 15 characters of a name
+                return role
+        # Not renamed: the server itself, or one of its children just forked (named on the next reading).
+        parent = _proc_stat(pid)
+        if parent is None:
+            return None
+        try:
+            with open(f"/proc/{parent[0]}/cmdline", "rb") as fh:
+                forked = b"supcov.app.forkserver" in fh.read()
+        except OSError:
+            return None
+        return None if forked else "forkserver"
     for a, b in zip(argv, argv[1:]):
         if a == "supcov.app.cli" and b in _ROLE_WORDS:
             return _ROLE_WORDS[b]
@@ -273,6 +304,7 @@ class ProcSampler:
         self.root, self.period = root_pid, period
         self.samples: dict[int, tuple[str, list[tuple[float, float]], float]] = {}
         self.private: dict[int, float] = {}  # pid → largest private memory seen, MB
+        self.pss: dict[int, float] = {}      # pid → largest PSS seen, MB
         self.threads: dict[int, int] = {}    # pid → most threads seen at once
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="proc-sampler", daemon=True)
@@ -319,9 +351,10 @@ class ProcSampler:
                 self.samples[pid] = (role, series, peak if math.isnan(rss) else rss)
                 self.threads[pid] = max(_threads(pid), self.threads.get(pid, 0))
                 if n % 4 == 1:  # smaps_rollup walks the page tables: once a second is enough
-                    priv = _private_mb(pid)
+                    priv, pss = _smaps_mb(pid)
                     if not math.isnan(priv):
                         self.private[pid] = max(priv, self.private.get(pid, 0.0))
+                        self.pss[pid] = max(pss, self.pss.get(pid, 0.0))
             self._stop.wait(self.period)
 
     def per_tick(self, tick_times: dict[int, float]) -> dict[str, dict[str, float]]:
@@ -344,18 +377,20 @@ class ProcSampler:
                 ticks = sum(1 for t in times if ta < t <= tb)
                 if ticks > 0:
                     per = (cb - ca) / ticks * 1e3
-            cpus, rsss, privs, threads = by_role.setdefault(role, ([], [], [], []))
+            cpus, rsss, privs, psss, threads = by_role.setdefault(role, ([], [], [], [], []))
             cpus.append(per)
             rsss.append(rss)
             privs.append(self.private.get(pid, math.nan))
+            psss.append(self.pss.get(pid, math.nan))
             threads.append(self.threads.get(pid, 0))
         out = {}
-        for role, (cpus, rsss, privs, threads) in by_role.items():
+        for role, (cpus, rsss, privs, psss, threads) in by_role.items():
             ok = [c for c in cpus if not math.isnan(c)]
             out[role] = {"processes": len(cpus), "cpu_ms_per_tick": statistics.median(ok) if ok else math.nan,
                          "cpu_ms_per_tick_max": max(ok) if ok else math.nan,
                          "rss_mb_max": max((r for r in rsss if not math.isnan(r)), default=math.nan),
                          "private_mb_max": max((r for r in privs if not math.isnan(r)), default=math.nan),
+                         "pss_mb_max": max((r for r in psss if not math.isnan(r)), default=math.nan),
                          "threads_max": max(threads, default=0)}
         return out
 
@@ -523,10 +558,10 @@ def format_tables(lock: dict[int, dict], real: dict[int, dict], repeat: int, rea
         lines.append("CPU and memory per process kind (read from /proc every 0.25 s; CPU = user + system of all its "
                      "threads between the first and the last tick, per tick; lockstep: median over the runs)")
         lines.append(f"{'run':>14} {'kind':<10} {'count':>5} {'CPU ms/tick':>11} {'max':>6} {'CPU % of a core':>15} "
-                     f"{'peak RSS MB':>11} {'private MB':>10} {'threads':>7}")
+                     f"{'peak RSS MB':>11} {'private MB':>10} {'PSS MB':>6} {'threads':>7}")
         for (mode, n), roles in sorted(per_role.items(), key=lambda x: (x[0][0], x[0][1])):
             rate = roles.get("_rate", math.nan)
-            for role in ("agent", "world", "supervisor", "recorder", "launcher", "view"):
+            for role in ("agent", "world", "supervisor", "recorder", "launcher", "forkserver", "view"):
                 v = roles.get(role)
                 if not v:
                     continue
@@ -534,9 +569,12 @@ def format_tables(lock: dict[int, dict], real: dict[int, dict], repeat: int, rea
                 lines.append(f"{f'{mode} N={n}':>14} {role:<10} {v['processes']:>5} "
                              f"{_f(v['cpu_ms_per_tick'], '.2f'):>11} {_f(v['cpu_ms_per_tick_max'], '.2f'):>6} "
                              f"{_f(core, '.0%'):>15} {_f(v['rss_mb_max'], '.0f'):>11} "
-                             f"{_f(v['private_mb_max'], '.0f'):>10} {v.get('threads_max', 0):>7}")
+                             f"{_f(v['private_mb_max'], '.0f'):>10} {_f(v.get('pss_mb_max', math.nan), '.0f'):>6} "
+                             f"{v.get('threads_max', 0):>7}")
         lines.append("  launcher = `supcov run` with the Zenoh router it hosts; CPU % of a core at the run's tick rate; "
-                     "private = memory no other process shares (RSS counts the shared libraries in every process); threads = the most "
+                     "private = memory no other process shares (RSS counts the shared libraries in every process); PSS = private plus "
+                     "each shared page divided by the processes sharing it (a kind's: its largest process); forkserver = "
+                     "the process the launcher forks the others from (idle after startup); threads = the most "
                      "one process of the kind had at once")
     if secure:
         lines.append("")
@@ -586,6 +624,8 @@ def _merge_roles(runs: list[RunResult]) -> dict:
                                        default=math.nan),
                      "private_mb_max": max((v["private_mb_max"] for v in vs if not math.isnan(v["private_mb_max"])),
                                            default=math.nan),
+                     "pss_mb_max": max((v.get("pss_mb_max", math.nan) for v in vs
+                                        if not math.isnan(v.get("pss_mb_max", math.nan))), default=math.nan),
                      "threads_max": max((v.get("threads_max", 0) for v in vs), default=0)}
     return out
 

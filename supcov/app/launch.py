@@ -33,6 +33,7 @@ from pathlib import Path
 
 from supcov.analysis.recording import load_recording
 from supcov.analysis.summary import summary_table
+from supcov.app.forkserver import ForkServer
 from supcov.app.progress import Progress
 from supcov.app.rundir import make_run_dir, write_summary
 from supcov.keys import Keys
@@ -50,6 +51,10 @@ COMPLETION_WAIT = 20.0  # s for children to exit by themselves after the run is 
 # A token's disappearance is reported up to ~0.3 s after the fact (GONE_GRACE), and under load later:
 # one reported within this long of a restart is the previous process's, not the new one's.
 REINCARNATION_GRACE = 10.0  # s
+# `supcov run` forks the processes of a plain (not --secure) run from a pre-imported server
+# (supcov.app.forkserver) unless this environment variable is "0".
+FORK_SERVER_ENV = "SUPCOV_FORK_SERVER"
+FORK_SERVER_WAIT = 60.0  # s for the fork server's imports, after which processes start the ordinary way
 BACKOFF = (0.5, 5.0)   # s before the n-th restart of a process: 0.5 · 2^(n−1), at most 5
 
 
@@ -145,19 +150,37 @@ def build_children(scenario_path: Path, run_dir: Path, *, run_id: str, endpoint:
     return children
 
 
-async def _spawn(c: Child, pgid: int, argv: list[str] | None = None, mode: str = "wb") -> None:
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    with open(c.log_path, mode) as fh:
-        c.proc = await asyncio.create_subprocess_exec(*(argv or c.argv), stdin=asyncio.subprocess.DEVNULL, stdout=fh,
-                                                      stderr=asyncio.subprocess.STDOUT, env=env, process_group=pgid)
+async def _spawn(c: Child, pgid: int, argv: list[str] | None = None, mode: str = "wb",
+                 server: ForkServer | None = None) -> None:
+    argv = argv or c.argv
+    c.proc = None
+    if server is not None and argv[1:3] == ["-m", "supcov.app.cli"]:
+        # Forked from the pre-imported server; the server is its parent, so that is whose loss stops it.
+        args = list(argv[3:])
+        if "--parent-pid" in args:
+            args[args.index("--parent-pid") + 1] = str(server.pid)
+        c.proc = await server.spawn(args, c.log_path, mode, pgid)
+    if c.proc is None:
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        with open(c.log_path, mode) as fh:
+            c.proc = await asyncio.create_subprocess_exec(*argv, stdin=asyncio.subprocess.DEVNULL, stdout=fh,
+                                                          stderr=asyncio.subprocess.STDOUT, env=env,
+                                                          process_group=pgid)
     c.started = time.monotonic()
 
 
-async def _start(children: list[Child]) -> int:
+async def _start(children: list[Child], server: ForkServer | None = None) -> int:
     """Start every child in one new process group; returns its id."""
+    if server is not None and children:
+        # The first child founds the group; the others' requests then go to the fork server all at once
+        # (it forks them in this order): on a loaded host a round trip per child cost 0.15 s (64 agents: 10 s).
+        await _spawn(children[0], 0, server=server)
+        pgid = children[0].proc.pid
+        await asyncio.gather(*(_spawn(c, pgid, server=server) for c in children[1:]))
+        return pgid
     pgid = 0
     for c in children:
-        await _spawn(c, pgid)
+        await _spawn(c, pgid, server=server)
         pgid = pgid or c.proc.pid
     return pgid
 
@@ -239,7 +262,8 @@ def _world_waits(children: list[Child]) -> str:
 async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoint: str, progress: Progress,
                     stop: asyncio.Event, timeout: float | None, run_dir: Path, info: dict,
                     certs: Path | None = None, stall_timeout: float | None = None,
-                    lost_timeout: float = 30.0, max_restarts: int = 0) -> LaunchResult:
+                    lost_timeout: float = 30.0, max_restarts: int = 0,
+                    server: ForkServer | None = None) -> LaunchResult:
     """Watch the run until it completes, fails, stalls, times out or is interrupted; leaves every child stopped.
 
     Stall detector: once the run has started, a tick must complete every ``stall_timeout``
@@ -279,7 +303,7 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
             return clock.judge(obj.k, obj.t, time.monotonic(), behind=False) is None
 
         alive = Alive(z, keys, required, lost_timeout=lost_timeout, judge=heartbeat)
-        result.pgid = await _start(children)
+        result.pgid = await _start(children, server)
         write_run_info(run_dir, keys, endpoint, result.pgid, children, **info)
         by_name = {c.name: c for c in children}
 
@@ -398,7 +422,7 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
                 if c.restart_at is not None and now >= c.restart_at and not result.completed and not result.failed \
                         and not stop.is_set():
                     c.restart_at, c.reported = None, False
-                    await _spawn(c, result.pgid, _restart_argv(c), mode="ab")
+                    await _spawn(c, result.pgid, _restart_argv(c), mode="ab", server=server)
                     r = next(r for r in reversed(result.restarts) if r["process"] == c.name)
                     r["pid"], r["started"] = c.proc.pid, time.monotonic()
                     write_run_info(run_dir, keys, endpoint, result.pgid, children, restarts=_public(result.restarts),
@@ -446,8 +470,19 @@ async def _launch(sc, scenario_path: Path, run_dir: Path, *, mode: str, speed: f
     stop = asyncio.Event()
     signals = install_stop_signals(loop, stop, escalate=False)
     progress = Progress(sc.run.t_max, sc.run.goal, enabled=not quiet)
+    server = None
     try:
+        if not secure and os.environ.get(FORK_SERVER_ENV, "1") != "0":
+            # Started first: it imports while the router opens (docs/performance.md, startup).  Not for a
+            # secure run: its processes are started the ordinary way, each handed what is its own alone.
+            (run_dir / "logs").mkdir(exist_ok=True)
+            server = await ForkServer.start(run_dir / "logs" / "forkserver.log", dict(os.environ), scenario_path)
         with open_router(args=router_args) as router:
+            if server is not None and not await server.ready(FORK_SERVER_WAIT):
+                print(f"supcov run: the fork server did not get ready (threads: {server.threads}; "
+                      f"{server.log_path}); starting every process the ordinary way", file=sys.stderr)
+                await server.close()
+                server = None
             children = build_children(scenario_path, run_dir, run_id=run_id, endpoint=router.endpoint, mode=mode,
                                       speed=speed, seed=seed, strategy=strategy, planner=planner, sc=sc, certs=certs,
                                       lost_timeout=lost_timeout, view_port=view_port, restart=restart)
@@ -456,10 +491,13 @@ async def _launch(sc, scenario_path: Path, run_dir: Path, *, mode: str, speed: f
                         "dt": sc.run.dt, "secure": secure, **({"certs": str(certs)} if certs else {})}
                 return await supervise(children, keys, WireContext.from_scenario(sc), router.endpoint, progress,
                                        stop, timeout, run_dir, info, certs=certs, stall_timeout=stall_timeout,
-                                       lost_timeout=lost_timeout, max_restarts=max_restarts if restart else 0)
+                                       lost_timeout=lost_timeout, max_restarts=max_restarts if restart else 0,
+                                       server=server)
             finally:
                 await stop_children(children)
     finally:
+        if server is not None:
+            await server.close()
         progress.close()
         signals.remove()
 

@@ -104,12 +104,17 @@ def test_bench_distributed_lockstep_table_follows_from_its_runs(tmp_path):
         if p[:2] == ["lockstep", "N=1"]:
             kinds[p[2]] = p[3:]
     assert {k: int(v[0]) for k, v in kinds.items()} == {"agent": 1, "world": 1, "supervisor": 1, "recorder": 1,
-                                                         "launcher": 1}
+                                                         "launcher": 1, "forkserver": 1}
     rate = data["per_role"]["lockstep-1"]["_rate"]
-    for kind, (count, cpu, top, share, rss, private, threads) in kinds.items():
-        assert 0 < value(cpu)[0] <= value(top)[0] + value(top)[1], (kind, cpu, top)
+    for kind, (count, cpu, top, share, rss, private, pss, threads) in kinds.items():
+        # The fork server only waits once it has forked the others: its CPU per tick may round to 0.
+        assert 0 < value(cpu)[0] or kind == "forkserver"
+        assert value(cpu)[0] <= value(top)[0] + value(top)[1], (kind, cpu, top)
         assert share.endswith("%") and value(rss)[0] > 0 and value(private)[0] > 0 and int(threads) > 0
-        assert_ratio(share[:-1], cpu, "1000", scale=rate * 100)
+        # PSS counts the private pages and a share of the shared ones: between private and RSS.
+        assert value(private)[0] - 1 <= value(pss)[0] <= value(rss)[0] + 1, (kind, private, pss, rss)
+        if value(cpu)[0] > 0:
+            assert_ratio(share[:-1], cpu, "1000", scale=rate * 100)
     # Messages per tick, counted in the recording: an agent hears the clock, its state and one guidance (which
     # carries its supervisor's pose and its patch) a tick, plus the supervisor's one guidance before tick 0.
     head = next(i for i, line in enumerate(lines) if line.split()[:3] == ["mode", "agents", "published"])

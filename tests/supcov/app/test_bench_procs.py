@@ -50,6 +50,7 @@ def test_per_tick_takes_the_cpu_between_the_first_and_last_tick_only():
     series = [(9.0, 0.5), (9.9, 1.0), (10.05, 1.01), (11.05, 1.21), (12.05, 1.41), (12.5, 2.5)]
     s.samples = {1: ("agent", series, 50.0), 2: ("world", [(10.5, 3.0)], 60.0)}
     s.private = {1: 20.0}
+    s.pss = {1: 31.0}
     ticks = {k: 10.0 + k * 0.01 for k in range(201)}  # ticks 0…200 from t = 10 s to 12 s
     out = s.per_tick(ticks)
     # The readings inside the ticks' span (10 s … 12 s) are those at 10.05 s and 11.05 s: 0.20 s of CPU
@@ -58,14 +59,16 @@ def test_per_tick_takes_the_cpu_between_the_first_and_last_tick_only():
     assert out["agent"]["cpu_ms_per_tick"] == pytest.approx(0.20 / began * 1e3)
     assert 1.9 < out["agent"]["cpu_ms_per_tick"] < 2.1
     assert out["agent"]["rss_mb_max"] == 50.0 and out["agent"]["private_mb_max"] == 20.0
+    assert out["agent"]["pss_mb_max"] == 31.0
     assert math.isnan(out["world"]["cpu_ms_per_tick"])  # a single reading inside the run: no figure, not a guess
     assert s.per_tick({0: 1.0}) == {}
 
 
 def test_the_table_shows_every_kind_with_its_share_of_a_core():
     roles = {"_rate": 50.0, "agent": {"processes": 4, "cpu_ms_per_tick": 2.0, "cpu_ms_per_tick_max": 2.5,
-                                      "rss_mb_max": 98.0, "private_mb_max": 35.0, "threads_max": 7}}
+                                      "rss_mb_max": 98.0, "private_mb_max": 35.0, "pss_mb_max": 47.0,
+                                      "threads_max": 7}}
     text = format_tables({}, {}, 1, 20.0, False, None, {("lockstep", 4): roles}, 1.5)
     row = next(line for line in text.splitlines() if "lockstep N=4" in line)
-    assert row.split() == ["lockstep", "N=4", "agent", "4", "2.00", "2.50", "10%", "98", "35", "7"]
+    assert row.split() == ["lockstep", "N=4", "agent", "4", "2.00", "2.50", "10%", "98", "35", "47", "7"]
     assert "host reference (np.exp, 33×33) 1.50 µs" in text
