@@ -117,7 +117,7 @@ def _public(restarts: list[dict]) -> list[dict]:
 def build_children(scenario_path: Path, run_dir: Path, *, run_id: str, endpoint: str, mode: str, speed: float,
                    seed: int, strategy: str, planner: str | None, sc, certs: Path | None = None,
                    lost_timeout: float = 30.0, view_port: int | None = None, restart: bool = False) -> list[Child]:
-    # Starting a process costs ~0.4 s of CPU: the wait for everyone grows with their number.
+    # Starting a process costs ~0.6 s of CPU (~0.05 s forked): the wait for everyone grows with their number.
     startup = 60.0 + 2.0 * (sc.n_agents + len(sc.teams))
     common = [str(scenario_path), "--run-id", run_id, "--seed", str(seed), "--strategy", strategy,
               "--time-mode", mode, "--speed", repr(speed), "--connect", endpoint, "--expect-recorder",
