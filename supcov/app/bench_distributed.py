@@ -130,7 +130,7 @@ class RunResult:
     load: tuple = ()                 # load average (1, 5, 15 min) when the run started
     lost_at_end: int = 0             # agents reported lost at the final time (shutdown order, not a loss)
     cpu: float = math.nan            # s of CPU (user + system) of the launcher and all it started
-    per_role: dict = field(default_factory=dict)  # role → CPU ms per tick (median, max), peak RSS and private MB
+    per_role: dict = field(default_factory=dict)  # role → CPU ms per tick (median, max), peak RSS, private and PSS MB
     secure: bool = False
     messages: dict = field(default_factory=dict)  # messages per tick: published, and received per process kind
 
