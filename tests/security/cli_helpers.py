@@ -1,10 +1,12 @@
-"""Helpers shared by the tests of hostile files: the CLI called in process, and the recordings of test_report."""
+"""Helpers shared by the security tests: the CLI called in process, the recordings of test_report, bounded waits."""
 
 from __future__ import annotations
 
 import contextlib
 import importlib.util
 import io
+import json
+import time
 from pathlib import Path
 
 from supcov.app.cli import main
@@ -31,3 +33,20 @@ def report_tests():
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+def wait_for(cond, timeout: float, what: str, step: float = 0.05):
+    """``cond()``'s first truthy value, polled every ``step`` s; AssertionError naming ``what`` after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = cond()
+        if value:
+            return value
+        time.sleep(step)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def wait_run_info(run_dir: Path, timeout: float = 120) -> dict:
+    """The launcher's run.json of ``run_dir`` once it has been written (its children started)."""
+    path = run_dir / "run.json"
+    return wait_for(lambda: path.exists() and json.loads(path.read_text() or "null"), timeout, "run.json")

@@ -14,25 +14,17 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
 from supcov.security.signing import verify_recording
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from cli_helpers import wait_for, wait_run_info  # noqa: E402
+
 DATA = Path(__file__).resolve().parents[1] / "data"
 CLI = [sys.executable, "-m", "supcov.app.cli"]
-
-
-def wait_for(cond, timeout: float, what: str, step: float = 0.1):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(step)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 def tiny(tmp_path: Path, goal: float) -> Path:
@@ -58,8 +50,7 @@ def key_material(run_dir: Path) -> list[str]:
 
 def started(run_dir: Path) -> dict:
     """run.json, once the world has said every process is up (the run is under way)."""
-    info = wait_for(lambda: (run_dir / "run.json").exists() and json.loads((run_dir / "run.json").read_text()
-                                                                            or "null"), 120, "run.json")
+    wait_run_info(run_dir)
     world_log = run_dir / "logs" / "world.log"
     wait_for(lambda: world_log.exists() and "starting lockstep run" in world_log.read_text(), 180,
              "the world to start the run")

@@ -20,7 +20,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from collections import defaultdict
 from pathlib import Path
 
@@ -36,6 +35,9 @@ from supcov.security.certs import common_name, run_identities, write_certs
 from supcov.security.signing import verify_recording
 from supcov.zenoh_io import ZenohArgs, make_config
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from cli_helpers import wait_for, wait_run_info  # noqa: E402
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "supcov" / "app"))
 from test_launch import assert_bit_for_bit  # noqa: E402  (the one bit-for-bit check of a lockstep recording)
 
@@ -44,16 +46,6 @@ TWO_TEAMS = str(DATA / "tiny-two-teams.toml")
 ATTACKER = str(Path(__file__).with_name("attacker.py"))
 CLI = [sys.executable, "-m", "supcov.app.cli"]
 FORGED_SEQ = 10 ** 6
-
-
-def wait_for(cond, timeout: float, what: str, step: float = 0.05):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(step)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 def read_line(proc: subprocess.Popen, timeout: float) -> str:
@@ -182,8 +174,7 @@ def test_attacks_on_a_secure_lockstep_run_change_nothing(tmp_path):
     attackers: dict[str, tuple[subprocess.Popen, Path]] = {}
     watch = None
     try:
-        info = wait_for(lambda: (run_dir / "run.json").exists() and json.loads((run_dir / "run.json").read_text()
-                                                                                or "null"), 120, "run.json")
+        info = wait_run_info(run_dir)
         ep, run_id = info["router"], info["run_id"]
         keys = Keys(run=run_id)
         port = ep.rsplit(":", 1)[1]
@@ -294,8 +285,7 @@ def test_the_same_attacker_gets_through_to_an_insecure_run(tmp_path):
     report = tmp_path / "attack.json"
     att = None
     try:
-        info = wait_for(lambda: (run_dir / "run.json").exists() and json.loads((run_dir / "run.json").read_text()
-                                                                                or "null"), 120, "run.json")
+        info = wait_run_info(run_dir)
         att = subprocess.Popen([sys.executable, ATTACKER, "--scenario", TWO_TEAMS, "--run-id", info["run_id"],
                                 "--router", info["router"], "--report", str(report)],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
