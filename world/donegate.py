@@ -38,6 +38,8 @@ Q = 4            # sub-cell classes per axis: the stamp's box is h/Q wide (0.062
 MAX_BINS = 1 << 22   # ... fewer (2, then 1) where Q² × lattice cells would exceed this (32 MiB of float64)
 REJUDGE = 1.0    # s of simulated time before a refused team's done is judged again
 SUB_STEP = 8.0   # segment_increment's sub-step: no longer than R/8
+STATE_VERSION = 1    # of :meth:`DoneGate.state`'s layout: a checkpoint of another version restores a blind gate
+SNAPSHOT_EVERY = 200  # ticks between copies of the histogram a checkpoint carries; between them, the ticks' points
 
 
 class DoneGate:
@@ -74,6 +76,10 @@ class DoneGate:
         self._cache: tuple[int, float, float] | None = None   # (tick, covered fraction, e) of B
         self._refused_at: dict[str, int] = {}                 # team → tick of its last refusal
         self._why = ""
+        # What a checkpoint carries of the histogram (see state()): a compact copy taken every SNAPSHOT_EVERY
+        # ticks, and the ticks observed since, whose replay onto the copy rebuilds the histogram bit for bit.
+        self._snap: dict | None = None
+        self._tail: list[tuple[int, np.ndarray]] = []
 
     # --- the bound ---------------------------------------------------------------
     def _make_stamps(self) -> np.ndarray:
@@ -96,12 +102,17 @@ class DoneGate:
 
     def observe(self, k: int, cps: np.ndarray) -> None:
         """The world's control points (N, 2) m of tick ``k``: every robot's segment since the last tick seen."""
-        cps = np.asarray(cps, dtype=float)
+        if self._snap is None or len(self._tail) >= SNAPSHOT_EVERY:
+            self._snap, self._tail = self._snapshot(), []
+        self._step(k, np.array(cps, dtype=float).reshape(-1, 2))
+
+    def _step(self, k: int, cps: np.ndarray) -> None:
         if (self.prev is None and k != 0) or (self.prev is not None and k != self.k + 1):
-            self.blind = True   # a gap (a restart from a checkpoint): what happened in it is unknown
+            self.blind = True   # a gap (a world restarted without the gate's state): what happened in it is unknown
         if self.prev is not None and k > self.k and not self.blind:
             self._add(self.prev, cps, (k - self.k) * self.dt)
-        self.prev, self.k = cps.copy(), k
+        self.prev, self.k = cps, k
+        self._tail.append((k, cps.tobytes()))   # bytes: cheap to pickle into every checkpoint
 
     def _add(self, p0: np.ndarray, p1: np.ndarray, seconds: float) -> None:
         # segment_increment cuts a segment into n sub-steps of at most R/8 and samples each at its midpoint;
@@ -120,6 +131,56 @@ class DoneGate:
             cell = cell.astype(np.int64)
             idx = ((cls[:, 1] * q + cls[:, 0]) * self.ly + cell[:, 1]) * self.lx + cell[:, 0]
             np.add.at(self.hist, idx, seconds / n)
+
+    # --- checkpoint ----------------------------------------------------------------
+    def _snapshot(self) -> dict:
+        """The histogram and the tick it is at, as few bytes as it takes: its non-zero bins (int32 index +
+        float64 seconds, 12 bytes each) while that is smaller than the dense array (8 bytes a bin)."""
+        nz = np.flatnonzero(self.hist)
+        hist = (("sparse", nz.astype(np.int32).tobytes(), self.hist[nz].tobytes())
+                if 12 * nz.size < self.hist.nbytes else ("dense", self.hist.tobytes()))
+        return {"hist": hist, "k": self.k, "prev": None if self.prev is None else self.prev.copy(),
+                "blind": self.blind}
+
+    def state(self) -> dict:
+        """What a restarted world needs to judge as this gate would (for :meth:`restore`; plain data).
+
+        The histogram's last copy (:meth:`_snapshot`, at most its dense size: q² × lattice cells × 8 bytes)
+        and at most :data:`SNAPSHOT_EVERY` ticks of control points (N × 16 bytes each) since: a fixed bound,
+        not one that grows with the run, and one copy of the histogram per SNAPSHOT_EVERY ticks, not per tick.
+        """
+        return {"version": STATE_VERSION, "q": self.q, "shape": (self.ly, self.lx), "slack": self.slack,
+                "snap": self._snap, "tail": list(self._tail), "refused_at": dict(self._refused_at),
+                "why": self._why}
+
+    def restore(self, st) -> str | None:
+        """Take :meth:`state`'s ``st``; None once done, else why not (then the gate is blind: it allows every
+        done, as one that missed ticks).  ``st`` is the world's own checkpoint, never a message."""
+        if not isinstance(st, dict) or st.get("version") != STATE_VERSION:
+            why = "the checkpoint has no done gate" if not isinstance(st, dict) else \
+                f"the checkpoint's done gate is of version {st.get('version')!r}, this one {STATE_VERSION}"
+        elif st.get("q") != self.q or tuple(st.get("shape", ())) != (self.ly, self.lx) or st.get("slack") != self.slack:
+            why = "the checkpoint's done gate is of another lattice"
+        else:
+            why = None
+        if why is not None:
+            self.blind = True
+            return why
+        snap = st["snap"]
+        self.hist = np.zeros_like(self.hist)
+        if snap is not None:
+            kind, *data = snap["hist"]
+            if kind == "sparse":
+                self.hist[np.frombuffer(data[0], dtype=np.int32)] = np.frombuffer(data[1], dtype=np.float64)
+            else:
+                self.hist[:] = np.frombuffer(data[0], dtype=np.float64)
+            self.k, self.blind = snap["k"], snap["blind"]
+            self.prev = None if snap["prev"] is None else np.array(snap["prev"], dtype=float)
+        self._snap, self._tail, self._cache = snap, [], None
+        for k, cps in st["tail"]:   # the same additions in the same order: the same float64 sums
+            self._step(k, np.frombuffer(cps, dtype=np.float64).reshape(-1, 2).copy())
+        self._refused_at, self._why = dict(st["refused_at"]), st["why"]
+        return None
 
     def bound(self) -> np.ndarray:
         """B on the grid (ny, nx): the most sensing any team's field can hold at the tick last observed."""

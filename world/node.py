@@ -130,7 +130,8 @@ class WorldNode:
         c = self.core
         self.store.save(self.rt.checkpoint(
             self._outs(), k=c.k, state=c.state.copy(), cmd=c.cmd.copy(), cmd_k=list(c.cmd_k), lost=c.lost.copy(),
-            braked=c.braked, status=dict(self.status), misses_by=dict(self.misses_by)))
+            braked=c.braked, status=dict(self.status), misses_by=dict(self.misses_by), gate=self.gate.state(),
+            done_refused=dict(self.done_refused)))
 
     def _outs(self) -> dict:
         return {"clock": self.clock_out, **self.state_out}
@@ -146,8 +147,13 @@ class WorldNode:
         self.rt.restore_checkpoint(st, self._outs().__getitem__)
         self.sent_clocks = {(j, False) for j in range(c.k)}
         self.rt.resume_watch(c.k, st["wall"])
-        if c.k:
-            self.rt.log.warning("the done gate never saw ticks 0 … %d: it takes every done from now on", c.k - 1)
+        # The gate's bound of ticks 0 … k−1 (world/donegate.py): without it (a checkpoint of an older world) the
+        # gate cannot refute a done, and says so.
+        why = self.gate.restore(st.get("gate"))
+        self.done_refused = dict(st.get("done_refused", {}))
+        if why is not None and c.k:
+            self.rt.log.warning("%s: the done gate never saw ticks 0 … %d and takes every done from now on",
+                                why, c.k - 1)
         self.rt.t, self.rt.k = c.t, c.k
         return True
 

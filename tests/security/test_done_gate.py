@@ -163,3 +163,91 @@ def test_genuine_dones_of_two_teams_are_never_refused():
     res = eng.run()
     assert all(s.done for s in eng._status.values()) and res.ticks < int(sc.run.t_max / sc.run.dt)
     assert eng.done_refused == 0, eng.events
+
+
+def _walk(n: int, ticks: int, seed: int = 3):
+    """Control points (N, 2) m of ``ticks`` ticks: a random walk over tiny's 16 m square, some of it outside."""
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(0.0, 16.0, size=(n, 2))
+    out = []
+    for _ in range(ticks):
+        p = p + rng.normal(0.0, 0.05, size=(n, 2))
+        out.append(p.copy())
+    return out
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("cut", [0, 1, 137, 200, 201, 455])
+def test_the_gate_restored_from_a_checkpoint_judges_as_the_one_that_never_stopped(cut):
+    """A world checkpoints its gate at the start of tick ``cut`` (before observing it), is killed, and a new world
+    restores it from the pickled checkpoint: from then on both hold the same histogram bit for bit and give the
+    same judgement of the same liar's done, tick by tick (refusals, the rejudge pause and the final allowance).
+    Cuts at 0, mid-copy, on and just after a histogram copy (every SNAPSHOT_EVERY ticks), and after two."""
+    import pickle
+
+    import world.donegate as dg
+
+    sc = scenario("tiny", 0.5)
+    grid = make_grid(sc)
+    phi = make_importance(sc, grid)
+    path = _walk(3, 700)
+    still = DoneGate(sc, grid, phi, slack=0.0)
+    for k in range(cut):
+        still.observe(k, path[k])
+        if k % 50 == 7:
+            still.judge("t0")   # refusals before the cut: their pause must carry over
+    ckpt = pickle.loads(pickle.dumps({"gate": still.state()}, protocol=pickle.HIGHEST_PROTOCOL))
+    assert len(ckpt["gate"]["tail"]) <= dg.SNAPSHOT_EVERY
+    restarted = DoneGate(sc, grid, phi, slack=0.0)
+    assert restarted.restore(ckpt["gate"]) is None
+    assert np.array_equal(restarted.hist, still.hist) and restarted.k == still.k
+    verdicts = {"still": [], "restarted": []}
+    for k in range(cut, len(path)):
+        for gate, name in ((still, "still"), (restarted, "restarted")):
+            gate.observe(k, path[k])
+            verdicts[name].append(gate.judge("t0"))
+    assert not restarted.blind
+    assert np.array_equal(restarted.hist, still.hist)
+    assert verdicts["restarted"] == verdicts["still"]
+    assert any(v is not None for v in verdicts["still"]), "the liar was never refused: the test judges nothing"
+    assert restarted.stats() == still.stats()
+
+
+def test_a_checkpoint_without_the_gate_or_of_another_version_restores_a_gate_that_takes_every_done():
+    sc = scenario("tiny", 0.999)
+    grid = make_grid(sc)
+    phi = make_importance(sc, grid)
+    still = np.array([[8.0, 8.0]])
+    good = DoneGate(sc, grid, phi, slack=0.0)
+    for k in range(20):
+        good.observe(k, still)
+    assert good.judge("t0") is not None   # a gate that saw the ticks refuses this done ...
+    other = dict(good.state(), version=good.state()["version"] + 1)
+    for st, why in ((None, "has no done gate"), (other, "of version"),
+                    (dict(good.state(), shape=(1, 1)), "another lattice")):
+        gate = DoneGate(sc, grid, phi, slack=0.0)
+        assert why in gate.restore(st)
+        gate.observe(20, still)
+        assert gate.blind and gate.judge("t0") is None   # ... one restored without its state cannot
+
+
+def test_the_checkpointed_gate_of_the_default_scenario_is_bounded():
+    """The gate's part of a world checkpoint: one histogram copy (sparse while that is smaller, never more than
+    the dense q² × lattice × 8 bytes) plus at most SNAPSHOT_EVERY ticks of control points."""
+    import pickle
+
+    import world.donegate as dg
+    from supcov.scenario import load_scenario
+
+    sc = load_scenario("default")
+    grid = make_grid(sc)
+    gate = DoneGate(sc, grid, make_importance(sc, grid))
+    n = 10
+    for k, p in enumerate(_walk(n, dg.SNAPSHOT_EVERY + 1)):
+        gate.observe(k, p * 2.5)
+    early = len(pickle.dumps(gate.state()))
+    assert early < 64 * 1024, early   # a short walk: a few thousand bins, sparse
+    gate.hist[:] = 1.0                # every bin sensed: the dense copy is the worst case
+    gate._snap = gate._snapshot()
+    worst = len(pickle.dumps(gate.state()))
+    assert worst <= gate.hist.nbytes + dg.SNAPSHOT_EVERY * (16 * n + 64) + 4096, worst
