@@ -134,6 +134,40 @@ class StateDir:
                                   f"{', '.join(diff) or 'role'}); remove it or use another --state-dir")
         return state
 
+    # --- side files -------------------------------------------------------
+    def blob_path(self, name: str) -> Path:
+        return self.root / f"{self.stem}.{name}"
+
+    def put_blob(self, name: str, data: bytes) -> int:
+        """``data`` as ``<stem>.<name>``, whole or not at all (written beside it, then renamed over it): for
+        state that changes far less often than the checkpoints, which then name it.  Returns its CRC-32,
+        for the checkpoint to hold and :meth:`get_blob` to check."""
+        t0 = time.perf_counter()
+        path = self.blob_path(name)
+        tmp = path.with_name(path.name + ".tmp")
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        try:
+            os.write(fd, data)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+        self.write_s += time.perf_counter() - t0
+        return zlib.crc32(data)
+
+    def get_blob(self, name: str, crc: int) -> bytes | None:
+        """The bytes of :meth:`put_blob`'s ``name`` if they are there and match ``crc``, else None."""
+        try:
+            data = self.blob_path(name).read_bytes()
+        except OSError:
+            return None
+        return data if zlib.crc32(data) == crc else None
+
+    def drop_blob(self, name: str) -> None:
+        try:
+            os.unlink(self.blob_path(name))
+        except FileNotFoundError:
+            pass
+
     # --- journal ----------------------------------------------------------
     def journal_path(self, gen: int) -> Path:
         return self.root / f"{self.stem}.journal.{gen}"

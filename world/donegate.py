@@ -79,6 +79,7 @@ class DoneGate:
         # What a checkpoint carries of the histogram (see state()): a compact copy taken every SNAPSHOT_EVERY
         # ticks, and the ticks observed since, whose replay onto the copy rebuilds the histogram bit for bit.
         self._snap: dict | None = None
+        self._gen = 0   # how many copies taken (with a restored gate's before it): names the newest one
         self._tail: list[tuple[int, np.ndarray]] = []
 
     # --- the bound ---------------------------------------------------------------
@@ -103,7 +104,7 @@ class DoneGate:
     def observe(self, k: int, cps: np.ndarray) -> None:
         """The world's control points (N, 2) m of tick ``k``: every robot's segment since the last tick seen."""
         if self._snap is None or len(self._tail) >= SNAPSHOT_EVERY:
-            self._snap, self._tail = self._snapshot(), []
+            self._snap, self._tail, self._gen = self._snapshot(), [], self._gen + 1
         self._step(k, np.array(cps, dtype=float).reshape(-1, 2))
 
     def _step(self, k: int, cps: np.ndarray) -> None:
@@ -142,31 +143,36 @@ class DoneGate:
         return {"hist": hist, "k": self.k, "prev": None if self.prev is None else self.prev.copy(),
                 "blind": self.blind}
 
-    def state(self) -> dict:
-        """What a restarted world needs to judge as this gate would (for :meth:`restore`; plain data).
+    def snapshot(self) -> tuple[int, dict | None]:
+        """(number, copy) of the histogram's newest copy (plain data).  It changes only every
+        :data:`SNAPSHOT_EVERY` ticks, so a world stores each copy once, beside its checkpoints, and each
+        checkpoint names the copy it goes with; at most the dense size, q² × lattice cells × 8 bytes."""
+        return self._gen, self._snap
 
-        The histogram's last copy (:meth:`_snapshot`, at most its dense size: q² × lattice cells × 8 bytes)
-        and at most :data:`SNAPSHOT_EVERY` ticks of control points (N × 16 bytes each) since: a fixed bound,
-        not one that grows with the run, and one copy of the histogram per SNAPSHOT_EVERY ticks, not per tick.
-        """
+    def state(self) -> dict:
+        """What a restarted world needs besides :meth:`snapshot`'s copy ``snap_gen`` to judge as this gate
+        would (for :meth:`restore`; plain data): at most :data:`SNAPSHOT_EVERY` ticks of control points
+        (N × 16 bytes each) and the teams' pending refusals — a bound fixed by the scenario, not by the run."""
         return {"version": STATE_VERSION, "q": self.q, "shape": (self.ly, self.lx), "slack": self.slack,
-                "snap": self._snap, "tail": list(self._tail), "refused_at": dict(self._refused_at),
+                "snap_gen": self._gen, "tail": list(self._tail), "refused_at": dict(self._refused_at),
                 "why": self._why}
 
-    def restore(self, st) -> str | None:
-        """Take :meth:`state`'s ``st``; None once done, else why not (then the gate is blind: it allows every
-        done, as one that missed ticks).  ``st`` is the world's own checkpoint, never a message."""
+    def restore(self, st, snap) -> str | None:
+        """Take :meth:`state`'s ``st`` and :meth:`snapshot`'s copy ``snap`` (number ``st["snap_gen"]``; None
+        if the gate had taken none, or it is lost); None once done, else why not: then the gate is blind and
+        allows every done, as one that missed ticks.  Both come from the world's own state directory."""
         if not isinstance(st, dict) or st.get("version") != STATE_VERSION:
             why = "the checkpoint has no done gate" if not isinstance(st, dict) else \
                 f"the checkpoint's done gate is of version {st.get('version')!r}, this one {STATE_VERSION}"
         elif st.get("q") != self.q or tuple(st.get("shape", ())) != (self.ly, self.lx) or st.get("slack") != self.slack:
             why = "the checkpoint's done gate is of another lattice"
+        elif snap is None and st.get("snap_gen"):
+            why = f"the done gate's histogram copy {st.get('snap_gen')} is lost"
         else:
             why = None
         if why is not None:
             self.blind = True
             return why
-        snap = st["snap"]
         self.hist = np.zeros_like(self.hist)
         if snap is not None:
             kind, *data = snap["hist"]
@@ -176,7 +182,7 @@ class DoneGate:
                 self.hist[:] = np.frombuffer(data[0], dtype=np.float64)
             self.k, self.blind = snap["k"], snap["blind"]
             self.prev = None if snap["prev"] is None else np.array(snap["prev"], dtype=float)
-        self._snap, self._tail, self._cache = snap, [], None
+        self._snap, self._tail, self._cache, self._gen = snap, [], None, st["snap_gen"]
         for k, cps in st["tail"]:   # the same additions in the same order: the same float64 sums
             self._step(k, np.frombuffer(cps, dtype=np.float64).reshape(-1, 2).copy())
         self._refused_at, self._why = dict(st["refused_at"]), st["why"]

@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import math
+import pickle
 import time
 
 from supcov.messages import AgentCmd, Clock, Status
@@ -61,6 +62,7 @@ class WorldNode:
         # A team's done against its robots' real paths; lockstep supervisors integrate exactly its segments.
         self.gate = DoneGate(sc, rt.grid, rt.phi, **({"slack": 0.0} if rt.cfg.mode == "lockstep" else {}))
         self.done_refused: dict[str, int] = {}
+        self._gate_blob: tuple[int, int] = (0, 0)   # (number, CRC-32) of the gate's histogram copy on disk
         z.declare_token(keys.alive("world"))
 
     # --- inputs ---------------------------------------------------------------
@@ -128,10 +130,17 @@ class WorldNode:
     def _save(self) -> None:
         """The whole world state at the start of tick k, before anything of tick k is published."""
         c = self.core
+        gen, snap = self.gate.snapshot()
+        if gen != self._gate_blob[0]:
+            # The gate's histogram copy changes every 200 ticks (up to MBs): a side file of its own, not in
+            # every tick's checkpoint.  The two checkpoint slots name this copy or the one before: older go.
+            data = pickle.dumps(snap, protocol=pickle.HIGHEST_PROTOCOL)
+            self._gate_blob = (gen, self.store.put_blob(f"gate.{gen}", data))
+            self.store.drop_blob(f"gate.{gen - 2}")
         self.store.save(self.rt.checkpoint(
             self._outs(), k=c.k, state=c.state.copy(), cmd=c.cmd.copy(), cmd_k=list(c.cmd_k), lost=c.lost.copy(),
-            braked=c.braked, status=dict(self.status), misses_by=dict(self.misses_by), gate=self.gate.state(),
-            done_refused=dict(self.done_refused)))
+            braked=c.braked, status=dict(self.status), misses_by=dict(self.misses_by),
+            gate={**self.gate.state(), "snap_crc": self._gate_blob[1]}, done_refused=dict(self.done_refused)))
 
     def _outs(self) -> dict:
         return {"clock": self.clock_out, **self.state_out}
@@ -149,7 +158,14 @@ class WorldNode:
         self.rt.resume_watch(c.k, st["wall"])
         # The gate's bound of ticks 0 … k−1 (world/donegate.py): without it (a checkpoint of an older world) the
         # gate cannot refute a done, and says so.
-        why = self.gate.restore(st.get("gate"))
+        gst = st.get("gate")
+        snap = None
+        if isinstance(gst, dict) and gst.get("snap_gen"):
+            data = self.store.get_blob(f"gate.{gst['snap_gen']}", gst.get("snap_crc", -1))
+            snap = None if data is None else pickle.loads(data)   # its own 0700 state directory, as the checkpoint
+        why = self.gate.restore(gst, snap)
+        if why is None:
+            self._gate_blob = (gst["snap_gen"], gst.get("snap_crc", 0))
         self.done_refused = dict(st.get("done_refused", {}))
         if why is not None and c.k:
             self.rt.log.warning("%s: the done gate never saw ticks 0 … %d and takes every done from now on",

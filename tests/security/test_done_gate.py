@@ -196,10 +196,12 @@ def test_the_gate_restored_from_a_checkpoint_judges_as_the_one_that_never_stoppe
         still.observe(k, path[k])
         if k % 50 == 7:
             still.judge("t0")   # refusals before the cut: their pause must carry over
-    ckpt = pickle.loads(pickle.dumps({"gate": still.state()}, protocol=pickle.HIGHEST_PROTOCOL))
-    assert len(ckpt["gate"]["tail"]) <= dg.SNAPSHOT_EVERY
+    # What the world writes: the state into the tick's checkpoint, the histogram's copy into a file of its own.
+    gen, snap = still.snapshot()
+    ckpt = pickle.loads(pickle.dumps({"gate": still.state(), "copy": snap}, protocol=pickle.HIGHEST_PROTOCOL))
+    assert len(ckpt["gate"]["tail"]) <= dg.SNAPSHOT_EVERY and ckpt["gate"]["snap_gen"] == gen
     restarted = DoneGate(sc, grid, phi, slack=0.0)
-    assert restarted.restore(ckpt["gate"]) is None
+    assert restarted.restore(ckpt["gate"], ckpt["copy"]) is None
     assert np.array_equal(restarted.hist, still.hist) and restarted.k == still.k
     verdicts = {"still": [], "restarted": []}
     for k in range(cut, len(path)):
@@ -222,18 +224,21 @@ def test_a_checkpoint_without_the_gate_or_of_another_version_restores_a_gate_tha
     for k in range(20):
         good.observe(k, still)
     assert good.judge("t0") is not None   # a gate that saw the ticks refuses this done ...
+    _, snap = good.snapshot()
     other = dict(good.state(), version=good.state()["version"] + 1)
-    for st, why in ((None, "has no done gate"), (other, "of version"),
-                    (dict(good.state(), shape=(1, 1)), "another lattice")):
+    for st, copy, why in ((None, None, "has no done gate"), (other, snap, "of version"),
+                          (dict(good.state(), shape=(1, 1)), snap, "another lattice"),
+                          (good.state(), None, "histogram copy 1 is lost")):
         gate = DoneGate(sc, grid, phi, slack=0.0)
-        assert why in gate.restore(st)
+        assert why in gate.restore(st, copy)
         gate.observe(20, still)
         assert gate.blind and gate.judge("t0") is None   # ... one restored without its state cannot
 
 
 def test_the_checkpointed_gate_of_the_default_scenario_is_bounded():
-    """The gate's part of a world checkpoint: one histogram copy (sparse while that is smaller, never more than
-    the dense q² × lattice × 8 bytes) plus at most SNAPSHOT_EVERY ticks of control points."""
+    """A tick's checkpoint carries at most SNAPSHOT_EVERY ticks of control points, whatever the run's length; the
+    histogram's copy (a file of its own, rewritten every SNAPSHOT_EVERY ticks) is sparse while that is smaller
+    and never more than the dense q² × lattice × 8 bytes (4.8 MB on default)."""
     import pickle
 
     import world.donegate as dg
@@ -243,11 +248,24 @@ def test_the_checkpointed_gate_of_the_default_scenario_is_bounded():
     grid = make_grid(sc)
     gate = DoneGate(sc, grid, make_importance(sc, grid))
     n = 10
-    for k, p in enumerate(_walk(n, dg.SNAPSHOT_EVERY + 1)):
+    for k, p in enumerate(_walk(n, 2 * dg.SNAPSHOT_EVERY + 1)):
         gate.observe(k, p * 2.5)
-    early = len(pickle.dumps(gate.state()))
-    assert early < 64 * 1024, early   # a short walk: a few thousand bins, sparse
+        assert len(pickle.dumps(gate.state())) <= dg.SNAPSHOT_EVERY * (16 * n + 64) + 4096
+    assert len(pickle.dumps(gate.snapshot()[1])) < 64 * 1024   # a short walk: a few thousand bins, sparse
     gate.hist[:] = 1.0                # every bin sensed: the dense copy is the worst case
-    gate._snap = gate._snapshot()
-    worst = len(pickle.dumps(gate.state()))
-    assert worst <= gate.hist.nbytes + dg.SNAPSHOT_EVERY * (16 * n + 64) + 4096, worst
+    worst = len(pickle.dumps(gate._snapshot()))
+    assert gate.hist.nbytes == 4_817_408 and worst <= gate.hist.nbytes + 4096, worst
+
+
+def test_the_state_directory_keeps_a_side_file_whole_and_checks_it(tmp_path):
+    """The world's histogram copies: written whole or not at all, refused when torn or not the one named."""
+    from supcov.checkpoint import Identity, StateDir
+
+    store = StateDir(tmp_path, Identity("r", "world", "", "0" * 64, 1, "s", "lockstep", 3))
+    crc = store.put_blob("gate.3", b"abc" * 1000)
+    assert store.get_blob("gate.3", crc) == b"abc" * 1000
+    store.blob_path("gate.3").write_bytes(b"abc" * 999)    # torn
+    assert store.get_blob("gate.3", crc) is None
+    store.drop_blob("gate.3")
+    store.drop_blob("gate.3")                              # already gone: nothing to do
+    assert store.get_blob("gate.3", crc) is None and not list(tmp_path.glob("*.tmp"))

@@ -74,6 +74,8 @@ def test_lockstep_supervisor_agent_and_world_killed_and_restarted_equals_the_eng
     assert "resumed from the checkpoint" in _log(run, "supervisor-t0")
     assert "resumed from the checkpoint" in _log(run, "agent-t0-1")
     assert "resumed from the checkpoint" in _log(run, "world")
+    # The restored world's done gate has its histogram (world/donegate.py): it is not blind.
+    assert "takes every done" not in _log(run, "world"), _log(run, "world")[-2000:]
     _equals_engine(run.dir)
 
 
