@@ -19,6 +19,9 @@ bounds the true full-intensity sensing from above.  A tick costs one scatter-add
 numbers; a judgement one FFT per class over the grid (a few ms), and a refused team is
 judged again only :data:`REJUDGE` s of simulated time later.
 
+A world's checkpoint carries the gate (:meth:`DoneGate.state`, and every :data:`SNAPSHOT_EVERY` ticks a copy of
+the histogram, :meth:`DoneGate.snapshot`), so a restarted world judges as the one that never stopped.
+
 Pure numpy: the world node and the in-process engine feed it the same states.
 """
 
@@ -68,7 +71,7 @@ class DoneGate:
         self.hist = np.zeros(self.q * self.q * self.ly * self.lx)   # (class, row, col) flattened: seconds sensed
         self.prev: np.ndarray | None = None   # control points of the last tick observed, (N, 2) m
         self.k = -1                           # that tick
-        self.blind = False                    # ticks were missed (a restarted world): no bound
+        self.blind = False                    # ticks were missed (a world restarted without its gate): no bound
         self._stamps = self._make_stamps()
         self._origin = np.array([grid.x0 - self.pad * grid.h, grid.y0 - self.pad * grid.h])   # lattice (0, 0), m
         self._inv_h = 1.0 / grid.h
