@@ -19,6 +19,9 @@ bounds the true full-intensity sensing from above.  A tick costs one scatter-add
 numbers; a judgement one FFT per class over the grid (a few ms), and a refused team is
 judged again only :data:`REJUDGE` s of simulated time later.
 
+A world's checkpoint carries the gate (:meth:`DoneGate.state`, and every :data:`SNAPSHOT_EVERY` ticks a copy of
+the histogram, :meth:`DoneGate.snapshot`), so a restarted world judges as the one that never stopped.
+
 Pure numpy: the world node and the in-process engine feed it the same states.
 """
 
@@ -38,6 +41,8 @@ Q = 4            # sub-cell classes per axis: the stamp's box is h/Q wide (0.062
 MAX_BINS = 1 << 22   # ... fewer (2, then 1) where Q² × lattice cells would exceed this (32 MiB of float64)
 REJUDGE = 1.0    # s of simulated time before a refused team's done is judged again
 SUB_STEP = 8.0   # segment_increment's sub-step: no longer than R/8
+STATE_VERSION = 1    # of :meth:`DoneGate.state`'s layout: a checkpoint of another version restores a blind gate
+SNAPSHOT_EVERY = 200  # ticks between copies of the histogram a checkpoint carries; between them, the ticks' points
 
 
 class DoneGate:
@@ -66,7 +71,7 @@ class DoneGate:
         self.hist = np.zeros(self.q * self.q * self.ly * self.lx)   # (class, row, col) flattened: seconds sensed
         self.prev: np.ndarray | None = None   # control points of the last tick observed, (N, 2) m
         self.k = -1                           # that tick
-        self.blind = False                    # ticks were missed (a restarted world): no bound
+        self.blind = False                    # ticks were missed (a world restarted without its gate): no bound
         self._stamps = self._make_stamps()
         self._origin = np.array([grid.x0 - self.pad * grid.h, grid.y0 - self.pad * grid.h])   # lattice (0, 0), m
         self._inv_h = 1.0 / grid.h
@@ -74,6 +79,11 @@ class DoneGate:
         self._cache: tuple[int, float, float] | None = None   # (tick, covered fraction, e) of B
         self._refused_at: dict[str, int] = {}                 # team → tick of its last refusal
         self._why = ""
+        # What a checkpoint carries of the histogram (see state()): a compact copy taken every SNAPSHOT_EVERY
+        # ticks, and the ticks observed since, whose replay onto the copy rebuilds the histogram bit for bit.
+        self._snap: dict | None = None
+        self._gen = 0   # how many copies taken (with a restored gate's before it): names the newest one
+        self._tail: list[tuple[int, np.ndarray]] = []
 
     # --- the bound ---------------------------------------------------------------
     def _make_stamps(self) -> np.ndarray:
@@ -96,12 +106,17 @@ class DoneGate:
 
     def observe(self, k: int, cps: np.ndarray) -> None:
         """The world's control points (N, 2) m of tick ``k``: every robot's segment since the last tick seen."""
-        cps = np.asarray(cps, dtype=float)
+        if self._snap is None or len(self._tail) >= SNAPSHOT_EVERY:
+            self._snap, self._tail, self._gen = self._snapshot(), [], self._gen + 1
+        self._step(k, np.array(cps, dtype=float).reshape(-1, 2))
+
+    def _step(self, k: int, cps: np.ndarray) -> None:
         if (self.prev is None and k != 0) or (self.prev is not None and k != self.k + 1):
-            self.blind = True   # a gap (a restart from a checkpoint): what happened in it is unknown
+            self.blind = True   # a gap (a world restarted without the gate's state): what happened in it is unknown
         if self.prev is not None and k > self.k and not self.blind:
             self._add(self.prev, cps, (k - self.k) * self.dt)
-        self.prev, self.k = cps.copy(), k
+        self.prev, self.k = cps, k
+        self._tail.append((k, cps.tobytes()))   # bytes: cheap to pickle into every checkpoint
 
     def _add(self, p0: np.ndarray, p1: np.ndarray, seconds: float) -> None:
         # segment_increment cuts a segment into n sub-steps of at most R/8 and samples each at its midpoint;
@@ -120,6 +135,61 @@ class DoneGate:
             cell = cell.astype(np.int64)
             idx = ((cls[:, 1] * q + cls[:, 0]) * self.ly + cell[:, 1]) * self.lx + cell[:, 0]
             np.add.at(self.hist, idx, seconds / n)
+
+    # --- checkpoint ----------------------------------------------------------------
+    def _snapshot(self) -> dict:
+        """The histogram and the tick it is at, as few bytes as it takes: its non-zero bins (int32 index +
+        float64 seconds, 12 bytes each) while that is smaller than the dense array (8 bytes a bin)."""
+        nz = np.flatnonzero(self.hist)
+        hist = (("sparse", nz.astype(np.int32).tobytes(), self.hist[nz].tobytes())
+                if 12 * nz.size < self.hist.nbytes else ("dense", self.hist.tobytes()))
+        return {"hist": hist, "k": self.k, "prev": None if self.prev is None else self.prev.copy(),
+                "blind": self.blind}
+
+    def snapshot(self) -> tuple[int, dict | None]:
+        """(number, copy) of the histogram's newest copy (plain data).  It changes only every
+        :data:`SNAPSHOT_EVERY` ticks, so a world stores each copy once, beside its checkpoints, and each
+        checkpoint names the copy it goes with; at most the dense size, q² × lattice cells × 8 bytes."""
+        return self._gen, self._snap
+
+    def state(self) -> dict:
+        """What a restarted world needs besides :meth:`snapshot`'s copy ``snap_gen`` to judge as this gate
+        would (for :meth:`restore`; plain data): at most :data:`SNAPSHOT_EVERY` ticks of control points
+        (N × 16 bytes each) and the teams' pending refusals — a bound fixed by the scenario, not by the run."""
+        return {"version": STATE_VERSION, "q": self.q, "shape": (self.ly, self.lx), "slack": self.slack,
+                "snap_gen": self._gen, "tail": list(self._tail), "refused_at": dict(self._refused_at),
+                "why": self._why}
+
+    def restore(self, st, snap) -> str | None:
+        """Take :meth:`state`'s ``st`` and :meth:`snapshot`'s copy ``snap`` (number ``st["snap_gen"]``; None
+        if the gate had taken none, or it is lost); None once done, else why not: then the gate is blind and
+        allows every done, as one that missed ticks.  Both come from the world's own state directory."""
+        if not isinstance(st, dict) or st.get("version") != STATE_VERSION:
+            why = "the checkpoint has no done gate" if not isinstance(st, dict) else \
+                f"the checkpoint's done gate is of version {st.get('version')!r}, this one {STATE_VERSION}"
+        elif st.get("q") != self.q or tuple(st.get("shape", ())) != (self.ly, self.lx) or st.get("slack") != self.slack:
+            why = "the checkpoint's done gate is of another lattice"
+        elif snap is None and st.get("snap_gen"):
+            why = f"the done gate's histogram copy {st.get('snap_gen')} is lost"
+        else:
+            why = None
+        if why is not None:
+            self.blind = True
+            return why
+        self.hist = np.zeros_like(self.hist)
+        if snap is not None:
+            kind, *data = snap["hist"]
+            if kind == "sparse":
+                self.hist[np.frombuffer(data[0], dtype=np.int32)] = np.frombuffer(data[1], dtype=np.float64)
+            else:
+                self.hist[:] = np.frombuffer(data[0], dtype=np.float64)
+            self.k, self.blind = snap["k"], snap["blind"]
+            self.prev = None if snap["prev"] is None else np.array(snap["prev"], dtype=float)
+        self._snap, self._tail, self._cache, self._gen = snap, [], None, st["snap_gen"]
+        for k, cps in st["tail"]:   # the same additions in the same order: the same float64 sums
+            self._step(k, np.frombuffer(cps, dtype=np.float64).reshape(-1, 2).copy())
+        self._refused_at, self._why = dict(st["refused_at"]), st["why"]
+        return None
 
     def bound(self) -> np.ndarray:
         """B on the grid (ny, nx): the most sensing any team's field can hold at the tick last observed."""
