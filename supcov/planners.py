@@ -39,13 +39,14 @@ the body of a region, so what the coverage law leaves behind is collected while 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
 from supcov.field import CoverageParams
-from supcov.grid import Grid
+from supcov.grid import Grid, Window
 from supcov.reference import MINJERK_PEAK
 
 
@@ -114,11 +115,97 @@ def _nearest_of(ctx: PlanContext, levels: list[np.ndarray]) -> np.ndarray | None
     return None
 
 
-def nearest(ctx: PlanContext) -> np.ndarray | None:
-    candidates = _candidates(ctx)
-    if not candidates.any():
+def _stamp(grid: Grid, mask: np.ndarray, at: Window, centres: np.ndarray, radius: float) -> None:
+    """``_within`` restricted to the block ``at``: OR into ``mask`` (the block's cells) the disks around ``centres``.
+
+    Each cell gets exactly the value ``_within`` gives it (the same disk windows, the same arithmetic
+    per cell), so a block of the whole-grid mask and this one are equal bit for bit.
+    """
+    r2 = radius * radius
+    for x, y in np.asarray(centres, dtype=float).reshape(-1, 2):
+        win = grid.disk_window(x, y, radius).intersect(at)
+        if win.empty:
+            continue
+        dx = grid.xc[win.cols] - x
+        dy = grid.yc[win.rows] - y
+        mask[win.i0 - at.i0:win.i1 - at.i0, win.j0 - at.j0:win.j1 - at.j0] |= \
+            (dy * dy)[:, None] + (dx * dx)[None, :] <= r2
+
+
+# First half-width (units of R) of the block around the agent in which ``_local_nearest`` looks; doubled
+# until the nearest cell found is certainly the nearest of the whole grid.
+FIRST_REACH = 4.0
+
+
+def _local_nearest(ctx: PlanContext, shared: bool) -> np.ndarray | None:
+    """``nearest`` (``shared``: ``partition``) computed on a block around the agent instead of the whole grid.
+
+    Only the cells of the feasibility disk's window can be candidates, and the first level of the cascade
+    (2R from claims and covering agents, of the agent's own share if ``shared``) usually has a cell near
+    the agent: this looks for it in a square block of half-width s around the agent, doubling s. The
+    nearest cell of the block at most s − h (m) from the agent is the nearest of the whole grid, since
+    every cell that near lies in the block; ties resolve as on the whole grid (row-major), because the
+    block is a rectangle of it and every tied cell is in it. Once the block is the whole feasibility
+    window, the whole cascade runs on it: what lies outside is no candidate. Each cell's masks and
+    distances are computed with the same per-cell arithmetic as the whole-grid path, so the target is
+    the same to the bit (tests/supervisor/test_planner_local.py compares the two).
+    """
+    grid, R = ctx.grid, ctx.R
+    reach = grid.disk_window(float(ctx.ps[0]), float(ctx.ps[1]), ctx.r_p + R / 2)
+    if reach.empty:
         return None
-    return _nearest_of(ctx, _exclusions(ctx, candidates))
+    px, py = float(ctx.p[0]), float(ctx.p[1])
+    others = np.vstack([ctx.claimed, ctx.covering]) if shared else None
+    # Beyond this half-width the block around the agent holds the whole grid (and a non-finite position
+    # has no block): go straight to the whole feasibility window, as the whole-grid path would.
+    whole = abs(px) + abs(py) + 2 * (abs(grid.x0) + abs(grid.x1) + abs(grid.y0) + abs(grid.y1))
+    if not math.isfinite(whole):
+        whole = -1.0
+    s = FIRST_REACH * R
+    while True:
+        block = grid.disk_window(px, py, s).intersect(reach) if s <= whole else reach
+        final = block == reach
+        if not block.empty:
+            idx = block.index
+            cand = (ctx.phi[idx] > 0) & (ctx.a[idx] < ctx.cp.a_star)
+            feasible = np.zeros(block.shape, dtype=bool)
+            _stamp(grid, feasible, block, ctx.ps, ctx.r_p + R / 2)
+            cand &= feasible
+            near_claims = np.zeros(block.shape, dtype=bool)
+            _stamp(grid, near_claims, block, ctx.claimed, 2 * R)
+            near_covering = np.zeros(block.shape, dtype=bool)
+            _stamp(grid, near_covering, block, ctx.covering, 2 * R)
+            unclaimed = cand & ~near_claims
+            away = unclaimed & ~near_covering
+            if shared:
+                ii, jj = np.nonzero(cand)
+                xs, ys = grid.xc[jj + block.j0], grid.yc[ii + block.i0]
+                d_mine = (xs - px) ** 2 + (ys - py) ** 2
+                closer = np.zeros(len(ii), dtype=bool)
+                for ox, oy in others:
+                    closer |= (xs - ox) ** 2 + (ys - oy) ** 2 < d_mine
+                mine = np.zeros_like(cand)
+                mine[ii[~closer], jj[~closer]] = True
+                levels = [away & mine, unclaimed & mine, away, unclaimed, cand & mine, cand]
+            else:
+                levels = [away, unclaimed, cand]
+            for keep in levels if final else levels[:1]:
+                ii, jj = np.nonzero(keep)
+                if not len(ii):
+                    continue
+                xs, ys = grid.xc[jj + block.j0], grid.yc[ii + block.i0]
+                d2 = (xs - px) ** 2 + (ys - py) ** 2
+                n = int(np.argmin(d2))
+                if final or d2[n] <= (s - grid.h) ** 2:
+                    return project_to_disk(np.array([xs[n], ys[n]]), ctx.ps, ctx.r_p)
+                break
+        if final:
+            return None
+        s *= 2
+
+
+def nearest(ctx: PlanContext) -> np.ndarray | None:
+    return _local_nearest(ctx, shared=False)
 
 
 def own_share(ctx: PlanContext, cells: np.ndarray) -> np.ndarray:
@@ -151,12 +238,7 @@ def partition(ctx: PlanContext) -> np.ndarray | None:
     of its share, then of anyone's. So a cell another agent is nearer to is left to that one while
     the agent has ground of its own, and a claimed disc is overlapped only when nothing else is left.
     """
-    candidates = _candidates(ctx)
-    if not candidates.any():
-        return None
-    mine = own_share(ctx, candidates)
-    away, unclaimed, anything = _exclusions(ctx, candidates)
-    return _nearest_of(ctx, [away & mine, unclaimed & mine, away, unclaimed, anything & mine, anything])
+    return _local_nearest(ctx, shared=True)
 
 
 def disk_sums(grid: Grid, values: np.ndarray, radius: float) -> np.ndarray:
