@@ -161,7 +161,10 @@ def _local_nearest(ctx: PlanContext, shared: bool) -> np.ndarray | None:
     whole = abs(px) + abs(py) + 2 * (abs(grid.x0) + abs(grid.x1) + abs(grid.y0) + abs(grid.y1))
     if not math.isfinite(whole):
         whole = -1.0
-    s = FIRST_REACH * R
+    # partition's first level (its own share) often lies far from an agent among others (its Voronoi cell
+    # reaches outwards), so growing blocks cost more than the whole window at once (measured in
+    # docs/performance.md, round six): it computes the whole feasibility window in one step.
+    s = math.inf if shared else FIRST_REACH * R
     while True:
         block = grid.disk_window(px, py, s).intersect(reach) if s <= whole else reach
         final = block == reach
