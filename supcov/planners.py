@@ -142,7 +142,8 @@ def _local_nearest(ctx: PlanContext, shared: bool) -> np.ndarray | None:
 
     Only the cells of the feasibility disk's window can be candidates, and the first level of the cascade
     (2R from claims and covering agents, of the agent's own share if ``shared``) usually has a cell near
-    the agent: this looks for it in a square block of half-width s around the agent, doubling s. The
+    the agent: this looks for it (``nearest``; ``partition`` starts at the whole window, see below) in a
+    square block of half-width s around the agent, doubling s. The
     nearest cell of the block at most s − h (m) from the agent is the nearest of the whole grid, since
     every cell that near lies in the block; ties resolve as on the whole grid (row-major), because the
     block is a rectangle of it and every tied cell is in it. Once the block is the whole feasibility
