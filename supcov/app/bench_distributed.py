@@ -350,7 +350,9 @@ class ProcSampler:
                 rss = _peak_rss_mb(pid)  # NaN once the process is exiting: keep the last good reading
                 self.samples[pid] = (role, series, peak if math.isnan(rss) else rss)
                 self.threads[pid] = max(_threads(pid), self.threads.get(pid, 0))
-                if n % 4 == 1:  # smaps_rollup walks the page tables: once a second is enough
+                # smaps_rollup walks the page tables: once a second is enough, but at least once for
+                # every process (a forked world of a short run lives less than a second of samples).
+                if n % 4 == 1 or pid not in self.private:
                     priv, pss = _smaps_mb(pid)
                     if not math.isnan(priv):
                         self.private[pid] = max(priv, self.private.get(pid, 0.0))
