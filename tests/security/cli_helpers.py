@@ -6,13 +6,16 @@ import contextlib
 import importlib.util
 import io
 import json
-import time
+import sys
 from pathlib import Path
 
 from supcov.app.cli import main
 
 REPO = Path(__file__).resolve().parents[2]
 TINY = str(REPO / "tests" / "data" / "tiny.toml")
+
+sys.path.insert(0, str(REPO / "tests" / "supcov" / "app"))
+from test_launch import wait_for  # noqa: E402,F401  (the suite's one bounded wait, re-exported)
 
 
 def run_cli(*args: str) -> tuple[int, str, str]:
@@ -33,17 +36,6 @@ def report_tests():
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
-
-
-def wait_for(cond, timeout: float, what: str, step: float = 0.05):
-    """``cond()``'s first truthy value, polled every ``step`` s; AssertionError naming ``what`` after ``timeout`` s."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(step)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
 
 def wait_run_info(run_dir: Path, timeout: float = 120) -> dict:
