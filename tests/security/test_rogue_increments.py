@@ -88,11 +88,14 @@ def test_a_forged_all_covered_increment_of_another_team_does_not_end_this_team(t
     run.wait_tick(10)
     k = first = run.poll()
     log_path = run.dir / "logs" / "supervisor-t0.log"
+    last = round(run.sc.run.t_max / run.dt)
     # Ahead of the genuine increments of the coming ticks (a tick's first increment is the one merged; a
     # forgery after it is dropped as a repeat), again for the newest tick until t0's supervisor has judged one.
+    # The attacker's view of the newest tick lags behind the run's on a starved host, so one forgery a
+    # round goes 30 ticks ahead too: nothing genuine can be there yet, and it is judged for sure.
     deadline = time.monotonic() + 120
     while run.proc.poll() is None and time.monotonic() < deadline and "agent-seconds" not in log_path.read_text():
-        for kk in range(k + 2, k + 6):
+        for kk in sorted({*range(k + 2, k + 6), min(k + 30, last)}):
             run.put(CoverageIncrement(t=kk * run.dt, k=kk, team="t1", windows=[(0, 0, np.full(grid.shape, 10.0))]))
         time.sleep(0.05)  # pacing of the forgeries, not a synchronisation
         k = max(k, run.poll())
