@@ -51,7 +51,7 @@ README_SAMPLE = re.compile(r"```\n(  scenario / strategy / planner .*?)```", re.
 
 
 def readme_sample() -> list[str]:
-    """The summary table the README shows "as printed" for `supcov sim` of the default scenario."""
+    """The summary table the README shows "as printed" for `supcov run` of the default scenario."""
     text = (Path(__file__).resolve().parents[3] / "README.md").read_text()
     return README_SAMPLE.search(text).group(1).rstrip("\n").splitlines()
 
@@ -64,8 +64,10 @@ def test_scenario_reaches_its_goal_safely(name):
     result, summary = simulate(spec)
     check_guarantees(sc, result, summary)
     if name == "default":
-        # The README's sample is this run's table, as printed: every figure but the wall time and the folder.
-        printed = summary_table(summary).splitlines()
+        # The README's sample is `supcov run`'s table: this run's figures (a lockstep run's are the engine's bit
+        # for bit, tested in test_launch), every one but the wall time and the folder, and a clean run's counts.
+        clean = dict(lost_agents=[], deadline_misses=0, invalid_messages=0, implausible_messages=0, dropped_messages=0)
+        printed = summary_table({**summary, **clean}).splitlines()
         sample = readme_sample()
         assert sample[-1].startswith("  run folder ") and len(sample) == len(printed) + 1
         for mine, theirs in zip(printed, sample):
