@@ -4,7 +4,8 @@ Each cell shows medians over the seeds of the ratio T_cov / T_LB (lower is
 better; ∞ when the goal was not reached), of the worst |du/dt| and of its 99th
 percentile (m/s²), and the smallest separation (m, the minimum over seeds).  Runs go through the same
 engine as ``supcov sim``, in a process pool.  The JSON (``-o``) also has, for each run that reached its goal,
-the four factors of its ratio (:func:`time_factors`).
+the four factors of its ratio and the agent-seconds not sensed (:func:`time_factors`), and how many
+deployments the agents made (:func:`deployments`).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from supcov.scenario import PLANNERS, STRATEGIES, ScenarioError, load_scenario, scenario_names
+from supcov.transition import Mode
 
 # `supervised/richest` is left out: slower than `swift` in every scenario (README), it only lengthened the run.
 DEFAULT_ROWS = ("supervised/nearest", "supervised/dwell", "supervised/partition", "supervised/swift",
@@ -51,14 +53,19 @@ def time_factors(t: np.ndarray, sense: np.ndarray, masses: np.ndarray, t_cover: 
     ``outside``: what they sensed over what fell on φ > 0 ground (off-grid and φ = 0 sensing is lost);
     ``overshoot``: what fell on φ > 0 ground over its useful part, Σ min(A, A*) (1: no cell beyond A*);
     ``short``: A*·area(φ > 0) over that useful part (≥ 1; > 1 by what the goal leaves uncovered).
+    ``unsensed``: agent-seconds not sensed, Σ over agents of ``t_cover`` − ∫ intensity dt (s). With agents
+    of equal mass, T_cov/T_LB = outside · overshoot · short + unsensed / (n · T_LB), exactly: the ratio as
+    what the sensed ground costs plus what the unsensed time costs (docs/choices.md).
     Sensing goes linearly between consecutive poses, as the supervisor integrates it.
     """
     sensed = 0.0
+    unsensed = 0.0
     for n in range(sense.shape[1]):
         ok = ~np.isnan(sense[:, n])
         tn, sn = t[ok], sense[ok, n]
-        if len(tn) > 1:
-            sensed += float(masses[n]) * float(np.sum(np.diff(tn) * 0.5 * (sn[1:] + sn[:-1])))
+        on = float(np.sum(np.diff(tn) * 0.5 * (sn[1:] + sn[:-1]))) if len(tn) > 1 else 0.0
+        sensed += float(masses[n]) * on
+        unsensed += t_cover - on
     ground = phi > 0
     inside = float(a[ground].sum()) * cell_area
     useful = float(np.minimum(a[ground], a_star).sum()) * cell_area
@@ -67,7 +74,22 @@ def time_factors(t: np.ndarray, sense: np.ndarray, masses: np.ndarray, t_cover: 
     return {"blind": t_cover * float(np.sum(masses)) / sensed if sensed > 0 else nan,
             "outside": sensed / inside if inside > 0 else nan,
             "overshoot": inside / useful if useful > 0 else nan,
-            "short": need / useful if useful > 0 else nan}
+            "short": need / useful if useful > 0 else nan,
+            "unsensed": unsensed}
+
+
+def deployments(mode: np.ndarray) -> int:
+    """How many times an agent left COVERAGE for a tracking mode (TO_TRACKING, or TRACKING without a ramp).
+
+    ``mode`` (K, N) is the logged mode per tick and agent (0: no pose that tick, skipped); a start in a
+    tracking mode (the lawnmower's lanes) is not counted.
+    """
+    count = 0
+    tracking = (int(Mode.TO_TRACKING), int(Mode.TRACKING))
+    for n in range(mode.shape[1]):
+        m = mode[:, n][mode[:, n] != 0]
+        count += int(np.count_nonzero((m[:-1] == int(Mode.COVERAGE)) & np.isin(m[1:], tracking)))
+    return count
 
 
 def _one(job: tuple[str, str, str | None, int]) -> dict:
@@ -87,6 +109,7 @@ def _one(job: tuple[str, str, str | None, int]) -> dict:
         arr = result.log.arrays()
         row.update(time_factors(arr.t, arr.sense, np.asarray(sensing_masses(sc)), s["t_cover"], result.final_field,
                                 make_importance(sc, grid), grid.cell_area, sc.coverage.a_star))
+        row["deployments"] = deployments(arr.mode)
     return row
 
 
