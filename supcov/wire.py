@@ -29,6 +29,7 @@ import dataclasses
 import math
 import operator
 import re
+import threading
 from dataclasses import dataclass, field
 from functools import cached_property
 from types import MappingProxyType
@@ -957,6 +958,117 @@ _FAST: dict[str, Callable[[dict, WireContext], tuple[Any, int] | None]] = {
     "clock": _fast_clock, "state": _fast_state, "guidance": _fast_guidance, "pose": _fast_pose}
 
 
+# ---------------------------------------------------------------------------
+# Encoder fast paths of the hot kinds.
+#
+# The world encodes every agent's state each tick and an agent its pose; through the field codecs above a
+# state costs about 20 µs, most of it the per-field calls.  A fast path reads the message's attributes,
+# takes them only when they already have the exact types the cores make (a Python or numpy float64, a
+# Python int, a native float64 ndarray, a Mode), applies the field codecs' checks inline and builds the
+# same map in the same order for msgpack; anything else — another type, a value out of range, a
+# non-finite float, any exception — returns None and the field codecs encode the message (or refuse it
+# with their own error).  So the bytes are the declarative encoder's by construction, and which messages
+# are refused is its decision alone (tests/supcov/test_wire.py compares the two on drawn and edge values).
+
+_F8 = np.dtype(DTYPE)
+_local = threading.local()   # one msgpack Packer per thread: packb builds one per call
+_FLOAT_TYPES = frozenset({float, np.float64})
+_ndarray = np.ndarray
+_np_isfinite = np.isfinite
+
+
+def _pack(m: dict) -> bytes:
+    """``msgpack.packb(m, use_bin_type=True)``, with this thread's Packer."""
+    packer = getattr(_local, "packer", None)
+    if packer is None:
+        packer = _local.packer = msgpack.Packer(use_bin_type=True)
+    return packer.pack(m)
+
+
+def _fast_f(x: Any) -> float | None:
+    """``_put_float`` of a finite Python or numpy float64, else None (the field codec decides)."""
+    if type(x) in _FLOAT_TYPES:
+        x = float(x)
+        if _isfinite(x):
+            return x
+    return None
+
+
+def _fast_vec(p: Any) -> list[float] | None:
+    """``_put_vec2`` of a (2,) float64 ndarray with finite values, else None."""
+    if type(p) is _ndarray and p.shape == (2,) and p.dtype == _F8:
+        a, b = p.tolist()
+        if _isfinite(a) and _isfinite(b):
+            return [a, b]
+    return None
+
+
+def _fast_points(a: Any) -> dict | None:
+    """``_put_array(a, where, 2, 2)`` of an (n, 2) float64 ndarray with finite values, else None."""
+    if type(a) is not _ndarray or a.dtype != _F8 or a.ndim != 2 or a.shape[1] != 2:
+        return None
+    n = a.size
+    # A few values: their sum in Python floats is finite iff every value is, but for an overflow of finite
+    # values (then the field codecs decide), and costs a fifth of np.isfinite(a).all() at this size.
+    if n and not (_isfinite(sum(a.ravel().tolist())) if n <= 32 else _np_isfinite(a).all()):
+        return None
+    return {"dtype": DTYPE, "shape": list(a.shape), "data": a.tobytes()}
+
+
+def _fast_tk(obj: Any, seq: Any) -> bool:
+    """Envelope ints of the message: seq in [0, SEQ_MAX], k in [−1, K_MAX], exact ints."""
+    k = obj.k
+    return type(seq) is int and 0 <= seq <= SEQ_MAX and type(k) is int and -1 <= k <= K_MAX
+
+
+def _fast_enc_state(obj: AgentState, seq: int) -> bytes | None:
+    team, agent = obj.team, obj.agent
+    if not _fast_tk(obj, seq) or type(team) is not str or type(agent) is not int or not 0 <= agent <= SEQ_MAX:
+        return None
+    t, x, y, th = _fast_f(obj.t), _fast_f(obj.x), _fast_f(obj.y), _fast_f(obj.theta)
+    if t is None or x is None or y is None or th is None:
+        return None
+    nbrs = _fast_points(obj.neighbours)
+    if nbrs is None:
+        return None
+    return _pack({"v": SCHEMA_VERSION, "type": "state", "t": t, "k": obj.k, "seq": seq, "team": team,
+                  "agent": agent, "x": x, "y": y, "theta": th, "nbrs": nbrs})
+
+
+def _fast_enc_pose(obj: AgentPose, seq: int) -> bytes | None:
+    team, agent, mode, lhat, cmd = obj.team, obj.agent, obj.mode, obj.lhat, obj.cmd
+    if not _fast_tk(obj, seq) or type(team) is not str or type(agent) is not int or not 0 <= agent <= SEQ_MAX:
+        return None
+    if type(mode) is not Mode:
+        return None
+    t, th, gamma, sense = _fast_f(obj.t), _fast_f(obj.theta), _fast_f(obj.gamma), _fast_f(obj.sense)
+    if t is None or th is None or gamma is None or sense is None or not (0.0 <= gamma <= 1.0 and 0.0 <= sense <= 1.0):
+        return None
+    p, u = _fast_vec(obj.p), _fast_vec(obj.u)
+    if p is None or u is None:
+        return None
+    if type(lhat) not in _FLOAT_TYPES:
+        return None
+    lhat = float(lhat)
+    if lhat != lhat:   # NaN, "not evaluated", travels as nil
+        lhat = None
+    elif not _isfinite(lhat):
+        return None
+    if cmd is not None:
+        if type(cmd) is not AgentCmd:
+            return None
+        cv, cw = _fast_f(cmd.v), _fast_f(cmd.omega)
+        if cv is None or cw is None:
+            return None
+        cmd = [cv, cw]
+    return _pack({"v": SCHEMA_VERSION, "type": "pose", "t": t, "k": obj.k, "seq": seq, "team": team,
+                  "agent": agent, "p": p, "theta": th, "mode": int(mode), "gamma": gamma, "sense": sense, "u": u,
+                  "lhat": lhat, "cmd": cmd})
+
+
+_FAST_ENC: dict[type, Callable[[Any, int], bytes | None]] = {AgentState: _fast_enc_state, AgentPose: _fast_enc_pose}
+
+
 def _spec_of_kind(kind: str) -> _Spec:
     spec = _BY_KIND.get(kind) if isinstance(kind, str) else None
     if spec is None:
@@ -969,6 +1081,14 @@ def encode(obj: Any, seq: int) -> bytes:
     spec = _BY_CLASS.get(type(obj))
     if spec is None:
         raise WireError(f"not a wire message: {_what(obj)}")
+    fast = _FAST_ENC.get(type(obj))
+    if fast is not None:
+        try:
+            data = fast(obj, seq)
+        except Exception:  # noqa: BLE001 - anything unforeseen: the field codecs decide
+            data = None
+        if data is not None:
+            return data
     return _encode(spec, obj, seq)
 
 

@@ -301,6 +301,9 @@ def test_round_trip_of_a_real_run():
             key = engine.keys.pose(msg.team, msg.agent)
         assert wire.key_for(engine.keys, msg) == key
         data = wire.encode(msg, next_seq.get(key, 0))
+        if type(msg) in wire._FAST_ENC:  # the cores' own messages take the encoder's fast path, with its bytes
+            assert wire._FAST_ENC[type(msg)](msg, next_seq.get(key, 0)) == data
+            assert wire._encode(wire._BY_CLASS[type(msg)], msg, next_seq.get(key, 0)) == data
         kind, back, seq = wire.decode_sample(engine.keys, key, data, ctx)
         assert seq == next_seq.get(key, 0)
         assert_same(msg, back, kind)
@@ -932,3 +935,125 @@ def test_the_fast_path_never_accepts_what_the_declarative_path_refuses_nor_decod
         else:
             parent[k] = copy.deepcopy(data.draw(st.sampled_from(HOSTILE), label="value"))  # HOSTILE stays as is
     _check_fast_against_generic(kind, m)
+
+
+# --- encoder fast paths ------------------------------------------------------------------------------------
+# wire._FAST_ENC encodes a state or a pose whose attributes have the types the cores make without the field
+# codecs, and hands anything else to them.  Two properties: on messages as the cores make them it is the path
+# taken and gives the declarative encoder's bytes; on any attribute set to an awkward or wrong value,
+# wire.encode gives the declarative encoder's bytes or its error, word for word.
+
+HOT_ENC = [m for m in SAMPLES if type(m) in wire._FAST_ENC]
+_SPEC_OF = {cls: wire._BY_CLASS[cls] for cls in wire._FAST_ENC}
+
+
+def _declarative(obj, seq):
+    try:
+        return wire._encode(_SPEC_OF[type(obj)], obj, seq)
+    except Exception as e:  # noqa: BLE001 - compared by type and text with the public path's
+        return (type(e), str(e))
+
+
+def _public(obj, seq):
+    try:
+        return wire.encode(obj, seq)
+    except Exception as e:  # noqa: BLE001
+        return (type(e), str(e))
+
+
+def _check_encoders(obj, seq) -> bool:
+    """wire.encode gives the declarative bytes or error; the fast path itself gives those bytes or None.
+    True if the fast path took the message."""
+    want = _declarative(obj, seq)
+    assert _public(obj, seq) == want
+    try:
+        fast = wire._FAST_ENC[type(obj)](obj, seq)
+    except Exception:  # noqa: BLE001 - allowed: wire.encode then takes the declarative path
+        fast = None
+    if fast is not None:
+        assert isinstance(want, bytes), f"the fast path encoded what the declarative encoder refuses: {want}"
+        assert fast == want
+    return fast is not None
+
+
+class _Str(str):
+    pass
+
+
+_big = np.array([[1.0, 2.0], [3.0, -0.0]]).astype(">f8")
+_strided = np.arange(12, dtype=np.float64).reshape(6, 2)[::2]
+_fortran = np.asfortranarray(np.array([[1.5, 2.5], [3.5, 4.5], [5.5, 6.5]]))
+EDGE_SCALARS = [0.0, -0.0, 5e-324, -5e-324, 2.2250738585072014e-308, 1e308, -1.7976931348623157e308, 0.5, 1.0,
+                1.0000000000000002, 0.9999999999999999, -1e-300, math.pi, math.nan, -math.nan, math.inf, -math.inf,
+                np.float64(0.25), np.float64(-0.0), np.float64(math.nan), np.float64(math.inf), np.float32(0.1),
+                np.float16(1.5), 0, 1, -1, 2, 2 ** 53, 2 ** 53 + 1, 2 ** 63 - 1, 2 ** 63, -(2 ** 70), True, False,
+                np.int64(3), np.int32(-1), np.bool_(True), None, "1.5", "red", "", _Str("red"), "x" * 300, b"1",
+                bytearray(b"1.5"), Mode.TRACKING, 7]
+EDGE_ARRAYS = [EMPTY2, np.zeros((0, 2)), np.array([[1.5, -2.25]]), np.array([[0.1, 1e300], [5e-324, -0.0]]),
+               np.array([[1.0, math.nan]]), np.array([[math.inf, 0.0]]), np.array([[1.0, 2.0]], dtype=np.float32),
+               np.array([[1, 2]]), _big, _strided, _fortran, np.zeros((2, 3)), np.zeros((2,)), np.zeros((2, 2, 1)),
+               np.array([1.0, 2.0]), np.array([1.0, math.nan]), np.array([1.0, 2.0], dtype=">f8"),
+               np.array([1.0, 2.0, 3.0])[::2], np.array([1, 2]), np.array([3.0, 4.0])[None, :], [[1.0, 2.0]],
+               [1.0, 2.0], (1.0, 2.0), (np.float64(1.0), 2), [1.0], np.zeros(3), np.ma.masked_array([1.0, 2.0])]
+EDGE_CMDS = [None, AgentCmd(t=2.5, k=50, team="red", agent=1, v=0.8, omega=-4.0),
+             AgentCmd(t=2.5, k=50, team="red", agent=1, v=np.float64(-0.0), omega=np.float64(1e-300)),
+             AgentCmd(t=2.5, k=50, team="red", agent=1, v=math.nan, omega=0.0),
+             AgentCmd(t=2.5, k=50, team="red", agent=1, v=0.0, omega=-math.inf),
+             AgentCmd(t=2.5, k=50, team="red", agent=1, v=1, omega=True),
+             AgentCmd(t=2.5, k=50, team="red", agent=1, v="1", omega=0.0), (0.1, 0.2), [0.1, 0.2], 0.5]
+EDGE_SEQS = [0, 7, wire.SEQ_MAX, wire.SEQ_MAX + 1, -1, np.int64(3), np.uint64(5), True, 1.0, None, "3"]
+EDGE_VALUES = EDGE_SCALARS + EDGE_ARRAYS + EDGE_CMDS + list(Mode)
+
+
+@pytest.mark.parametrize("n", range(len(HOT_ENC)))
+def test_a_hot_message_as_the_cores_make_it_takes_the_encoder_fast_path_with_the_declarative_bytes(n):
+    msg = HOT_ENC[n]
+    for seq in (0, 7, 2 ** 31, wire.SEQ_MAX):
+        fast = wire._FAST_ENC[type(msg)](msg, seq)
+        assert fast is not None, f"the fast path refused a valid {wire.kind_of(msg)}"
+        assert fast == wire._encode(_SPEC_OF[type(msg)], msg, seq) == wire.encode(msg, seq)
+
+
+@pytest.mark.timeout(120)
+def test_every_attribute_of_a_hot_message_set_to_an_edge_value_encodes_as_the_declarative_encoder_does():
+    """Each attribute of each state and pose sample set to each edge value (floats of every class, numpy scalars,
+    wrong types, arrays of every shape, dtype, byte order and layout, commands, modes), and each edge seq."""
+    taken = {False: 0, True: 0}
+    for msg in HOT_ENC:
+        for seq in EDGE_SEQS:
+            taken[_check_encoders(msg, seq)] += 1
+        for f in dataclasses.fields(msg):
+            for value in EDGE_VALUES:
+                taken[_check_encoders(dataclasses.replace(msg, **{f.name: value}), 7)] += 1
+    # Both paths were exercised: the fast path took the valid variants, the field codecs the rest.
+    assert taken[True] > 100 and taken[False] > 100, taken
+
+
+_enc_value = st.sampled_from(EDGE_SCALARS) | finite | st.floats(0.0, 1.0)
+_enc_array = st.sampled_from(EDGE_ARRAYS) | points(5) | vec2() | arrays(
+    st.sampled_from([np.float64, np.dtype(">f8"), np.float32]), st.sampled_from([(2,), (0, 2), (3, 2), (2, 2)]),
+    elements=st.floats(-1e6, 1e6, width=32) | st.sampled_from([math.nan, math.inf, -0.0]))
+
+
+@pytest.mark.timeout(120)
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=st.data())
+def test_drawn_states_and_poses_encode_as_the_declarative_encoder_does(data):
+    """Several attributes at once, drawn from valid values (most of the time) and edge ones."""
+    msg = data.draw(st.sampled_from(HOT_ENC), label="sample")
+    changes = {}
+    for f in dataclasses.fields(msg):
+        if data.draw(st.booleans(), label=f"change {f.name}"):
+            if f.name in ("neighbours", "p", "u"):
+                changes[f.name] = data.draw(_enc_array, label=f.name)
+            elif f.name == "cmd":
+                changes[f.name] = data.draw(st.sampled_from(EDGE_CMDS) | st.tuples(_enc_value, _enc_value).map(
+                    lambda vw: AgentCmd(t=0.0, k=0, team="red", agent=0, v=vw[0], omega=vw[1])), label="cmd")
+            elif f.name == "mode":
+                changes[f.name] = data.draw(st.sampled_from([*Mode, 0, 3, 9, None, 2.0]), label="mode")
+            elif f.name in ("k", "agent"):
+                changes[f.name] = data.draw(st.integers(-3, 2 ** 64) | st.sampled_from(EDGE_SCALARS), label=f.name)
+            else:
+                changes[f.name] = data.draw(_enc_value, label=f.name)
+    seq = data.draw(st.integers(0, wire.SEQ_MAX) | st.sampled_from(EDGE_SEQS), label="seq")
+    _check_encoders(dataclasses.replace(msg, **changes), seq)
