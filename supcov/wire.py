@@ -961,7 +961,7 @@ _FAST: dict[str, Callable[[dict, WireContext], tuple[Any, int] | None]] = {
 # ---------------------------------------------------------------------------
 # Encoder fast paths of the hot kinds.
 #
-# The world encodes every agent's state each tick and an agent its pose; through the field codecs above a
+# The world encodes every agent's state each tick, an agent its pose and a supervisor every agent's guidance; through the field codecs above a
 # state costs about 20 µs, most of it the per-field calls.  A fast path reads the message's attributes,
 # takes them only when they already have the exact types the cores make (a Python or numpy float64, a
 # Python int, a native float64 ndarray, a Mode), applies the field codecs' checks inline and builds the
@@ -1066,7 +1066,68 @@ def _fast_enc_pose(obj: AgentPose, seq: int) -> bytes | None:
                   "lhat": lhat, "cmd": cmd})
 
 
-_FAST_ENC: dict[type, Callable[[Any, int], bytes | None]] = {AgentState: _fast_enc_state, AgentPose: _fast_enc_pose}
+def _fast_or_never(x: Any) -> Any:
+    """``_float_or_nil`` with the −∞ sentinel: None for −∞, the float if finite, else ``_NO`` (not taken)."""
+    if type(x) not in _FLOAT_TYPES:
+        return _NO
+    x = float(x)
+    if _isfinite(x):
+        return x
+    return None if x == -math.inf else _NO
+
+
+_NO = object()
+
+
+def _fast_pair_enc(p: Any) -> list[float] | None:
+    """``_put_vec2`` of a tuple of two floats (as the supervisor attaches its pose) or of a (2,) ndarray."""
+    if type(p) is tuple and len(p) == 2:
+        a, b = _fast_f(p[0]), _fast_f(p[1])
+        return None if a is None or b is None else [a, b]
+    return _fast_vec(p)
+
+
+def _fast_enc_guidance(obj: Guidance, seq: int) -> bytes | None:
+    team, agent, mode, patch_k, ref, sp, sv, patch = (obj.team, obj.agent, obj.mode, obj.patch_k, obj.reference,
+                                                      obj.sup_p, obj.sup_v, obj.patch)
+    if not _fast_tk(obj, seq) or type(team) is not str or type(agent) is not int or not 0 <= agent <= SEQ_MAX:
+        return None
+    if type(mode) is not Mode or type(patch_k) is not int or not -1 <= patch_k <= K_MAX:
+        return None
+    t, t_sw = _fast_or_never(obj.t), _fast_or_never(obj.t_switch)
+    if t is _NO or t_sw is _NO:
+        return None
+    if ref is not None:
+        if type(ref) is not MinJerk:   # a Polyline (rare) goes through the field codecs
+            return None
+        p0, p1, t0, T = _fast_pair_enc(ref.p0), _fast_pair_enc(ref.p1), _fast_f(ref.t0), _fast_f(ref.duration)
+        if p0 is None or p1 is None or t0 is None or T is None or not T >= 0.0:
+            return None
+        ref = {"kind": "minjerk", "p0": p0, "p1": p1, "t0": t0, "T": T}
+    if sp is not None:
+        sp = _fast_pair_enc(sp)
+        if sp is None:
+            return None
+    if sv is not None:
+        sv = _fast_pair_enc(sv)
+        if sv is None:
+            return None
+    if patch is not None:
+        if type(patch) is not Patch:
+            return None
+        epoch, i0, j0, a = _fast_f(patch.epoch), patch.i0, patch.j0, patch.a
+        if epoch is None or type(i0) is not int or type(j0) is not int or not (0 <= i0 <= SEQ_MAX and 0 <= j0 <= SEQ_MAX):
+            return None
+        if type(a) is not _ndarray or a.dtype != _F8 or a.ndim != 2 or not _np_isfinite(a).all():
+            return None
+        patch = {"epoch": epoch, "i0": i0, "j0": j0, "a": {"dtype": DTYPE, "shape": list(a.shape), "data": a.tobytes()}}
+    return _pack({"v": SCHEMA_VERSION, "type": "guidance", "t": t, "k": obj.k, "seq": seq, "team": team,
+                  "agent": agent, "mode": int(mode), "t_sw": t_sw, "ref": ref, "patch_k": patch_k, "sp": sp, "sv": sv,
+                  "patch": patch})
+
+
+_FAST_ENC: dict[type, Callable[[Any, int], bytes | None]] = {
+    AgentState: _fast_enc_state, AgentPose: _fast_enc_pose, Guidance: _fast_enc_guidance}
 
 
 def _spec_of_kind(kind: str) -> _Spec:

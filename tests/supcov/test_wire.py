@@ -938,7 +938,7 @@ def test_the_fast_path_never_accepts_what_the_declarative_path_refuses_nor_decod
 
 
 # --- encoder fast paths ------------------------------------------------------------------------------------
-# wire._FAST_ENC encodes a state or a pose whose attributes have the types the cores make without the field
+# wire._FAST_ENC encodes a state, a pose or a guidance whose attributes have the types the cores make without the field
 # codecs, and hands anything else to them.  Two properties: on messages as the cores make them it is the path
 # taken and gives the declarative encoder's bytes; on any attribute set to an awkward or wrong value,
 # wire.encode gives the declarative encoder's bytes or its error, word for word.
@@ -1001,13 +1001,41 @@ EDGE_CMDS = [None, AgentCmd(t=2.5, k=50, team="red", agent=1, v=0.8, omega=-4.0)
              AgentCmd(t=2.5, k=50, team="red", agent=1, v=0.0, omega=-math.inf),
              AgentCmd(t=2.5, k=50, team="red", agent=1, v=1, omega=True),
              AgentCmd(t=2.5, k=50, team="red", agent=1, v="1", omega=0.0), (0.1, 0.2), [0.1, 0.2], 0.5]
+def _minjerk(**kw):
+    base = dict(p0=(1.0, 2.0), p1=(3.0, 4.1), t0=3.95, duration=7.5)
+    return MinJerk(**{**base, **kw})
+
+
+def _patch(**kw):
+    base = dict(t=3.0, k=60, team="red", agent=1, epoch=2.95, i0=3, j0=50, a=_field((7, 10), 4))
+    return Patch(**{**base, **kw})
+
+
+EDGE_REFS = [None, _minjerk(), _minjerk(duration=0.0), _minjerk(duration=-0.0), _minjerk(duration=-1.0),
+             _minjerk(duration=math.nan), _minjerk(duration=math.inf), _minjerk(t0=math.nan), _minjerk(t0=np.float64(2.0)),
+             _minjerk(duration=np.float64(1.5)), _minjerk(p0=(math.inf, 0.0)), _minjerk(p1=(0.0, math.nan)),
+             _minjerk(p0=(-0.0, 5e-324)), _minjerk(duration=3), _minjerk(t0=True),
+             Polyline(points=((0.0, 0.0), (10.0, 0.0)), t0=0.1, speed=0.6),
+             Polyline(points=((0.0, 0.0),), t0=0.1, speed=-1.0), (1.0, 2.0), "minjerk"]
+EDGE_PATCHES = [None, _patch(), _patch(a=np.zeros((0, 0))), _patch(a=np.zeros((3, 0))), _patch(a=_field((NY, NX), 3)),
+                _patch(a=np.array([[1.0, math.nan]])), _patch(a=np.array([[math.inf]])), _patch(a=_big),
+                _patch(a=_strided), _patch(a=_fortran), _patch(a=np.zeros(4)), _patch(a=np.zeros((2, 2, 2))),
+                _patch(a=np.ones((2, 2), dtype=np.float32)), _patch(a=[[1.0, 2.0]]), _patch(epoch=math.nan),
+                _patch(epoch=np.float64(1.0)), _patch(epoch=1), _patch(i0=-1), _patch(j0=2 ** 63), _patch(i0=np.int64(2)),
+                _patch(i0=True), _patch(i0=1.0), (2.95, 3, 50, np.zeros((1, 1))), "patch"]
+EDGE_PAIRS = [(20.0, 20.0), (np.float64(20.25), np.float64(-0.0)), (1.0, math.nan), (math.inf, 1.0), (1, 2),
+              (1.0, 2.0, 3.0), (1.0,), [1.0, 2.0], (True, 1.0), ("1", 2.0), (None, 1.0)]
 EDGE_SEQS = [0, 7, wire.SEQ_MAX, wire.SEQ_MAX + 1, -1, np.int64(3), np.uint64(5), True, 1.0, None, "3"]
-EDGE_VALUES = EDGE_SCALARS + EDGE_ARRAYS + EDGE_CMDS + list(Mode)
+EDGE_VALUES = EDGE_SCALARS + EDGE_ARRAYS + EDGE_CMDS + EDGE_REFS + EDGE_PATCHES + EDGE_PAIRS + list(Mode)
 
 
-@pytest.mark.parametrize("n", range(len(HOT_ENC)))
+# A guidance along a Polyline (the lawnmower's, a few a run) is left to the field codecs.
+TAKEN_ENC = [m for m in HOT_ENC if not isinstance(getattr(m, "reference", None), Polyline)]
+
+
+@pytest.mark.parametrize("n", range(len(TAKEN_ENC)))
 def test_a_hot_message_as_the_cores_make_it_takes_the_encoder_fast_path_with_the_declarative_bytes(n):
-    msg = HOT_ENC[n]
+    msg = TAKEN_ENC[n]
     for seq in (0, 7, 2 ** 31, wire.SEQ_MAX):
         fast = wire._FAST_ENC[type(msg)](msg, seq)
         assert fast is not None, f"the fast path refused a valid {wire.kind_of(msg)}"
@@ -1016,8 +1044,9 @@ def test_a_hot_message_as_the_cores_make_it_takes_the_encoder_fast_path_with_the
 
 @pytest.mark.timeout(120)
 def test_every_attribute_of_a_hot_message_set_to_an_edge_value_encodes_as_the_declarative_encoder_does():
-    """Each attribute of each state and pose sample set to each edge value (floats of every class, numpy scalars,
-    wrong types, arrays of every shape, dtype, byte order and layout, commands, modes), and each edge seq."""
+    """Each attribute of each state, pose and guidance sample set to each edge value (floats of every class, numpy
+    scalars, wrong types, arrays of every shape, dtype, byte order and layout, commands, references, patches,
+    supervisor poses, modes), and each edge seq."""
     taken = {False: 0, True: 0}
     for msg in HOT_ENC:
         for seq in EDGE_SEQS:
@@ -1038,7 +1067,7 @@ _enc_array = st.sampled_from(EDGE_ARRAYS) | points(5) | vec2() | arrays(
 @pytest.mark.timeout(120)
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data())
-def test_drawn_states_and_poses_encode_as_the_declarative_encoder_does(data):
+def test_drawn_hot_messages_encode_as_the_declarative_encoder_does(data):
     """Several attributes at once, drawn from valid values (most of the time) and edge ones."""
     msg = data.draw(st.sampled_from(HOT_ENC), label="sample")
     changes = {}
@@ -1049,9 +1078,17 @@ def test_drawn_states_and_poses_encode_as_the_declarative_encoder_does(data):
             elif f.name == "cmd":
                 changes[f.name] = data.draw(st.sampled_from(EDGE_CMDS) | st.tuples(_enc_value, _enc_value).map(
                     lambda vw: AgentCmd(t=0.0, k=0, team="red", agent=0, v=vw[0], omega=vw[1])), label="cmd")
+            elif f.name == "reference":
+                changes[f.name] = data.draw(st.sampled_from(EDGE_REFS) | references, label="reference")
+            elif f.name == "patch":
+                changes[f.name] = data.draw(st.sampled_from(EDGE_PATCHES) | _enc_array.map(lambda a: _patch(a=a)),
+                                            label="patch")
+            elif f.name in ("sup_p", "sup_v"):
+                changes[f.name] = data.draw(st.sampled_from(EDGE_PAIRS) | st.none() | st.tuples(_enc_value, _enc_value),
+                                            label=f.name)
             elif f.name == "mode":
                 changes[f.name] = data.draw(st.sampled_from([*Mode, 0, 3, 9, None, 2.0]), label="mode")
-            elif f.name in ("k", "agent"):
+            elif f.name in ("k", "agent", "patch_k"):
                 changes[f.name] = data.draw(st.integers(-3, 2 ** 64) | st.sampled_from(EDGE_SCALARS), label=f.name)
             else:
                 changes[f.name] = data.draw(_enc_value, label=f.name)
