@@ -731,6 +731,14 @@ class _Budget:
         return m
 
 
+def _no_duplicate_keys(pairs: list) -> dict:
+    """``_Budget.pairs_hook`` without the count (see :func:`_unpack`)."""
+    m = dict(pairs)
+    if len(m) != len(pairs):
+        raise WireError("payload has a map with a duplicate key")
+    return m
+
+
 def _unpack(data: Any, ctx: WireContext, kind: str) -> Any:
     try:
         size = memoryview(data).nbytes
@@ -738,8 +746,16 @@ def _unpack(data: Any, ctx: WireContext, kind: str) -> Any:
         raise WireError(f"{kind}: payload must be bytes, got {_what(data)}") from None
     if size > MAX_PAYLOAD:
         raise WireError(f"{kind}: payload of {size} bytes exceeds the {MAX_PAYLOAD}-byte limit")
-    budget = _Budget(ctx.max_items)
     try:
+        if size <= ctx.max_items:
+            # Every list element and map entry starts at a byte of its own, so a payload of at most max_items
+            # bytes cannot overrun the budget: only the duplicate-key check is left (a pose, a state with a few
+            # neighbours, a clock: one Python call per map instead of one per list and map, and no _Budget).
+            return msgpack.unpackb(data, raw=False, strict_map_key=True, use_list=True,
+                                   object_pairs_hook=_no_duplicate_keys,
+                                   max_str_len=MAX_STR, max_bin_len=MAX_PAYLOAD, max_array_len=MAX_LIST,
+                                   max_map_len=MAX_MAP, max_ext_len=0)
+        budget = _Budget(ctx.max_items)
         return msgpack.unpackb(data, raw=False, strict_map_key=True, use_list=True,
                                list_hook=budget.list_hook, object_pairs_hook=budget.pairs_hook,
                                max_str_len=MAX_STR, max_bin_len=MAX_PAYLOAD, max_array_len=MAX_LIST,

@@ -652,6 +652,77 @@ def test_memory_bombs():
     reject("pose", pack(bytes(100)), "pose")  # bin: fine for msgpack, not a map
 
 
+def _unpack_with_budget(data, ctx):
+    """What wire._unpack did for every payload before small ones skipped the count: the budget on each list and
+    map, and the duplicate-key check; counted here independently of wire._Budget."""
+    left = [ctx.max_items]
+
+    def spend(n):
+        left[0] -= n
+        if left[0] < 0:
+            raise WireError("over budget")
+
+    def lists(items):
+        spend(len(items))
+        return items
+
+    def pairs(ps):
+        spend(len(ps))
+        m = dict(ps)
+        if len(m) != len(ps):
+            raise WireError("payload has a map with a duplicate key")
+        return m
+    try:
+        return msgpack.unpackb(data, raw=False, strict_map_key=True, use_list=True, list_hook=lists,
+                               object_pairs_hook=pairs, max_str_len=wire.MAX_STR, max_bin_len=wire.MAX_PAYLOAD,
+                               max_array_len=wire.MAX_LIST, max_map_len=wire.MAX_MAP, max_ext_len=0)
+    except WireError as e:
+        return ("refused", str(e))
+    except Exception:  # noqa: BLE001 - msgpack's own errors
+        return ("refused", "msgpack")
+
+
+_SMALL_CTX = WireContext(teams={"a": 0}, grid_shape=(1, 1))   # the smallest budget a run can have
+_dense = st.recursive(st.none() | st.integers(-32, 127) | st.sampled_from(["a", "b", ""]),
+                      lambda inner: st.lists(inner, max_size=40) | st.lists(
+                          st.tuples(st.sampled_from(["a", "b", "c", ""]), inner), max_size=6), max_leaves=400)
+
+
+def _pack_pairs(v) -> bytes:
+    """msgpack of v, where a list of (key, value) tuples becomes a map (duplicate keys kept)."""
+    if isinstance(v, list) and v and all(isinstance(x, tuple) for x in v):
+        return (bytes([0x80 | len(v)]) if len(v) < 16 else b"\xde" + len(v).to_bytes(2, "big")) + b"".join(
+            _pack_pairs(k) + _pack_pairs(x) for k, x in v)
+    if isinstance(v, list):
+        return (bytes([0x90 | len(v)]) if len(v) < 16 else b"\xdc" + len(v).to_bytes(2, "big")) + b"".join(
+            _pack_pairs(x) for x in v)
+    return pack(v)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(tree=_dense)
+def test_a_payload_of_at_most_max_items_bytes_unpacks_as_with_the_budget(tree):
+    """Small payloads skip the item count (one item, one byte at least): dense trees of 1-byte items, duplicate
+    keys and all, unpack to the same objects and are refused for the same duplicates as with the count."""
+    data = _pack_pairs(tree)
+    for ctx in (_SMALL_CTX, CTX):
+        want = _unpack_with_budget(data, ctx)
+        try:
+            got = wire._unpack(data, ctx, "pose")
+        except WireError as e:
+            got = ("refused", "payload has a map with a duplicate key" if "duplicate" in str(e) else
+                   "over budget" if "list elements" in str(e) else "msgpack")
+        assert got == want
+
+
+def test_the_item_budget_still_counts_above_max_items_bytes():
+    nils = pack([[None] * 15] * (_SMALL_CTX.max_items // 15 + 1))   # > max_items one-byte items
+    assert len(nils) > _SMALL_CTX.max_items
+    with pytest.raises(WireError, match="list elements and map entries"):
+        wire._unpack(nils, _SMALL_CTX, "pose")
+    assert wire._unpack(nils, CTX, "pose") == msgpack.unpackb(nils)   # within a bigger run's budget
+
+
 def test_context_from_scenario():
     from supcov.scenario import load_scenario
 
