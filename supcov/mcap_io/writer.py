@@ -6,9 +6,10 @@ asyncio loop (or a Zenoh callback).  The thread takes what is queued in batches:
 every ``BATCH_WAIT_S`` (or sooner, when ``BATCH`` messages wait, the open chunk is due or
 :meth:`McapRecorder.finish` is called), not once per message: a thread wake-up per message
 was most of a recorder's CPU.  The open chunk is closed and written out
-(``Writer.flush``, then ``os.fsync``) ``flush_interval_s`` after the oldest message
+(``ChunkWriter.flush``, then ``os.fsync``) ``flush_interval_s`` after the oldest message
 in it was accepted, so a SIGKILLed recorder loses at most the messages of about the
-last interval.
+last interval.  The file is written by :class:`supcov.mcap_io.chunks.ChunkWriter` (the ``mcap``
+library's ``Writer`` layout, byte for byte, with the message records built in bulk).
 """
 
 from __future__ import annotations
@@ -26,8 +27,7 @@ from importlib.util import find_spec
 from pathlib import Path
 from typing import BinaryIO
 
-from mcap.writer import Writer
-
+from supcov.mcap_io.chunks import ChunkWriter
 from supcov.mcap_io.metadata import check_metadata as _check_metadata
 from supcov.mcap_io.records import _COMPRESSION, _MAX_CHANNELS, _U32, _U64, LIBRARY, MESSAGE_ENCODING
 
@@ -129,9 +129,6 @@ class McapRecorder:
             raise ValueError(f"max_queue_bytes must be an int > 0, got {max_queue_bytes!r}")
         if not isinstance(min_free_bytes, int) or min_free_bytes < 0:
             raise ValueError(f"min_free_bytes must be an int >= 0, got {min_free_bytes!r}")
-        if not hasattr(Writer, "flush"):
-            # Writer.flush() (close the open chunk on demand) is what bounds the crash loss in time.
-            raise ImportError("supcov.mcap_io needs mcap>=1.6 (mcap.writer.Writer.flush)")
 
         self.path = Path(path)
         self.metadata = _check_metadata(metadata or {})
@@ -164,7 +161,7 @@ class McapRecorder:
         self._state = _NEW
         self._thread: threading.Thread | None = None
         self._file: BinaryIO | None = None
-        self._writer: Writer | None = None
+        self._writer: ChunkWriter | None = None
         # Touched by the writer thread only (reads from other threads are snapshots).
         self._channels: dict[str, int] = {}
         self._next_seq: dict[str, int] = {}
@@ -198,8 +195,7 @@ class McapRecorder:
         except OSError as e:
             raise type(e)(e.errno, f"cannot create MCAP output ({e.strerror})", str(self.path)) from None
         try:
-            writer = Writer(fh, chunk_size=self.chunk_size, compression=_COMPRESSION[self.compression][0],
-                            enable_data_crcs=True)
+            writer = ChunkWriter(fh, chunk_size=self.chunk_size, compression=self.compression)
             writer.start(profile="", library=LIBRARY)
             for name, rec in self.metadata.items():
                 writer.add_metadata(name, rec)
@@ -374,14 +370,13 @@ class McapRecorder:
                 return
             # Channels are created lazily; the channel record lands in the same chunk as the first
             # message, so a recovered file never has a message without its channel.
-            cid = writer.register_channel(topic=key, message_encoding=MESSAGE_ENCODING, schema_id=0)
+            cid = writer.register_channel(key, MESSAGE_ENCODING)
             self._channels[key] = cid
             self._next_seq[key] = 0
         if seq is None:
             seq = self._next_seq[key]
             self._next_seq[key] = (seq + 1) & _U32
-        writer.add_message(channel_id=cid, log_time=log_ns, data=payload, publish_time=pub_ns,
-                           sequence=int(seq) & _U32)
+        writer.add_message(cid, log_ns, payload, pub_ns, int(seq) & _U32)
         self._written += 1
         self._payload_bytes += len(payload)
         # Chunks reach the file as they fill, not only at flushes: check the disk every so often in

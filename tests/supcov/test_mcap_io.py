@@ -228,7 +228,7 @@ def test_writer_thread_failure_is_reported_not_hidden(tmp_path):
         rec.write("k", b"ok", 1)
         flushes.get(timeout=WAIT_S)
 
-        def disk_full(**_kw):
+        def disk_full(*_args, **_kw):
             raise OSError(28, "No space left on device")
 
         rec._writer.add_message = disk_full  # the next write fails inside the writer thread

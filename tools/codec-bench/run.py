@@ -12,7 +12,12 @@ import dataclasses
 import statistics
 import time
 
+import io
+
+from mcap.writer import CompressionType, Writer
+
 from supcov import wire
+from supcov.mcap_io.chunks import ChunkWriter
 from supcov.app.bench_speed import host_reference_us
 from supcov.app.engine import Engine
 from supcov.messages import AgentCmd, AgentPose
@@ -46,6 +51,30 @@ def per_message_us(fn, msgs, repeat: int) -> float:
     return statistics.median(runs)
 
 
+def write_us(make, records, flush_every: int, repeat: int) -> tuple[float, bytes]:
+    """Thread CPU per message of writing ``records`` (topic, payload) to an MCAP file in memory, median of
+    ``repeat``; compression and flushes (every ``flush_every`` messages) included.  Also the file's bytes."""
+    runs, data = [], b""
+    for _ in range(repeat):
+        out = io.BytesIO()
+        t0 = time.thread_time_ns()
+        w, library = make(out)
+        w.start(profile="", library="bench")
+        channels = {}
+        for n, (topic, payload) in enumerate(records):
+            cid = channels.get(topic)
+            if cid is None:
+                cid = channels[topic] = (w.register_channel(topic=topic, message_encoding="msgpack", schema_id=0)
+                                         if library else w.register_channel(topic, "msgpack"))
+            w.add_message(cid, 1_000_000 * n, payload, 1_000_000 * n, n)
+            if n % flush_every == flush_every - 1:
+                w.flush()
+        w.finish()
+        runs.append((time.thread_time_ns() - t0) / len(records) / 1e3)
+        data = out.getvalue()
+    return statistics.median(runs), data
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="two-teams")
@@ -61,6 +90,22 @@ def main() -> None:
         old = per_message_us(lambda m, n: wire._encode(spec, m, n), msgs, a.repeat)
         new = per_message_us(wire.encode, msgs, a.repeat)
         print(f"encode {spec.kind:9s} ({len(msgs)} messages): declarative {old:6.2f} µs, fast path {new:6.2f} µs")
+    # The recorder's writer on every message of the run, as payloads on their keys.
+    from supcov.keys import Keys
+    keys = Keys(run="codec-bench")
+    records = [(wire.key_for(keys, m), wire.encode(m, n)) for ms in got.values() for n, m in enumerate(ms)
+               if wire.kind_of(m) != "stats"]
+    small = [r for r in records if "/pose" in r[0] or "/state" in r[0]]
+    for records, name, kind in ((records, "zstd", CompressionType.ZSTD), (records, "none", CompressionType.NONE),
+                                (small, "zstd", CompressionType.ZSTD)):
+        size = sum(len(p) for _, p in records) / len(records)
+        lib_us, lib_file = write_us(lambda out: (Writer(out, chunk_size=1024 * 1024, compression=kind,  # noqa: B023
+                                                        enable_data_crcs=True), True), records, 1400, a.repeat)
+        new_us, new_file = write_us(lambda out: (ChunkWriter(out, chunk_size=1024 * 1024, compression=name), False),  # noqa: B023
+                                    records, 1400, a.repeat)
+        assert new_file == lib_file
+        print(f"MCAP writer ({len(records)} messages, mean payload {size:.0f} B, {name}, a flush every 1,400): "
+              f"mcap Writer {lib_us:.2f} µs, ChunkWriter {new_us:.2f} µs per message (files byte for byte equal)")
 
 
 if __name__ == "__main__":
