@@ -154,6 +154,11 @@ class Out:
         self.pub.put(wire.encode(msg, self.seq))
         self.seq += 1
 
+    def put(self, payload: bytes) -> None:
+        """What :meth:`send` does with a message already encoded with this publisher's next ``seq``."""
+        self.pub.put(payload)
+        self.seq += 1
+
     def replay(self, msg: Any) -> None:
         """What :meth:`send` would do, without putting it: a restored process re-deriving its outputs.
 

@@ -29,11 +29,12 @@ import dataclasses
 import math
 import operator
 import re
+import struct
 import threading
 from dataclasses import dataclass, field
 from functools import cached_property
 from types import MappingProxyType
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import msgpack
 import numpy as np
@@ -993,7 +994,7 @@ _ndarray = np.ndarray
 _np_isfinite = np.isfinite
 
 
-def _pack(m: dict) -> bytes:
+def _pack(m: Any) -> bytes:
     """``msgpack.packb(m, use_bin_type=True)``, with this thread's Packer."""
     packer = getattr(_local, "packer", None)
     if packer is None:
@@ -1144,6 +1145,60 @@ def _fast_enc_guidance(obj: Guidance, seq: int) -> bytes | None:
 
 _FAST_ENC: dict[type, Callable[[Any, int], bytes | None]] = {
     AgentState: _fast_enc_state, AgentPose: _fast_enc_pose, Guidance: _fast_enc_guidance}
+
+
+# One tick's states, as the world puts them: every state of the tick shares the envelope's v, type, t and k,
+# so the payload's bytes up to ``seq`` are packed once, each agent's team and index once per run, and a
+# state's own fields in one struct call.  msgpack packs a map as its header followed by each key and value
+# packed in turn, so these pieces joined are the bytes of packing the whole map (tests/supcov/test_wire.py
+# compares them with wire.encode on every tick of engine runs and on drawn batches).
+_STATE_XYT = struct.Struct(">3sd3sd7sd")    # "x", float64, "y", float64, "theta", float64 (msgpack: 0xcb + BE)
+_STATE_IDS: dict[tuple[str, int], bytes] = {}   # (team, agent) → packed "team", team, "agent", agent
+_STATE_IDS_MAX = 65_536
+
+
+def _state_ids(team: str, agent: int) -> bytes:
+    b = _STATE_IDS.get((team, agent))
+    if b is None:
+        b = b"".join(map(_pack_one, ("team", team, "agent", agent)))
+        if len(_STATE_IDS) < _STATE_IDS_MAX:
+            _STATE_IDS[team, agent] = b
+    return b
+
+
+_pack_one = _pack
+
+
+_EMPTY_NBRS = b"".join(map(_pack_one, ("nbrs", {"dtype": DTYPE, "shape": [0, 2], "data": b""})))
+
+
+def encode_each(msgs: Sequence[Any], seqs: Sequence[int]) -> Iterator[bytes]:
+    """``encode(m, s)`` of each message and sequence number in turn, lazily (an error comes where that
+    message's encode would raise it): the same bytes, with one tick's states (the same t and k) packed from
+    pieces shared by the tick and by each agent."""
+    t0 = k0 = prefix = None
+    for msg, seq in zip(msgs, seqs):
+        if type(msg) is AgentState and type(seq) is int and 0 <= seq <= SEQ_MAX:
+            t, k, team, agent = msg.t, msg.k, msg.team, msg.agent
+            if prefix is None and type(k) is int and -1 <= k <= K_MAX:
+                t0, k0 = _fast_f(t), k
+                if t0 is not None and t0 != 0.0:   # ±0 compare equal but differ in bits: no shared prefix
+                    prefix = b"".join(map(_pack_one, ("v", SCHEMA_VERSION, "type", "state", "t", t0, "k", k0, "seq")))
+                    prefix = b"\x8b" + prefix   # a map of 11 entries
+            if (prefix is not None and type(t) in _FLOAT_TYPES and t == t0 and type(k) is int and k == k0
+                    and type(team) is str and type(agent) is int and 0 <= agent <= SEQ_MAX):
+                x, y, th, nb = _fast_f(msg.x), _fast_f(msg.y), _fast_f(msg.theta), msg.neighbours
+                if x is not None and y is not None and th is not None:
+                    if type(nb) is _ndarray and nb.shape == (0, 2) and nb.dtype == _F8:
+                        nbrs = _EMPTY_NBRS
+                    else:
+                        nbrs = _fast_points(nb)
+                        nbrs = None if nbrs is None else _pack_one("nbrs") + _pack_one(nbrs)
+                    if nbrs is not None:
+                        yield b"".join((prefix, _pack_one(seq), _state_ids(team, agent),
+                                        _STATE_XYT.pack(b"\xa1x\xcb", x, b"\xa1y\xcb", y, b"\xa5theta\xcb", th), nbrs))
+                        continue
+        yield encode(msg, seq)
 
 
 def _spec_of_kind(kind: str) -> _Spec:

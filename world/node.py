@@ -16,6 +16,7 @@ import math
 import pickle
 import time
 
+from supcov import wire
 from supcov.messages import AgentCmd, Clock, Status
 from supcov.node import (Alive, NodeConfig, Out, Runtime, Stall, Ticker, add_node_arguments, agent_name,
                          node_config_from_namespace, load_checkpoint, pump, run_role, supervisor_name)
@@ -243,9 +244,11 @@ class WorldNode:
         self.sent_clocks.add((core.k, False))
         self.clock_out.send(core.clock())
         self.gate.observe(core.k, control_point(core.state, self.rt.sc.robot.look_ahead))
-        for st in core.sense():
-            if not core.lost[core.index[(st.team, st.agent)]]:
-                self.state_out[(st.team, st.agent)].send(st)
+        live = [st for st in core.sense() if not core.lost[core.index[(st.team, st.agent)]]]
+        outs = [self.state_out[(st.team, st.agent)] for st in live]
+        # The tick's states encoded together (shared envelope bytes), put one by one in the same order.
+        for out, payload in zip(outs, wire.encode_each(live, [o.seq for o in outs])):
+            out.put(payload)
 
     def _tick_complete(self) -> bool:
         k, core = self.core.k, self.core

@@ -1165,3 +1165,98 @@ def test_drawn_hot_messages_encode_as_the_declarative_encoder_does(data):
                 changes[f.name] = data.draw(_enc_value, label=f.name)
     seq = data.draw(st.integers(0, wire.SEQ_MAX) | st.sampled_from(EDGE_SEQS), label="seq")
     _check_encoders(dataclasses.replace(msg, **changes), seq)
+
+
+# --- one tick's states encoded together (the world) ---------------------------------------------------------
+
+def _each(msgs, seqs) -> list:
+    """wire.encode_each's items, an error as (type, text) in the place where it came (and nothing after it)."""
+    out, it = [], wire.encode_each(msgs, seqs)
+    while True:
+        try:
+            out.append(next(it))
+        except StopIteration:
+            return out
+        except Exception as e:  # noqa: BLE001 - compared with encode's own
+            return out + [(type(e), str(e))]
+
+
+def _one_by_one(msgs, seqs) -> list:
+    out = []
+    for m, s in zip(msgs, seqs):
+        got = _public(m, s)
+        out.append(got)
+        if not isinstance(got, bytes):
+            return out
+    return out
+
+
+def test_every_tick_of_engine_runs_encodes_together_as_one_by_one_and_takes_the_shared_path(monkeypatch):
+    from supcov.app.engine import Engine
+    from supcov.scenario import load_scenario
+
+    ticks: dict = {}
+    for name in ("two-teams", "default"):
+        engine = Engine(load_scenario(name), run_id="each")
+        engine.bus.tap(lambda key, msg, name=name: isinstance(msg, AgentState) and ticks.setdefault(
+            (name, msg.k), []).append(msg))
+        engine.run(max_ticks=60)
+    assert any(len(st.neighbours) for sts in ticks.values() for st in sts), "no state with neighbours"
+    rng = np.random.default_rng(0)
+    for sts in ticks.values():
+        seqs = [int(x) for x in rng.choice([0, 1, 127, 128, 255, 256, 65535, 65536, 2 ** 32 - 1, 2 ** 32,
+                                            wire.SEQ_MAX], len(sts))]
+        assert _each(sts, seqs) == _one_by_one(sts, seqs)
+    # Past tick 0 (whose t = 0.0 is not shared) a tick's states never go through wire.encode one by one.
+    calls = []
+    monkeypatch.setattr(wire, "encode", lambda m, s: calls.append(m))
+    for (name, k), sts in ticks.items():
+        if k > 0:
+            list(wire.encode_each(sts, range(len(sts))))
+    assert calls == []
+
+
+_STATES = [m for m in SAMPLES if type(m) is AgentState]
+
+
+@pytest.mark.timeout(120)
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=st.data())
+def test_drawn_batches_encode_together_as_one_by_one(data):
+    """States of one tick and of others (t of the same value in another type or sign, ±0, another k), with
+    edge values in any field, among other kinds, with edge sequence numbers: the same bytes, and an error in
+    the same place."""
+    t0 = data.draw(st.sampled_from([1.0, 0.0, -0.0, 2.5, np.float64(1.0), 1e300]), label="t0")
+    k0 = data.draw(st.sampled_from([20, 0, -1, wire.K_MAX, wire.K_MAX + 1, np.int64(20)]), label="k0")
+    msgs = []
+    for n in range(data.draw(st.integers(0, 8), label="length")):
+        base = data.draw(st.sampled_from(_STATES + HOT_ENC), label=f"base {n}")
+        changes = {}
+        if type(base) is AgentState:
+            changes = {"t": t0, "k": k0}
+            for f in ("t", "k", "team", "agent", "x", "y", "theta", "neighbours"):
+                if data.draw(st.integers(0, 5), label=f"change {f}") == 0:
+                    changes[f] = data.draw(_enc_array if f == "neighbours" else st.sampled_from(
+                        [t0, -0.0, 0.0, 1.0, 2, k0, k0 + 1, "red", "blue-2", 0, 1, 2 ** 63] + EDGE_SCALARS), label=f)
+        msgs.append(dataclasses.replace(base, **changes))
+    seqs = data.draw(st.lists(st.integers(0, wire.SEQ_MAX) | st.sampled_from(EDGE_SEQS + [127, 128, 2 ** 32]),
+                              min_size=len(msgs), max_size=len(msgs)), label="seqs")
+    assert _each(msgs, seqs) == _one_by_one(msgs, seqs)
+
+
+def _st(n=0, **kw):
+    return dataclasses.replace(_STATES[n % len(_STATES)], **kw)
+
+
+@pytest.mark.parametrize("msgs", [
+    [_st(0, t=1.0), _st(1, t=2.0)], [_st(0, t=1.0), _st(1, t=1.0 + 2 ** -52)], [_st(0, t=0.0), _st(1, t=-0.0)],
+    [_st(0, t=-0.0), _st(1, t=0.0)], [_st(0, t=1.0), _st(1, t=np.float64(1.0))], [_st(0, t=1.0), _st(1, t=1)],
+    [_st(0, k=20), _st(1, k=21)], [_st(0, k=20), _st(1, k=np.int64(20))], [_st(0, k=20), _st(1, k=True)],
+    [_st(0, t=math.nan), _st(1)], [_st(0, k=2 ** 60), _st(1, k=2 ** 60), _st(0)], [_st(0), _st(1, theta=math.inf)],
+    [_st(0), _st(1, x=np.float64(-0.0), y=5e-324)], [_st(0), _st(1, team="green")], [_st(0), _st(1, agent=-1)],
+    [_st(0), _st(1, neighbours=np.zeros((0, 2), dtype=">f8"))], [_st(0), _st(1, neighbours=np.zeros((0, 3)))],
+    [_st(0), SAMPLES[0], _st(1)], [_st(0, x="1"), _st(1)]],
+    ids=lambda ms: "-".join(type(m).__name__ for m in ms))
+def test_a_tick_of_states_that_do_not_share_t_or_k_or_hold_edge_values_encodes_as_one_by_one(msgs):
+    for seqs in ([0] * len(msgs), [127, 128, 2 ** 32][:len(msgs)], [wire.SEQ_MAX, -1, 0][:len(msgs)]):
+        assert _each(msgs, seqs) == _one_by_one(msgs, seqs)
