@@ -20,7 +20,7 @@ from supcov import wire
 from supcov.mcap_io.chunks import ChunkWriter
 from supcov.app.bench_speed import host_reference_us
 from supcov.app.engine import Engine
-from supcov.messages import AgentCmd, AgentPose
+from supcov.messages import AgentCmd, AgentPose, AgentState
 from supcov.scenario import load_scenario
 
 
@@ -90,6 +90,17 @@ def main() -> None:
         old = per_message_us(lambda m, n: wire._encode(spec, m, n), msgs, a.repeat)
         new = per_message_us(wire.encode, msgs, a.repeat)
         print(f"encode {spec.kind:9s} ({len(msgs)} messages): declarative {old:6.2f} µs, fast path {new:6.2f} µs")
+    # One tick's states together (the world) against one by one.
+    ticks: dict[int, list] = {}
+    for m in got[AgentState]:
+        ticks.setdefault(m.k, []).append(m)
+    batches = [(sts, list(range(len(sts)))) for k, sts in sorted(ticks.items()) if k > 0]
+    n_states = sum(len(b[0]) for b in batches)
+    assert all(list(wire.encode_each(*b)) == [wire.encode(m, q) for m, q in zip(*b)] for b in batches)
+    one = per_message_us(lambda b, n: [wire.encode(m, q) for m, q in zip(*b)], batches, a.repeat) * len(batches) / n_states
+    each = per_message_us(lambda b, n: list(wire.encode_each(*b)), batches, a.repeat) * len(batches) / n_states
+    print(f"encode a tick's states ({len(batches)} ticks of {n_states // len(batches)}): one by one {one:6.2f} µs, "
+          f"together {each:6.2f} µs per state")
     # The recorder's writer on every message of the run, as payloads on their keys.
     from supcov.keys import Keys
     keys = Keys(run="codec-bench")
