@@ -67,18 +67,15 @@ class ChunkWriter:
         self._metadata_indexes: list[MetadataIndex] = []
         self._chunk_count = 0
         self._metadata_count = 0
-        self._message_count = 0
-        self._start = 0                     # message log times of the whole file, ns
+        self._message_count = 0             # in closed chunks
+        self._start = 0                     # message log times of the closed chunks, ns
         self._end = 0
         self._per_channel: dict[int, int] = {}   # channel id → messages, in the order of each's first message
-        # The open chunk: its records as byte pieces, their total length, its messages' index entries per
-        # channel (log time, offset in the chunk), and its log-time range.
+        # The open chunk: its records as byte pieces, their total length, and its messages' index entries per
+        # channel (log time, offset in the chunk), in the order of each channel's first message in it.
         self._pieces: list[bytes] = []
         self._size = 0
         self._index: dict[int, list[int]] = {}   # channel id → [log, offset, log, offset, ...]
-        self._chunk_messages = 0
-        self._chunk_start = 0
-        self._chunk_end = 0
 
     # -- records written to the stream at once ------------------------------------------------------
 
@@ -121,23 +118,10 @@ class ChunkWriter:
         return channel.id
 
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
-        """One message record into the open chunk (closed and written out once it exceeds chunk_size)."""
-        if self._message_count == 0:
-            self._start = log_time
-        elif log_time < self._start:
-            self._start = log_time
-        if log_time > self._end:
-            self._end = log_time
-        self._message_count += 1
-        counts = self._per_channel
-        counts[channel_id] = counts.get(channel_id, 0) + 1
-        if self._chunk_messages == 0:
-            self._chunk_start = log_time
-        elif log_time < self._chunk_start:
-            self._chunk_start = log_time
-        if log_time > self._chunk_end:
-            self._chunk_end = log_time
-        self._chunk_messages += 1
+        """One message record into the open chunk (closed and written out once it exceeds chunk_size).
+
+        Only the record and its index entry here: the chunk's and the file's time ranges and counts are
+        taken from the index entries when the chunk is closed."""
         entries = self._index.get(channel_id)
         if entries is None:
             entries = self._index[channel_id] = []
@@ -153,28 +137,38 @@ class ChunkWriter:
 
     def _finish_chunk(self) -> None:
         """Compress the open chunk (if it holds a message) and write it with its message indexes."""
-        if self._chunk_messages == 0:
+        index = self._index
+        if not index:
             return
+        # Time ranges and counts of the chunk and of the file (a channel's count in the order of its first
+        # message in the file, as the library's statistics have it).
+        logs = [flat[0::2] for flat in index.values()]
+        start, end = min(map(min, logs)), max(map(max, logs))
+        self._start = start if self._message_count == 0 else min(self._start, start)
+        self._end = max(self._end, end)
+        counts = self._per_channel
+        for cid, flat in index.items():
+            counts[cid] = counts.get(cid, 0) + len(flat) // 2
+            self._message_count += len(flat) // 2
         self._chunk_count += 1
         raw = b"".join(self._pieces)
         body = raw if self._compress is None else self._compress(raw)
-        chunk = Chunk(compression=self._compression, data=body, message_start_time=self._chunk_start,
-                      message_end_time=self._chunk_end, uncompressed_crc=zlib.crc32(raw), uncompressed_size=len(raw))
-        start = self._stream.tell()
+        chunk = Chunk(compression=self._compression, data=body, message_start_time=start, message_end_time=end,
+                      uncompressed_crc=zlib.crc32(raw), uncompressed_size=len(raw))
+        offset = self._stream.tell()
         length = self._write_record(chunk)
         index_start = self._stream.tell()
         offsets, b = {}, RecordBuilder()
-        for cid, flat in self._index.items():
+        for cid, flat in index.items():
             offsets[cid] = index_start + b.count
             MessageIndex(channel_id=cid, records=list(zip(flat[0::2], flat[1::2]))).write(b)
         indexes = b.end()
         self._chunk_indexes.append(ChunkIndex(
-            message_start_time=self._chunk_start, message_end_time=self._chunk_end, chunk_start_offset=start,
-            chunk_length=length, message_index_offsets=offsets, message_index_length=len(indexes),
-            compression=self._compression, compressed_size=len(body), uncompressed_size=len(raw)))
+            message_start_time=start, message_end_time=end, chunk_start_offset=offset, chunk_length=length,
+            message_index_offsets=offsets, message_index_length=len(indexes), compression=self._compression,
+            compressed_size=len(body), uncompressed_size=len(raw)))
         self._write(indexes)
         self._pieces, self._size, self._index = [], 0, {}
-        self._chunk_messages = self._chunk_start = self._chunk_end = 0
 
     def flush(self) -> None:
         """Close the open chunk (if it holds a message) and flush the stream (no fsync)."""
