@@ -29,10 +29,12 @@ import dataclasses
 import math
 import operator
 import re
+import struct
+import threading
 from dataclasses import dataclass, field
 from functools import cached_property
 from types import MappingProxyType
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import msgpack
 import numpy as np
@@ -730,6 +732,14 @@ class _Budget:
         return m
 
 
+def _no_duplicate_keys(pairs: list) -> dict:
+    """``_Budget.pairs_hook`` without the count (see :func:`_unpack`)."""
+    m = dict(pairs)
+    if len(m) != len(pairs):
+        raise WireError("payload has a map with a duplicate key")
+    return m
+
+
 def _unpack(data: Any, ctx: WireContext, kind: str) -> Any:
     try:
         size = memoryview(data).nbytes
@@ -737,8 +747,16 @@ def _unpack(data: Any, ctx: WireContext, kind: str) -> Any:
         raise WireError(f"{kind}: payload must be bytes, got {_what(data)}") from None
     if size > MAX_PAYLOAD:
         raise WireError(f"{kind}: payload of {size} bytes exceeds the {MAX_PAYLOAD}-byte limit")
-    budget = _Budget(ctx.max_items)
     try:
+        if size <= ctx.max_items:
+            # Every list element and map entry starts at a byte of its own, so a payload of at most max_items
+            # bytes cannot overrun the budget: only the duplicate-key check is left (a pose, a state with a few
+            # neighbours, a clock: one Python call per map instead of one per list and map, and no _Budget).
+            return msgpack.unpackb(data, raw=False, strict_map_key=True, use_list=True,
+                                   object_pairs_hook=_no_duplicate_keys,
+                                   max_str_len=MAX_STR, max_bin_len=MAX_PAYLOAD, max_array_len=MAX_LIST,
+                                   max_map_len=MAX_MAP, max_ext_len=0)
+        budget = _Budget(ctx.max_items)
         return msgpack.unpackb(data, raw=False, strict_map_key=True, use_list=True,
                                list_hook=budget.list_hook, object_pairs_hook=budget.pairs_hook,
                                max_str_len=MAX_STR, max_bin_len=MAX_PAYLOAD, max_array_len=MAX_LIST,
@@ -957,6 +975,232 @@ _FAST: dict[str, Callable[[dict, WireContext], tuple[Any, int] | None]] = {
     "clock": _fast_clock, "state": _fast_state, "guidance": _fast_guidance, "pose": _fast_pose}
 
 
+# ---------------------------------------------------------------------------
+# Encoder fast paths of the hot kinds.
+#
+# The world encodes every agent's state each tick, an agent its pose and a supervisor every agent's guidance; through the field codecs above a
+# state costs about 20 µs, most of it the per-field calls.  A fast path reads the message's attributes,
+# takes them only when they already have the exact types the cores make (a Python or numpy float64, a
+# Python int, a native float64 ndarray, a Mode), applies the field codecs' checks inline and builds the
+# same map in the same order for msgpack; anything else — another type, a value out of range, a
+# non-finite float, any exception — returns None and the field codecs encode the message (or refuse it
+# with their own error).  So the bytes are the declarative encoder's by construction, and which messages
+# are refused is its decision alone (tests/supcov/test_wire.py compares the two on drawn and edge values).
+
+_F8 = np.dtype(DTYPE)
+_local = threading.local()   # one msgpack Packer per thread: packb builds one per call
+_FLOAT_TYPES = frozenset({float, np.float64})
+_ndarray = np.ndarray
+_np_isfinite = np.isfinite
+
+
+def _pack(m: Any) -> bytes:
+    """``msgpack.packb(m, use_bin_type=True)``, with this thread's Packer."""
+    packer = getattr(_local, "packer", None)
+    if packer is None:
+        packer = _local.packer = msgpack.Packer(use_bin_type=True)
+    return packer.pack(m)
+
+
+def _fast_f(x: Any) -> float | None:
+    """``_put_float`` of a finite Python or numpy float64, else None (the field codec decides)."""
+    if type(x) in _FLOAT_TYPES:
+        x = float(x)
+        if _isfinite(x):
+            return x
+    return None
+
+
+def _fast_vec(p: Any) -> list[float] | None:
+    """``_put_vec2`` of a (2,) float64 ndarray with finite values, else None."""
+    if type(p) is _ndarray and p.shape == (2,) and p.dtype == _F8:
+        a, b = p.tolist()
+        if _isfinite(a) and _isfinite(b):
+            return [a, b]
+    return None
+
+
+def _fast_points(a: Any) -> dict | None:
+    """``_put_array(a, where, 2, 2)`` of an (n, 2) float64 ndarray with finite values, else None."""
+    if type(a) is not _ndarray or a.dtype != _F8 or a.ndim != 2 or a.shape[1] != 2:
+        return None
+    n = a.size
+    # A few values: their sum in Python floats is finite iff every value is, but for an overflow of finite
+    # values (then the field codecs decide), and costs a fifth of np.isfinite(a).all() at this size.
+    if n and not (_isfinite(sum(a.ravel().tolist())) if n <= 32 else _np_isfinite(a).all()):
+        return None
+    return {"dtype": DTYPE, "shape": list(a.shape), "data": a.tobytes()}
+
+
+def _fast_tk(obj: Any, seq: Any) -> bool:
+    """Envelope ints of the message: seq in [0, SEQ_MAX], k in [−1, K_MAX], exact ints."""
+    k = obj.k
+    return type(seq) is int and 0 <= seq <= SEQ_MAX and type(k) is int and -1 <= k <= K_MAX
+
+
+def _fast_enc_state(obj: AgentState, seq: int) -> bytes | None:
+    team, agent = obj.team, obj.agent
+    if not _fast_tk(obj, seq) or type(team) is not str or type(agent) is not int or not 0 <= agent <= SEQ_MAX:
+        return None
+    t, x, y, th = _fast_f(obj.t), _fast_f(obj.x), _fast_f(obj.y), _fast_f(obj.theta)
+    if t is None or x is None or y is None or th is None:
+        return None
+    nbrs = _fast_points(obj.neighbours)
+    if nbrs is None:
+        return None
+    return _pack({"v": SCHEMA_VERSION, "type": "state", "t": t, "k": obj.k, "seq": seq, "team": team,
+                  "agent": agent, "x": x, "y": y, "theta": th, "nbrs": nbrs})
+
+
+def _fast_enc_pose(obj: AgentPose, seq: int) -> bytes | None:
+    team, agent, mode, lhat, cmd = obj.team, obj.agent, obj.mode, obj.lhat, obj.cmd
+    if not _fast_tk(obj, seq) or type(team) is not str or type(agent) is not int or not 0 <= agent <= SEQ_MAX:
+        return None
+    if type(mode) is not Mode:
+        return None
+    t, th, gamma, sense = _fast_f(obj.t), _fast_f(obj.theta), _fast_f(obj.gamma), _fast_f(obj.sense)
+    if t is None or th is None or gamma is None or sense is None or not (0.0 <= gamma <= 1.0 and 0.0 <= sense <= 1.0):
+        return None
+    p, u = _fast_vec(obj.p), _fast_vec(obj.u)
+    if p is None or u is None:
+        return None
+    if type(lhat) not in _FLOAT_TYPES:
+        return None
+    lhat = float(lhat)
+    if lhat != lhat:   # NaN, "not evaluated", travels as nil
+        lhat = None
+    elif not _isfinite(lhat):
+        return None
+    if cmd is not None:
+        if type(cmd) is not AgentCmd:
+            return None
+        cv, cw = _fast_f(cmd.v), _fast_f(cmd.omega)
+        if cv is None or cw is None:
+            return None
+        cmd = [cv, cw]
+    return _pack({"v": SCHEMA_VERSION, "type": "pose", "t": t, "k": obj.k, "seq": seq, "team": team,
+                  "agent": agent, "p": p, "theta": th, "mode": int(mode), "gamma": gamma, "sense": sense, "u": u,
+                  "lhat": lhat, "cmd": cmd})
+
+
+def _fast_or_never(x: Any) -> Any:
+    """``_float_or_nil`` with the −∞ sentinel: None for −∞, the float if finite, else ``_NO`` (not taken)."""
+    if type(x) not in _FLOAT_TYPES:
+        return _NO
+    x = float(x)
+    if _isfinite(x):
+        return x
+    return None if x == -math.inf else _NO
+
+
+_NO = object()
+
+
+def _fast_pair_enc(p: Any) -> list[float] | None:
+    """``_put_vec2`` of a tuple of two floats (as the supervisor attaches its pose) or of a (2,) ndarray."""
+    if type(p) is tuple and len(p) == 2:
+        a, b = _fast_f(p[0]), _fast_f(p[1])
+        return None if a is None or b is None else [a, b]
+    return _fast_vec(p)
+
+
+def _fast_enc_guidance(obj: Guidance, seq: int) -> bytes | None:
+    team, agent, mode, patch_k, ref, sp, sv, patch = (obj.team, obj.agent, obj.mode, obj.patch_k, obj.reference,
+                                                      obj.sup_p, obj.sup_v, obj.patch)
+    if not _fast_tk(obj, seq) or type(team) is not str or type(agent) is not int or not 0 <= agent <= SEQ_MAX:
+        return None
+    if type(mode) is not Mode or type(patch_k) is not int or not -1 <= patch_k <= K_MAX:
+        return None
+    t, t_sw = _fast_or_never(obj.t), _fast_or_never(obj.t_switch)
+    if t is _NO or t_sw is _NO:
+        return None
+    if ref is not None:
+        if type(ref) is not MinJerk:   # a Polyline (rare) goes through the field codecs
+            return None
+        p0, p1, t0, T = _fast_pair_enc(ref.p0), _fast_pair_enc(ref.p1), _fast_f(ref.t0), _fast_f(ref.duration)
+        if p0 is None or p1 is None or t0 is None or T is None or not T >= 0.0:
+            return None
+        ref = {"kind": "minjerk", "p0": p0, "p1": p1, "t0": t0, "T": T}
+    if sp is not None:
+        sp = _fast_pair_enc(sp)
+        if sp is None:
+            return None
+    if sv is not None:
+        sv = _fast_pair_enc(sv)
+        if sv is None:
+            return None
+    if patch is not None:
+        if type(patch) is not Patch:
+            return None
+        epoch, i0, j0, a = _fast_f(patch.epoch), patch.i0, patch.j0, patch.a
+        if epoch is None or type(i0) is not int or type(j0) is not int or not (0 <= i0 <= SEQ_MAX and 0 <= j0 <= SEQ_MAX):
+            return None
+        if type(a) is not _ndarray or a.dtype != _F8 or a.ndim != 2 or not _np_isfinite(a).all():
+            return None
+        patch = {"epoch": epoch, "i0": i0, "j0": j0, "a": {"dtype": DTYPE, "shape": list(a.shape), "data": a.tobytes()}}
+    return _pack({"v": SCHEMA_VERSION, "type": "guidance", "t": t, "k": obj.k, "seq": seq, "team": team,
+                  "agent": agent, "mode": int(mode), "t_sw": t_sw, "ref": ref, "patch_k": patch_k, "sp": sp, "sv": sv,
+                  "patch": patch})
+
+
+_FAST_ENC: dict[type, Callable[[Any, int], bytes | None]] = {
+    AgentState: _fast_enc_state, AgentPose: _fast_enc_pose, Guidance: _fast_enc_guidance}
+
+
+# One tick's states, as the world puts them: every state of the tick shares the envelope's v, type, t and k,
+# so the payload's bytes up to ``seq`` are packed once, each agent's team and index once per run, and a
+# state's own fields in one struct call.  msgpack packs a map as its header followed by each key and value
+# packed in turn, so these pieces joined are the bytes of packing the whole map (tests/supcov/test_wire.py
+# compares them with wire.encode on every tick of engine runs and on drawn batches).
+_STATE_XYT = struct.Struct(">3sd3sd7sd")    # "x", float64, "y", float64, "theta", float64 (msgpack: 0xcb + BE)
+_STATE_IDS: dict[tuple[str, int], bytes] = {}   # (team, agent) → packed "team", team, "agent", agent
+_STATE_IDS_MAX = 65_536
+
+
+def _state_ids(team: str, agent: int) -> bytes:
+    b = _STATE_IDS.get((team, agent))
+    if b is None:
+        b = b"".join(map(_pack_one, ("team", team, "agent", agent)))
+        if len(_STATE_IDS) < _STATE_IDS_MAX:
+            _STATE_IDS[team, agent] = b
+    return b
+
+
+_pack_one = _pack
+
+
+_EMPTY_NBRS = b"".join(map(_pack_one, ("nbrs", {"dtype": DTYPE, "shape": [0, 2], "data": b""})))
+
+
+def encode_each(msgs: Sequence[Any], seqs: Sequence[int]) -> Iterator[bytes]:
+    """``encode(m, s)`` of each message and sequence number in turn, lazily (an error comes where that
+    message's encode would raise it): the same bytes, with one tick's states (the same t and k) packed from
+    pieces shared by the tick and by each agent."""
+    t0 = k0 = prefix = None
+    for msg, seq in zip(msgs, seqs):
+        if type(msg) is AgentState and type(seq) is int and 0 <= seq <= SEQ_MAX:
+            t, k, team, agent = msg.t, msg.k, msg.team, msg.agent
+            if prefix is None and type(k) is int and -1 <= k <= K_MAX:
+                t0, k0 = _fast_f(t), k
+                if t0 is not None and t0 != 0.0:   # ±0 compare equal but differ in bits: no shared prefix
+                    prefix = b"".join(map(_pack_one, ("v", SCHEMA_VERSION, "type", "state", "t", t0, "k", k0, "seq")))
+                    prefix = b"\x8b" + prefix   # a map of 11 entries
+            if (prefix is not None and type(t) in _FLOAT_TYPES and t == t0 and type(k) is int and k == k0
+                    and type(team) is str and type(agent) is int and 0 <= agent <= SEQ_MAX):
+                x, y, th, nb = _fast_f(msg.x), _fast_f(msg.y), _fast_f(msg.theta), msg.neighbours
+                if x is not None and y is not None and th is not None:
+                    if type(nb) is _ndarray and nb.shape == (0, 2) and nb.dtype == _F8:
+                        nbrs = _EMPTY_NBRS
+                    else:
+                        nbrs = _fast_points(nb)
+                        nbrs = None if nbrs is None else _pack_one("nbrs") + _pack_one(nbrs)
+                    if nbrs is not None:
+                        yield b"".join((prefix, _pack_one(seq), _state_ids(team, agent),
+                                        _STATE_XYT.pack(b"\xa1x\xcb", x, b"\xa1y\xcb", y, b"\xa5theta\xcb", th), nbrs))
+                        continue
+        yield encode(msg, seq)
+
+
 def _spec_of_kind(kind: str) -> _Spec:
     spec = _BY_KIND.get(kind) if isinstance(kind, str) else None
     if spec is None:
@@ -969,6 +1213,14 @@ def encode(obj: Any, seq: int) -> bytes:
     spec = _BY_CLASS.get(type(obj))
     if spec is None:
         raise WireError(f"not a wire message: {_what(obj)}")
+    fast = _FAST_ENC.get(type(obj))
+    if fast is not None:
+        try:
+            data = fast(obj, seq)
+        except Exception:  # noqa: BLE001 - anything unforeseen: the field codecs decide
+            data = None
+        if data is not None:
+            return data
     return _encode(spec, obj, seq)
 
 

@@ -301,6 +301,9 @@ def test_round_trip_of_a_real_run():
             key = engine.keys.pose(msg.team, msg.agent)
         assert wire.key_for(engine.keys, msg) == key
         data = wire.encode(msg, next_seq.get(key, 0))
+        if type(msg) in wire._FAST_ENC:  # the cores' own messages take the encoder's fast path, with its bytes
+            assert wire._FAST_ENC[type(msg)](msg, next_seq.get(key, 0)) == data
+            assert wire._encode(wire._BY_CLASS[type(msg)], msg, next_seq.get(key, 0)) == data
         kind, back, seq = wire.decode_sample(engine.keys, key, data, ctx)
         assert seq == next_seq.get(key, 0)
         assert_same(msg, back, kind)
@@ -649,6 +652,77 @@ def test_memory_bombs():
     reject("pose", pack(bytes(100)), "pose")  # bin: fine for msgpack, not a map
 
 
+def _unpack_with_budget(data, ctx):
+    """What wire._unpack did for every payload before small ones skipped the count: the budget on each list and
+    map, and the duplicate-key check; counted here independently of wire._Budget."""
+    left = [ctx.max_items]
+
+    def spend(n):
+        left[0] -= n
+        if left[0] < 0:
+            raise WireError("over budget")
+
+    def lists(items):
+        spend(len(items))
+        return items
+
+    def pairs(ps):
+        spend(len(ps))
+        m = dict(ps)
+        if len(m) != len(ps):
+            raise WireError("payload has a map with a duplicate key")
+        return m
+    try:
+        return msgpack.unpackb(data, raw=False, strict_map_key=True, use_list=True, list_hook=lists,
+                               object_pairs_hook=pairs, max_str_len=wire.MAX_STR, max_bin_len=wire.MAX_PAYLOAD,
+                               max_array_len=wire.MAX_LIST, max_map_len=wire.MAX_MAP, max_ext_len=0)
+    except WireError as e:
+        return ("refused", str(e))
+    except Exception:  # noqa: BLE001 - msgpack's own errors
+        return ("refused", "msgpack")
+
+
+_SMALL_CTX = WireContext(teams={"a": 0}, grid_shape=(1, 1))   # the smallest budget a run can have
+_dense = st.recursive(st.none() | st.integers(-32, 127) | st.sampled_from(["a", "b", ""]),
+                      lambda inner: st.lists(inner, max_size=40) | st.lists(
+                          st.tuples(st.sampled_from(["a", "b", "c", ""]), inner), max_size=6), max_leaves=400)
+
+
+def _pack_pairs(v) -> bytes:
+    """msgpack of v, where a list of (key, value) tuples becomes a map (duplicate keys kept)."""
+    if isinstance(v, list) and v and all(isinstance(x, tuple) for x in v):
+        return (bytes([0x80 | len(v)]) if len(v) < 16 else b"\xde" + len(v).to_bytes(2, "big")) + b"".join(
+            _pack_pairs(k) + _pack_pairs(x) for k, x in v)
+    if isinstance(v, list):
+        return (bytes([0x90 | len(v)]) if len(v) < 16 else b"\xdc" + len(v).to_bytes(2, "big")) + b"".join(
+            _pack_pairs(x) for x in v)
+    return pack(v)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(tree=_dense)
+def test_a_payload_of_at_most_max_items_bytes_unpacks_as_with_the_budget(tree):
+    """Small payloads skip the item count (one item, one byte at least): dense trees of 1-byte items, duplicate
+    keys and all, unpack to the same objects and are refused for the same duplicates as with the count."""
+    data = _pack_pairs(tree)
+    for ctx in (_SMALL_CTX, CTX):
+        want = _unpack_with_budget(data, ctx)
+        try:
+            got = wire._unpack(data, ctx, "pose")
+        except WireError as e:
+            got = ("refused", "payload has a map with a duplicate key" if "duplicate" in str(e) else
+                   "over budget" if "list elements" in str(e) else "msgpack")
+        assert got == want
+
+
+def test_the_item_budget_still_counts_above_max_items_bytes():
+    nils = pack([[None] * 15] * (_SMALL_CTX.max_items // 15 + 1))   # > max_items one-byte items
+    assert len(nils) > _SMALL_CTX.max_items
+    with pytest.raises(WireError, match="list elements and map entries"):
+        wire._unpack(nils, _SMALL_CTX, "pose")
+    assert wire._unpack(nils, CTX, "pose") == msgpack.unpackb(nils)   # within a bigger run's budget
+
+
 def test_context_from_scenario():
     from supcov.scenario import load_scenario
 
@@ -932,3 +1006,257 @@ def test_the_fast_path_never_accepts_what_the_declarative_path_refuses_nor_decod
         else:
             parent[k] = copy.deepcopy(data.draw(st.sampled_from(HOSTILE), label="value"))  # HOSTILE stays as is
     _check_fast_against_generic(kind, m)
+
+
+# --- encoder fast paths ------------------------------------------------------------------------------------
+# wire._FAST_ENC encodes a state, a pose or a guidance whose attributes have the types the cores make without the field
+# codecs, and hands anything else to them.  Two properties: on messages as the cores make them it is the path
+# taken and gives the declarative encoder's bytes; on any attribute set to an awkward or wrong value,
+# wire.encode gives the declarative encoder's bytes or its error, word for word.
+
+HOT_ENC = [m for m in SAMPLES if type(m) in wire._FAST_ENC]
+_SPEC_OF = {cls: wire._BY_CLASS[cls] for cls in wire._FAST_ENC}
+
+
+def _declarative(obj, seq):
+    try:
+        return wire._encode(_SPEC_OF[type(obj)], obj, seq)
+    except Exception as e:  # noqa: BLE001 - compared by type and text with the public path's
+        return (type(e), str(e))
+
+
+def _public(obj, seq):
+    try:
+        return wire.encode(obj, seq)
+    except Exception as e:  # noqa: BLE001
+        return (type(e), str(e))
+
+
+def _check_encoders(obj, seq) -> bool:
+    """wire.encode gives the declarative bytes or error; the fast path itself gives those bytes or None.
+    True if the fast path took the message."""
+    want = _declarative(obj, seq)
+    assert _public(obj, seq) == want
+    try:
+        fast = wire._FAST_ENC[type(obj)](obj, seq)
+    except Exception:  # noqa: BLE001 - allowed: wire.encode then takes the declarative path
+        fast = None
+    if fast is not None:
+        assert isinstance(want, bytes), f"the fast path encoded what the declarative encoder refuses: {want}"
+        assert fast == want
+    return fast is not None
+
+
+class _Str(str):
+    pass
+
+
+_big = np.array([[1.0, 2.0], [3.0, -0.0]]).astype(">f8")
+_strided = np.arange(12, dtype=np.float64).reshape(6, 2)[::2]
+_fortran = np.asfortranarray(np.array([[1.5, 2.5], [3.5, 4.5], [5.5, 6.5]]))
+EDGE_SCALARS = [0.0, -0.0, 5e-324, -5e-324, 2.2250738585072014e-308, 1e308, -1.7976931348623157e308, 0.5, 1.0,
+                1.0000000000000002, 0.9999999999999999, -1e-300, math.pi, math.nan, -math.nan, math.inf, -math.inf,
+                np.float64(0.25), np.float64(-0.0), np.float64(math.nan), np.float64(math.inf), np.float32(0.1),
+                np.float16(1.5), 0, 1, -1, 2, 2 ** 53, 2 ** 53 + 1, 2 ** 63 - 1, 2 ** 63, -(2 ** 70), True, False,
+                np.int64(3), np.int32(-1), np.bool_(True), None, "1.5", "red", "", _Str("red"), "x" * 300, b"1",
+                bytearray(b"1.5"), Mode.TRACKING, 7]
+EDGE_ARRAYS = [EMPTY2, np.zeros((0, 2)), np.array([[1.5, -2.25]]), np.array([[0.1, 1e300], [5e-324, -0.0]]),
+               np.array([[1.0, math.nan]]), np.array([[math.inf, 0.0]]), np.array([[1.0, 2.0]], dtype=np.float32),
+               np.array([[1, 2]]), _big, _strided, _fortran, np.zeros((2, 3)), np.zeros((2,)), np.zeros((2, 2, 1)),
+               np.array([1.0, 2.0]), np.array([1.0, math.nan]), np.array([1.0, 2.0], dtype=">f8"),
+               np.array([1.0, 2.0, 3.0])[::2], np.array([1, 2]), np.array([3.0, 4.0])[None, :], [[1.0, 2.0]],
+               [1.0, 2.0], (1.0, 2.0), (np.float64(1.0), 2), [1.0], np.zeros(3), np.ma.masked_array([1.0, 2.0])]
+EDGE_CMDS = [None, AgentCmd(t=2.5, k=50, team="red", agent=1, v=0.8, omega=-4.0),
+             AgentCmd(t=2.5, k=50, team="red", agent=1, v=np.float64(-0.0), omega=np.float64(1e-300)),
+             AgentCmd(t=2.5, k=50, team="red", agent=1, v=math.nan, omega=0.0),
+             AgentCmd(t=2.5, k=50, team="red", agent=1, v=0.0, omega=-math.inf),
+             AgentCmd(t=2.5, k=50, team="red", agent=1, v=1, omega=True),
+             AgentCmd(t=2.5, k=50, team="red", agent=1, v="1", omega=0.0), (0.1, 0.2), [0.1, 0.2], 0.5]
+def _minjerk(**kw):
+    base = dict(p0=(1.0, 2.0), p1=(3.0, 4.1), t0=3.95, duration=7.5)
+    return MinJerk(**{**base, **kw})
+
+
+def _patch(**kw):
+    base = dict(t=3.0, k=60, team="red", agent=1, epoch=2.95, i0=3, j0=50, a=_field((7, 10), 4))
+    return Patch(**{**base, **kw})
+
+
+EDGE_REFS = [None, _minjerk(), _minjerk(duration=0.0), _minjerk(duration=-0.0), _minjerk(duration=-1.0),
+             _minjerk(duration=math.nan), _minjerk(duration=math.inf), _minjerk(t0=math.nan), _minjerk(t0=np.float64(2.0)),
+             _minjerk(duration=np.float64(1.5)), _minjerk(p0=(math.inf, 0.0)), _minjerk(p1=(0.0, math.nan)),
+             _minjerk(p0=(-0.0, 5e-324)), _minjerk(duration=3), _minjerk(t0=True),
+             Polyline(points=((0.0, 0.0), (10.0, 0.0)), t0=0.1, speed=0.6),
+             Polyline(points=((0.0, 0.0),), t0=0.1, speed=-1.0), (1.0, 2.0), "minjerk"]
+EDGE_PATCHES = [None, _patch(), _patch(a=np.zeros((0, 0))), _patch(a=np.zeros((3, 0))), _patch(a=_field((NY, NX), 3)),
+                _patch(a=np.array([[1.0, math.nan]])), _patch(a=np.array([[math.inf]])), _patch(a=_big),
+                _patch(a=_strided), _patch(a=_fortran), _patch(a=np.zeros(4)), _patch(a=np.zeros((2, 2, 2))),
+                _patch(a=np.ones((2, 2), dtype=np.float32)), _patch(a=[[1.0, 2.0]]), _patch(epoch=math.nan),
+                _patch(epoch=np.float64(1.0)), _patch(epoch=1), _patch(i0=-1), _patch(j0=2 ** 63), _patch(i0=np.int64(2)),
+                _patch(i0=True), _patch(i0=1.0), (2.95, 3, 50, np.zeros((1, 1))), "patch"]
+EDGE_PAIRS = [(20.0, 20.0), (np.float64(20.25), np.float64(-0.0)), (1.0, math.nan), (math.inf, 1.0), (1, 2),
+              (1.0, 2.0, 3.0), (1.0,), [1.0, 2.0], (True, 1.0), ("1", 2.0), (None, 1.0)]
+EDGE_SEQS = [0, 7, wire.SEQ_MAX, wire.SEQ_MAX + 1, -1, np.int64(3), np.uint64(5), True, 1.0, None, "3"]
+EDGE_VALUES = EDGE_SCALARS + EDGE_ARRAYS + EDGE_CMDS + EDGE_REFS + EDGE_PATCHES + EDGE_PAIRS + list(Mode)
+
+
+# A guidance along a Polyline (the lawnmower's, a few a run) is left to the field codecs.
+TAKEN_ENC = [m for m in HOT_ENC if not isinstance(getattr(m, "reference", None), Polyline)]
+
+
+@pytest.mark.parametrize("n", range(len(TAKEN_ENC)))
+def test_a_hot_message_as_the_cores_make_it_takes_the_encoder_fast_path_with_the_declarative_bytes(n):
+    msg = TAKEN_ENC[n]
+    for seq in (0, 7, 2 ** 31, wire.SEQ_MAX):
+        fast = wire._FAST_ENC[type(msg)](msg, seq)
+        assert fast is not None, f"the fast path refused a valid {wire.kind_of(msg)}"
+        assert fast == wire._encode(_SPEC_OF[type(msg)], msg, seq) == wire.encode(msg, seq)
+
+
+@pytest.mark.timeout(120)
+def test_every_attribute_of_a_hot_message_set_to_an_edge_value_encodes_as_the_declarative_encoder_does():
+    """Each attribute of each state, pose and guidance sample set to each edge value (floats of every class, numpy
+    scalars, wrong types, arrays of every shape, dtype, byte order and layout, commands, references, patches,
+    supervisor poses, modes), and each edge seq."""
+    taken = {False: 0, True: 0}
+    for msg in HOT_ENC:
+        for seq in EDGE_SEQS:
+            taken[_check_encoders(msg, seq)] += 1
+        for f in dataclasses.fields(msg):
+            for value in EDGE_VALUES:
+                taken[_check_encoders(dataclasses.replace(msg, **{f.name: value}), 7)] += 1
+    # Both paths were exercised: the fast path took the valid variants, the field codecs the rest.
+    assert taken[True] > 100 and taken[False] > 100, taken
+
+
+_enc_value = st.sampled_from(EDGE_SCALARS) | finite | st.floats(0.0, 1.0)
+_enc_array = st.sampled_from(EDGE_ARRAYS) | points(5) | vec2() | arrays(
+    st.sampled_from([np.float64, np.dtype(">f8"), np.float32]), st.sampled_from([(2,), (0, 2), (3, 2), (2, 2)]),
+    elements=st.floats(-1e6, 1e6, width=32) | st.sampled_from([math.nan, math.inf, -0.0]))
+
+
+@pytest.mark.timeout(120)
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=st.data())
+def test_drawn_hot_messages_encode_as_the_declarative_encoder_does(data):
+    """Several attributes at once, drawn from valid values (most of the time) and edge ones."""
+    msg = data.draw(st.sampled_from(HOT_ENC), label="sample")
+    changes = {}
+    for f in dataclasses.fields(msg):
+        if data.draw(st.booleans(), label=f"change {f.name}"):
+            if f.name in ("neighbours", "p", "u"):
+                changes[f.name] = data.draw(_enc_array, label=f.name)
+            elif f.name == "cmd":
+                changes[f.name] = data.draw(st.sampled_from(EDGE_CMDS) | st.tuples(_enc_value, _enc_value).map(
+                    lambda vw: AgentCmd(t=0.0, k=0, team="red", agent=0, v=vw[0], omega=vw[1])), label="cmd")
+            elif f.name == "reference":
+                changes[f.name] = data.draw(st.sampled_from(EDGE_REFS) | references, label="reference")
+            elif f.name == "patch":
+                changes[f.name] = data.draw(st.sampled_from(EDGE_PATCHES) | _enc_array.map(lambda a: _patch(a=a)),
+                                            label="patch")
+            elif f.name in ("sup_p", "sup_v"):
+                changes[f.name] = data.draw(st.sampled_from(EDGE_PAIRS) | st.none() | st.tuples(_enc_value, _enc_value),
+                                            label=f.name)
+            elif f.name == "mode":
+                changes[f.name] = data.draw(st.sampled_from([*Mode, 0, 3, 9, None, 2.0]), label="mode")
+            elif f.name in ("k", "agent", "patch_k"):
+                changes[f.name] = data.draw(st.integers(-3, 2 ** 64) | st.sampled_from(EDGE_SCALARS), label=f.name)
+            else:
+                changes[f.name] = data.draw(_enc_value, label=f.name)
+    seq = data.draw(st.integers(0, wire.SEQ_MAX) | st.sampled_from(EDGE_SEQS), label="seq")
+    _check_encoders(dataclasses.replace(msg, **changes), seq)
+
+
+# --- one tick's states encoded together (the world) ---------------------------------------------------------
+
+def _each(msgs, seqs) -> list:
+    """wire.encode_each's items, an error as (type, text) in the place where it came (and nothing after it)."""
+    out, it = [], wire.encode_each(msgs, seqs)
+    while True:
+        try:
+            out.append(next(it))
+        except StopIteration:
+            return out
+        except Exception as e:  # noqa: BLE001 - compared with encode's own
+            return out + [(type(e), str(e))]
+
+
+def _one_by_one(msgs, seqs) -> list:
+    out = []
+    for m, s in zip(msgs, seqs):
+        got = _public(m, s)
+        out.append(got)
+        if not isinstance(got, bytes):
+            return out
+    return out
+
+
+def test_every_tick_of_engine_runs_encodes_together_as_one_by_one_and_takes_the_shared_path(monkeypatch):
+    from supcov.app.engine import Engine
+    from supcov.scenario import load_scenario
+
+    ticks: dict = {}
+    for name in ("two-teams", "default"):
+        engine = Engine(load_scenario(name), run_id="each")
+        engine.bus.tap(lambda key, msg, name=name: isinstance(msg, AgentState) and ticks.setdefault(
+            (name, msg.k), []).append(msg))
+        engine.run(max_ticks=60)
+    assert any(len(st.neighbours) for sts in ticks.values() for st in sts), "no state with neighbours"
+    rng = np.random.default_rng(0)
+    for sts in ticks.values():
+        seqs = [int(x) for x in rng.choice([0, 1, 127, 128, 255, 256, 65535, 65536, 2 ** 32 - 1, 2 ** 32,
+                                            wire.SEQ_MAX], len(sts))]
+        assert _each(sts, seqs) == _one_by_one(sts, seqs)
+    # Past tick 0 (whose t = 0.0 is not shared) a tick's states never go through wire.encode one by one.
+    calls = []
+    monkeypatch.setattr(wire, "encode", lambda m, s: calls.append(m))
+    for (name, k), sts in ticks.items():
+        if k > 0:
+            list(wire.encode_each(sts, range(len(sts))))
+    assert calls == []
+
+
+_STATES = [m for m in SAMPLES if type(m) is AgentState]
+
+
+@pytest.mark.timeout(120)
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=st.data())
+def test_drawn_batches_encode_together_as_one_by_one(data):
+    """States of one tick and of others (t of the same value in another type or sign, ±0, another k), with
+    edge values in any field, among other kinds, with edge sequence numbers: the same bytes, and an error in
+    the same place."""
+    t0 = data.draw(st.sampled_from([1.0, 0.0, -0.0, 2.5, np.float64(1.0), 1e300]), label="t0")
+    k0 = data.draw(st.sampled_from([20, 0, -1, wire.K_MAX, wire.K_MAX + 1, np.int64(20)]), label="k0")
+    msgs = []
+    for n in range(data.draw(st.integers(0, 8), label="length")):
+        base = data.draw(st.sampled_from(_STATES + HOT_ENC), label=f"base {n}")
+        changes = {}
+        if type(base) is AgentState:
+            changes = {"t": t0, "k": k0}
+            for f in ("t", "k", "team", "agent", "x", "y", "theta", "neighbours"):
+                if data.draw(st.integers(0, 5), label=f"change {f}") == 0:
+                    changes[f] = data.draw(_enc_array if f == "neighbours" else st.sampled_from(
+                        [t0, -0.0, 0.0, 1.0, 2, k0, k0 + 1, "red", "blue-2", 0, 1, 2 ** 63] + EDGE_SCALARS), label=f)
+        msgs.append(dataclasses.replace(base, **changes))
+    seqs = data.draw(st.lists(st.integers(0, wire.SEQ_MAX) | st.sampled_from(EDGE_SEQS + [127, 128, 2 ** 32]),
+                              min_size=len(msgs), max_size=len(msgs)), label="seqs")
+    assert _each(msgs, seqs) == _one_by_one(msgs, seqs)
+
+
+def _st(n=0, **kw):
+    return dataclasses.replace(_STATES[n % len(_STATES)], **kw)
+
+
+@pytest.mark.parametrize("msgs", [
+    [_st(0, t=1.0), _st(1, t=2.0)], [_st(0, t=1.0), _st(1, t=1.0 + 2 ** -52)], [_st(0, t=0.0), _st(1, t=-0.0)],
+    [_st(0, t=-0.0), _st(1, t=0.0)], [_st(0, t=1.0), _st(1, t=np.float64(1.0))], [_st(0, t=1.0), _st(1, t=1)],
+    [_st(0, k=20), _st(1, k=21)], [_st(0, k=20), _st(1, k=np.int64(20))], [_st(0, k=20), _st(1, k=True)],
+    [_st(0, t=math.nan), _st(1)], [_st(0, k=2 ** 60), _st(1, k=2 ** 60), _st(0)], [_st(0), _st(1, theta=math.inf)],
+    [_st(0), _st(1, x=np.float64(-0.0), y=5e-324)], [_st(0), _st(1, team="green")], [_st(0), _st(1, agent=-1)],
+    [_st(0), _st(1, neighbours=np.zeros((0, 2), dtype=">f8"))], [_st(0), _st(1, neighbours=np.zeros((0, 3)))],
+    [_st(0), SAMPLES[0], _st(1)], [_st(0, x="1"), _st(1)]],
+    ids=lambda ms: "-".join(type(m).__name__ for m in ms))
+def test_a_tick_of_states_that_do_not_share_t_or_k_or_hold_edge_values_encodes_as_one_by_one(msgs):
+    for seqs in ([0] * len(msgs), [127, 128, 2 ** 32][:len(msgs)], [wire.SEQ_MAX, -1, 0][:len(msgs)]):
+        assert _each(msgs, seqs) == _one_by_one(msgs, seqs)
