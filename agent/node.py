@@ -68,6 +68,7 @@ class AgentNode:
         self._resumed_at: int | None = None  # tick it resumed at after missing ticks (lockstep)
         self.last_k = -1
         self.over = False
+        self.last_clock: tuple[float, int] | None = None   # (t, k) of the world's last clock, once it came
         self.heard_world: float | None = None  # monotonic time of the world's last clock or state
         self.guidance_timeout = guidance_timeout
         self.braking = False
@@ -95,7 +96,8 @@ class AgentNode:
             self.pending = obj
         elif kind == "clock":
             self.rt.t, self.rt.k = obj.t, obj.k
-            self.over = self.over or obj.done
+            if obj.done and not self.over:
+                self.over, self.last_clock = True, (obj.t, obj.k)
         elif kind == "guidance":
             # What rides on it first, in the order the engine hands them over: pose, patch, guidance.
             if obj.sup_p is not None:
@@ -267,6 +269,11 @@ class AgentNode:
                 self.rt.misses += 1
                 self.rt.log.warning("tick %d: still no guidance for tick %d from the supervisor",
                                     self.pending.k, self.pending.k - 1)
+        if self.last_clock is not None:
+            # The final report names the world's last clock (not the tick of a state stepped after it):
+            # the supervisor takes this agent's departure for the end of the run once it has handled
+            # that clock too, however far behind it is (supcov.node.Alive).
+            self.rt.t, self.rt.k = self.last_clock
         if self.store is not None:
             self.rt.log.info("checkpoints: %s", self.store.cost(self.last_k + 1))
         return 0

@@ -201,7 +201,8 @@ class Alive:
 
     Liveliness alone cannot tell a dead process from a starved one: both lose their token.
     So every watched process's stats reports serve as a heartbeat (each sample on its stats key
-    goes through ``judge(key, payload)``: only a valid report of that process counts, and the
+    goes through ``judge(key, payload)``, which returns the report or a falsy value: only a
+    valid report of that process counts (a report without ``final`` means "still here"), and the
     role's judge counts a bad one like any bad input), and a token's DELETE is
     judged by the silence before it (see ``CLOSED_SILENCE``): a short one means a closed
     session, and the process is :meth:`update`'s "gone" at once; a long one means a late
@@ -209,11 +210,18 @@ class Alive:
     (``lost_timeout=0``: at once, as realtime runs need).  A token that reappears — an
     absent process that caught up, or a gone one that came back (SIGSTOP/SIGCONT) — is
     listed by :meth:`take_returned` so the role can re-admit it and send it what it missed.
+
+    A process that leaves by itself sends a final report first, naming the newest tick it knows
+    (for a run that is over, the world's last clock).  Its DELETE is then judged only once the
+    role has handled a world clock past that tick (``update(k)``): a judge that is behind when the
+    run ends — its last clock still queued — would otherwise take every agent leaving at the end
+    for a loss, at its older time.  If the world goes on past that tick, the process left mid-run
+    (SIGTERM) and is judged as any other.
     """
 
     def __init__(self, z: ZenohNode, keys: Keys, heartbeats: Iterable[str] = (), *, lost_timeout: float = 0.0,
                  clock: Callable[[], float] = time.monotonic, closed_grace: float = 0.0,
-                 judge: Callable[[str, bytes], bool] | None = None):
+                 judge: Callable[[str, bytes], Any] | None = None):
         self.prefix = keys.alive("")  # ".../alive/"
         self.clock = clock
         self.inbox = LivelinessInbox(clock=clock)
@@ -229,6 +237,8 @@ class Alive:
         self._gone_at: dict[str, float] = {}
         self.last_heard: dict[str, float] = {}
         self._pending: dict[str, tuple[float, int]] = {}  # DELETE seen (time, session generation)
+        self._final_k: dict[str, int] = {}    # process → tick of its final report, while that is its newest
+        self.leaving: dict[str, tuple[int, float, float]] = {}  # DELETE after a final report: (tick, t_del, heard)
         self._returned: list[str] = []
         self._z = z
         self._stats_names: dict[str, str] = {}
@@ -245,12 +255,21 @@ class Alive:
     def name(self, key: str) -> str:
         return key[len(self.prefix):] if key.startswith(self.prefix) else key
 
-    def update(self) -> list[str]:
-        """Apply pending events; returns the names newly declared gone."""
+    def update(self, k: int | None = None) -> list[str]:
+        """Apply pending events; returns the names newly declared gone.
+
+        ``k``: the newest world clock tick the role has handled (None: the role is the world, or
+        does not follow the clock; a departure after a final report is then judged at once).
+        """
         for m in self.beats.drain():
             n = self._stats_names.get(m.key)
-            if n is not None and self._judge(m.key, m.payload):
+            got = self._judge(m.key, m.payload) if n is not None else None
+            if got:
                 self.last_heard[n] = m.t
+                if getattr(got, "final", False):
+                    self._final_k[n] = got.k
+                    continue  # a process saying it leaves is not coming back
+                self._final_k.pop(n, None)
                 if n in self.gone_names and m.t > self._gone_at.get(n, math.inf):
                     # Declared lost by silence while its token lived on, and now it reports again: a
                     # return, as much as a token coming back (a killed process reports nothing more).
@@ -260,6 +279,8 @@ class Alive:
             n = self.name(ev.key)
             if ev.alive:
                 self._pending.pop(n, None)
+                self.leaving.pop(n, None)
+                self._final_k.pop(n, None)
                 was_away = n in self.absent or n in self.gone_names
                 self.absent.pop(n, None)
                 self.gone_names.discard(n)
@@ -279,12 +300,16 @@ class Alive:
             if self._z.stale or self._z.generation != gen:
                 continue  # our own link dropped meanwhile: the replacement session reports afresh
             heard = self.last_heard.get(n, -math.inf)
-            if t_del - heard < CLOSED_SILENCE and self.closed_grace > 0:
-                self.absent[n] = now - self.lost_timeout + self.closed_grace
-            elif t_del - heard < CLOSED_SILENCE or self.lost_timeout <= 0:
-                lost.append(n)
+            if n in self._final_k and k is not None:
+                self.leaving[n] = (self._final_k[n], t_del, heard)
             else:
-                self.absent[n] = heard
+                self._judge_delete(n, t_del, heard, now, lost)
+        for n, (k_final, t_del, heard) in list(self.leaving.items()):
+            # The world went on past the tick the process last knew: it left mid-run (SIGTERM, an
+            # error), not because the run was over; that it said so first makes it no less gone.
+            if k is None or k > k_final:
+                del self.leaving[n]
+                self._judge_delete(n, t_del, heard, now, lost)
         for n, heard in list(self.absent.items()):
             if now - heard >= self.lost_timeout:
                 del self.absent[n]
@@ -292,6 +317,15 @@ class Alive:
         for n in lost:
             self.declare_gone(n, now)
         return lost
+
+    def _judge_delete(self, n: str, t_del: float, heard: float, now: float, lost: list[str]) -> None:
+        """A DELETE after ``heard`` (the last sign of life): closed session (lost at once) or late process."""
+        if t_del - heard < CLOSED_SILENCE and self.closed_grace > 0:
+            self.absent[n] = now - self.lost_timeout + self.closed_grace
+        elif t_del - heard < CLOSED_SILENCE or self.lost_timeout <= 0:
+            lost.append(n)
+        else:
+            self.absent[n] = heard
 
     def declare_gone(self, name: str, now: float | None = None) -> None:
         """Record ``name`` as gone (also when the role judged it lost itself, e.g. silent at a barrier)."""
@@ -302,7 +336,7 @@ class Alive:
 
     def waited_for(self, name: str) -> bool:
         """Present, or missing but not (yet) declared gone: a lockstep barrier still waits for it."""
-        return name in self.present or name in self.absent or name in self._pending
+        return name in self.present or name in self.absent or name in self._pending or name in self.leaving
 
     def expect(self, names: Iterable[str]) -> None:
         """After a restart: each of ``names`` not present is judged as silent from now (lost after the timeout)."""
@@ -412,15 +446,15 @@ class Runtime:
         self._last_seq[key] = seq
         return kind, obj
 
-    def heartbeat(self, key: str, payload: bytes) -> bool:
-        """Whether a sample on a watched process's stats key is a sign of life (an :class:`Alive` judge).
+    def heartbeat(self, key: str, payload: bytes) -> NodeStats | None:
+        """The report, if a sample on a watched process's stats key is a sign of life (an :class:`Alive` judge).
 
         Only a valid, plausible report of that process on its own key is (the codec refuses a
         report naming another process); anything else is counted like any bad input: by kind and
         reason in :attr:`invalid_by`, or in :attr:`implausible`.
         """
         got = self.take(key, payload)
-        return got is not None and got[0] == "stats"
+        return got[1] if got is not None and got[0] == "stats" else None
 
     def take(self, key: str, payload: bytes) -> tuple[str, Any] | None:
         """(kind, message) of a sample that decodes and is plausible (:meth:`decode`, :meth:`plausible`);

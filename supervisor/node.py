@@ -292,7 +292,7 @@ class SupervisorNode:
         return True
 
     def _check_liveliness(self, t: float) -> None:
-        gone = self.alive.update()
+        gone = self.alive.update(self.clock_k)
         if self.over:
             return  # after the last clock, processes leave by design: that is not a loss
         for name in gone:
@@ -356,6 +356,10 @@ class SupervisorNode:
             await self._lockstep(stop)
         else:
             await self._realtime(stop)
+        if self.over:
+            # The final report names the world's last clock: a peer judging this process's departure
+            # waits until it has handled that clock too (Alive).
+            self.rt.t, self.rt.k = self.clock_t, self.clock_k
         if self.store is not None:
             self.rt.log.info("checkpoints: %s", self.store.cost(self.k))
         return 0

@@ -310,13 +310,13 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
         for key in stats_names:
             z.subscribe(key, inbox.on_sample)
 
-        def heartbeat(key: str, payload: bytes) -> bool:
-            """A valid report of the process the stats key names, not too far ahead of the clock."""
+        def heartbeat(key: str, payload: bytes):
+            """The report, if a valid one of the process the stats key names, not too far ahead of the clock."""
             try:
                 _, obj, _ = decode_sample(keys, key, payload, ctx)
             except WireError:
-                return False
-            return clock.judge(obj.k, obj.t, time.monotonic(), behind=False) is None
+                return None
+            return obj if clock.judge(obj.k, obj.t, time.monotonic(), behind=False) is None else None
 
         alive = Alive(z, keys, required, lost_timeout=lost_timeout, judge=heartbeat)
         result.pgid = await _start(children, server)
@@ -390,7 +390,9 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
                     print(f"\nsupcov run: a clock with done was seen but the world runs on {COMPLETION_WAIT:g} s "
                           "later: it was not the world's (forged?); ignored", file=sys.stderr)
                     done_at = None
-            gone = alive.update()
+            # A required process that sent its final report is judged against the newest clock handled here
+            # (supcov.node.Alive): one leaving on the world's last clock is no loss while that clock waits.
+            gone = alive.update(k_sim)
             if ending():
                 departed.update(gone)   # judged once the wait for the world is over, unless the run ended
                 gone = []

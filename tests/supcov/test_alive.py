@@ -59,10 +59,10 @@ def make(lost_timeout=30.0, rt=None, **kw):
 _SEQ = iter(range(10 ** 9))
 
 
-def report(name: str, k: int = 0, seq: int | None = None) -> bytes:
-    """A valid stats report of the process with liveliness name ``name`` at tick ``k``."""
+def report(name: str, k: int = 0, seq: int | None = None, final: bool = False) -> bytes:
+    """A valid stats report of the process with liveliness name ``name`` at tick ``k`` (``final``: its last)."""
     role, _, rest = name.partition("/")
-    st = NodeStats(t=k * 0.05, k=k, role=role, name=rest, invalid=0, dropped=0, deadline_misses=0, final=False)
+    st = NodeStats(t=k * 0.05, k=k, role=role, name=rest, invalid=0, dropped=0, deadline_misses=0, final=final)
     return wire.encode(st, next(_SEQ) if seq is None else seq)
 
 
@@ -231,3 +231,96 @@ def test_a_report_from_before_the_first_tick_is_a_heartbeat_even_at_a_world_with
     key = keys.stats("agent", "t0/0")
     assert rt.heartbeat(key, report("agent/t0/0", k=0)) and rt.implausible == 0
     assert not rt.heartbeat(key, report("agent/t0/0", k=1)) and rt.implausible == 1
+
+
+# ---------------------------------------------------------------------------
+# A process that leaves by itself: its final report names the newest tick it knew (at the end of a run,
+# the world's last clock), and its DELETE is judged against the clock the role has handled.
+
+def _leaves(alive, keys, clock, k_final=3, overtaken=False):
+    """agent t0/0 sends its final report at tick ``k_final`` and its session closes (``overtaken``: the
+    DELETE arrives first and the report within the grace, as a router's queue can deliver them)."""
+    key = keys.alive("agent", "t0", 0)
+    alive.inbox.on_appeared(key)
+    beat(alive, keys, "agent/t0/0", report("agent/t0/0", k=1))
+    assert alive.update(1) == []
+    clock.t += 0.5
+    final = report("agent/t0/0", k=k_final, final=True)
+    if overtaken:
+        alive.inbox.on_gone(key)
+        assert alive.update(1) == []
+        clock.t += GONE_GRACE / 2
+        beat(alive, keys, "agent/t0/0", final)
+    else:
+        beat(alive, keys, "agent/t0/0", final)
+        alive.inbox.on_gone(key)
+    clock.t += GONE_GRACE + 0.01
+
+
+@pytest.mark.parametrize("lost_timeout", [0.0, 30.0], ids=["realtime", "lockstep"])
+@pytest.mark.parametrize("overtaken", [False, True], ids=["report-first", "delete-first"])
+def test_a_process_leaving_after_the_last_clock_is_not_lost_by_a_judge_still_behind_it(lost_timeout, overtaken):
+    """The judge has handled tick 2; the agent left after tick 3's clock (the run's last): however long the
+    judge takes to handle that clock, the departure is no loss (the role stops judging once it has)."""
+    alive, keys, clock, _ = make(lost_timeout=lost_timeout)
+    _leaves(alive, keys, clock, k_final=3, overtaken=overtaken)
+    for _ in range(5):
+        assert alive.update(2) == [] and "agent/t0/0" in alive.leaving
+        assert alive.waited_for("agent/t0/0") and "agent/t0/0" not in alive.gone_names
+        clock.t += 10.0                     # a judge starved for long: still no verdict
+    assert alive.update(3) == []            # the last clock itself: the role ends its run on it
+
+
+@pytest.mark.parametrize("lost_timeout", [0.0, 30.0], ids=["realtime", "lockstep"])
+def test_a_process_leaving_mid_run_is_lost_once_the_world_goes_on(lost_timeout):
+    """Stopped mid-run (SIGTERM) it also sends a final report: the next clock past its tick shows the run
+    goes on without it, and it is lost at once (a closed session)."""
+    alive, keys, clock, _ = make(lost_timeout=lost_timeout)
+    _leaves(alive, keys, clock, k_final=3)
+    assert alive.update(3) == []
+    assert alive.update(4) == ["agent/t0/0"] and "agent/t0/0" not in alive.leaving
+    assert not alive.waited_for("agent/t0/0")
+    beat(alive, keys, "agent/t0/0", report("agent/t0/0", k=3, final=True))  # a repeat of its last report
+    alive.update(5)
+    assert alive.take_returned() == []      # saying it leaves is no return
+
+
+def test_a_killed_process_sends_no_final_report_and_is_lost_at_once_whatever_the_clock():
+    alive, keys, clock, _ = make(lost_timeout=0.0)
+    key = keys.alive("agent", "t0", 0)
+    alive.inbox.on_appeared(key)
+    beat(alive, keys, "agent/t0/0", report("agent/t0/0", k=1))
+    alive.update(1)
+    alive.inbox.on_gone(key)                # SIGKILL: its session closes, nothing said first
+    clock.t += GONE_GRACE + 0.01
+    assert alive.update(1) == ["agent/t0/0"]
+
+
+def test_a_report_after_the_final_one_means_it_is_running_again():
+    """A final report followed by an ordinary one (the process was restarted): its next DELETE is judged at
+    once again, and a token that returns while it is leaving makes it present, with nothing to re-admit."""
+    alive, keys, clock, _ = make(lost_timeout=0.0)
+    key = keys.alive("agent", "t0", 0)
+    alive.inbox.on_appeared(key)
+    beat(alive, keys, "agent/t0/0", report("agent/t0/0", k=2, final=True))
+    beat(alive, keys, "agent/t0/0", report("agent/t0/0", k=2))
+    alive.inbox.on_gone(key)
+    clock.t += GONE_GRACE + 0.01
+    assert alive.update(1) == ["agent/t0/0"]
+    alive.inbox.on_appeared(key)
+    alive.update(1)
+    alive.take_returned()
+    beat(alive, keys, "agent/t0/0", report("agent/t0/0", k=2, final=True))
+    alive.inbox.on_gone(key)
+    clock.t += GONE_GRACE + 0.01
+    assert alive.update(1) == [] and "agent/t0/0" in alive.leaving
+    alive.inbox.on_appeared(key)
+    assert alive.update(1) == [] and not alive.leaving and "agent/t0/0" in alive.present
+    assert alive.take_returned() == []
+
+
+def test_without_the_role_s_clock_a_departure_is_judged_as_before():
+    """The world (the clock's source, which stops judging once its last clock is out) passes no tick."""
+    alive, keys, clock, _ = make(lost_timeout=0.0)
+    _leaves(alive, keys, clock, k_final=3)
+    assert alive.update() == ["agent/t0/0"]
