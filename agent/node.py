@@ -80,7 +80,7 @@ class AgentNode:
         z.declare_token(keys.alive(*agent_name(team, agent).split("/")))
 
     def handle(self, m: Message) -> None:
-        got = self.rt.take(m.key, m.payload)
+        got = self.rt.take(m.key, m.payload, m.t)
         if got is None:
             return
         kind, obj = got

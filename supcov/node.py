@@ -201,7 +201,7 @@ class Alive:
 
     Liveliness alone cannot tell a dead process from a starved one: both lose their token.
     So every watched process's stats reports serve as a heartbeat (each sample on its stats key
-    goes through ``judge(key, payload)``, which returns the report or a falsy value: only a
+    goes through ``judge(key, payload, t_arrived)``, which returns the report or a falsy value: only a
     valid report of that process counts (a report without ``final`` means "still here"), and the
     role's judge counts a bad one like any bad input), and a token's DELETE is
     judged by the silence before it (see ``CLOSED_SILENCE``): a short one means a closed
@@ -221,7 +221,7 @@ class Alive:
 
     def __init__(self, z: ZenohNode, keys: Keys, heartbeats: Iterable[str] = (), *, lost_timeout: float = 0.0,
                  clock: Callable[[], float] = time.monotonic, closed_grace: float = 0.0,
-                 judge: Callable[[str, bytes], Any] | None = None):
+                 judge: Callable[[str, bytes, float], Any] | None = None):
         self.prefix = keys.alive("")  # ".../alive/"
         self.clock = clock
         self.inbox = LivelinessInbox(clock=clock)
@@ -237,7 +237,7 @@ class Alive:
         self._gone_at: dict[str, float] = {}
         self.last_heard: dict[str, float] = {}
         self._pending: dict[str, tuple[float, int]] = {}  # DELETE seen (time, session generation)
-        self._final_k: dict[str, int] = {}    # process → tick of its final report, while that is its newest
+        self._final_k: dict[str, tuple[int, float]] = {}  # process → (tick, arrival) of its final report, if newest
         self.leaving: dict[str, tuple[int, float, float]] = {}  # DELETE after a final report: (tick, t_del, heard)
         self._returned: list[str] = []
         self._z = z
@@ -263,11 +263,11 @@ class Alive:
         """
         for m in self.beats.drain():
             n = self._stats_names.get(m.key)
-            got = self._judge(m.key, m.payload) if n is not None else None
+            got = self._judge(m.key, m.payload, m.t) if n is not None else None
             if got:
                 self.last_heard[n] = m.t
                 if getattr(got, "final", False):
-                    self._final_k[n] = got.k
+                    self._final_k[n] = (got.k, m.t)
                     continue  # a process saying it leaves is not coming back
                 self._final_k.pop(n, None)
                 if n in self.gone_names and m.t > self._gone_at.get(n, math.inf):
@@ -280,11 +280,12 @@ class Alive:
             if ev.alive:
                 self._pending.pop(n, None)
                 self.leaving.pop(n, None)
-                self._final_k.pop(n, None)
+                if ev.t >= self._final_k.get(n, (0, -math.inf))[1]:
+                    self._final_k.pop(n, None)   # a token declared after its final report: running again
                 was_away = n in self.absent or n in self.gone_names
                 self.absent.pop(n, None)
                 self.gone_names.discard(n)
-                self.last_heard[n] = ev.t
+                self.last_heard[n] = max(ev.t, self.last_heard.get(n, -math.inf))
                 self.present.add(n)
                 if was_away:
                     self._returned.append(n)
@@ -301,7 +302,7 @@ class Alive:
                 continue  # our own link dropped meanwhile: the replacement session reports afresh
             heard = self.last_heard.get(n, -math.inf)
             if n in self._final_k and k is not None:
-                self.leaving[n] = (self._final_k[n], t_del, heard)
+                self.leaving[n] = (self._final_k[n][0], t_del, heard)
             else:
                 self._judge_delete(n, t_del, heard, now, lost)
         for n, (k_final, t_del, heard) in list(self.leaving.items()):
@@ -446,22 +447,27 @@ class Runtime:
         self._last_seq[key] = seq
         return kind, obj
 
-    def heartbeat(self, key: str, payload: bytes) -> NodeStats | None:
+    def heartbeat(self, key: str, payload: bytes, now: float | None = None) -> NodeStats | None:
         """The report, if a sample on a watched process's stats key is a sign of life (an :class:`Alive` judge).
 
         Only a valid, plausible report of that process on its own key is (the codec refuses a
         report naming another process); anything else is counted like any bad input: by kind and
-        reason in :attr:`invalid_by`, or in :attr:`implausible`.
+        reason in :attr:`invalid_by`, or in :attr:`implausible`.  ``now``: when it arrived (s, monotonic).
         """
-        got = self.take(key, payload)
+        got = self.take(key, payload, now)
         return got[1] if got is not None and got[0] == "stats" else None
 
-    def take(self, key: str, payload: bytes) -> tuple[str, Any] | None:
+    def take(self, key: str, payload: bytes, now: float | None = None) -> tuple[str, Any] | None:
         """(kind, message) of a sample that decodes and is plausible (:meth:`decode`, :meth:`plausible`);
         None, counted, otherwise.  Every tick is judged against the newest clock before it is used: a
-        forged message with k = 2^53 would otherwise look newer than every real one for the rest of the run."""
+        forged message with k = 2^53 would otherwise look newer than every real one for the rest of the run.
+
+        ``now`` is when the sample arrived (s, monotonic: the inbox's stamp), not when it is handled: a
+        node behind its inbox judges each message, and each clock it accepts, at the time it came, so
+        the clocks still queued do not make true reports from later look "far ahead" (default: now).
+        """
         got = self.decode(key, payload)
-        if got is None or not self.plausible(key, *got):
+        if got is None or not self.plausible(key, *got, now=now):
             return None
         return got
 

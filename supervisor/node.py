@@ -92,6 +92,7 @@ class SupervisorNode:
         self.peer_k = {p: {"coverage": PeerTicks(), "claims": PeerTicks()} for p in self.peers}
         self.recent: dict[str, deque[bytes]] = {}   # own coverage/claims payloads, republished to a returning peer
         self.clock_t, self.clock_k, self.over = 0.0, 0, False
+        self._told_leaving = False
         self.motion = motion_gate(sc, rt.seed, team)
         self.increments = increment_gate(sc, rt.grid)
         self.k = 0                 # lockstep: the next tick to step
@@ -188,7 +189,7 @@ class SupervisorNode:
                 self.out[key].pub.put(payload)  # ends with the newest, which stays the one to republish
 
     def handle(self, m: Message) -> None:
-        got = self.rt.take(m.key, m.payload)
+        got = self.rt.take(m.key, m.payload, m.t)
         if got is None:
             return
         kind, obj = got
@@ -294,6 +295,11 @@ class SupervisorNode:
     def _check_liveliness(self, t: float) -> None:
         gone = self.alive.update(self.clock_k)
         if self.over:
+            if self.alive.leaving and not self._told_leaving:
+                # Seen gone before this node had handled the last clock (it was behind): no loss (Alive).
+                self._told_leaving = True
+                self.rt.log.info("%d processes left on the last clock before this node had handled it: %s",
+                                 len(self.alive.leaving), " ".join(sorted(self.alive.leaving)))
             return  # after the last clock, processes leave by design: that is not a loss
         for name in gone:
             for i in range(self.core.n):

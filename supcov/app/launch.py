@@ -310,13 +310,14 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
         for key in stats_names:
             z.subscribe(key, inbox.on_sample)
 
-        def heartbeat(key: str, payload: bytes):
-            """The report, if a valid one of the process the stats key names, not too far ahead of the clock."""
+        def heartbeat(key: str, payload: bytes, now: float):
+            """The report, if a valid one of the process the stats key names, not too far ahead of the clock
+            when it arrived (``now``, s monotonic)."""
             try:
                 _, obj, _ = decode_sample(keys, key, payload, ctx)
             except WireError:
                 return None
-            return obj if clock.judge(obj.k, obj.t, time.monotonic(), behind=False) is None else None
+            return obj if clock.judge(obj.k, obj.t, now, behind=False) is None else None
 
         alive = Alive(z, keys, required, lost_timeout=lost_timeout, judge=heartbeat)
         result.pgid = await _start(children, server)
@@ -355,10 +356,11 @@ async def supervise(children: list[Child], keys: Keys, ctx: WireContext, endpoin
                         continue
                     # A forged clock with done and a far-off tick must not end the run (a frozen
                     # process's stats are old but true: judged only for being too far ahead).
-                    if clock.judge(obj.k, obj.t, time.monotonic(), behind=kind != "stats") is not None:
+                    # Judged at the time each sample arrived (m.t), as the nodes do (Runtime.take).
+                    if clock.judge(obj.k, obj.t, m.t, behind=kind != "stats") is not None:
                         continue
                     if kind == "clock":
-                        clock.saw_clock(obj.k, time.monotonic())
+                        clock.saw_clock(obj.k, m.t)
                     if kind == "status":
                         statuses[obj.team] = obj
                     elif kind == "clock":

@@ -112,3 +112,38 @@ def test_agents_leaving_after_the_last_clock_are_not_lost_but_a_killed_one_is():
     assert sup.over
     sup._check_liveliness(sup.clock_t)
     assert [tr.lost for tr in sup.core.tracks] == [False, False, True]
+
+
+def test_a_supervisor_far_behind_its_inbox_still_believes_reports_from_later_ticks():
+    """Starved (seen at nice 19 beside CPU hogs): the supervisor had handled clock 23 while clocks up to the
+    run's last (199) waited in its inbox; the agents' reports of tick ~195 were refused as "far ahead of the
+    newest clock (tick 23)", so their final reports were not heard and every agent leaving at the end was
+    called lost. Each message is judged at the time it arrived, as is each clock it accepts."""
+    rt = Runtime(NodeConfig(scenario=str(TINY), run_id="r", mode="realtime"), "supervisor", "t0")
+    sup = SupervisorNode(rt, FakeNode(), "t0")
+    keys, alive = rt.keys, sup.alive
+    clock = FakeClock(alive.clock() - 60.0)   # this run's wall time, in the past of the process's own
+    alive.clock = alive.inbox.clock = alive.beats.clock = sup.inbox.clock = clock
+    names = [agent_name("t0", i) for i in range(sup.core.n)]
+    for n in names:
+        alive.inbox.on_appeared(keys.alive(*n.split("/")))
+    for k in range(200):                      # the world runs at 20 Hz: every clock arrives in time ...
+        sup.inbox.on_sample(keys.clock(), _clock(k, done=k == 199))
+        if k == 195:
+            for n in names:
+                alive.beats.on_sample(stats_key_of(keys, n), _report(n, 195, final=False))
+        clock.t += 0.05
+    for m in sup.inbox.drain(24):             # ... but this node has handled only ticks 0 … 23
+        sup.handle(m)
+    assert sup.clock_k == 23 and not sup.over
+    for n in names[:2]:                       # agents 0 and 1 end their run on the last clock
+        alive.beats.on_sample(stats_key_of(keys, n), _report(n, 199, final=True))
+    for n in names:                           # agent 2 is killed as they leave
+        alive.inbox.on_gone(keys.alive(*n.split("/")))
+    clock.t += GONE_GRACE + 0.05
+    sup._check_liveliness(sup.clock_t)
+    assert rt.implausible == 0, "true reports from later ticks were refused"
+    assert [tr.lost for tr in sup.core.tracks] == [False, False, True]
+    for m in sup.inbox.drain():
+        sup.handle(m)
+    assert sup.over and rt.implausible == 0
