@@ -146,8 +146,8 @@ def resolve_node_run(cfg: NodeConfig) -> RunSpec:
 class Out:
     """A publisher that encodes messages and numbers them."""
 
-    def __init__(self, z: ZenohNode, key: str):
-        self.pub = z.publisher(key)
+    def __init__(self, z: ZenohNode, key: str, priority: str | None = None):
+        self.pub = z.publisher(key) if priority is None else z.publisher(key, priority=priority)
         self.seq = 0
 
     def send(self, msg: Any) -> None:
@@ -178,6 +178,8 @@ CLOSED_SILENCE = 2.0       # s; between the stats period (1 s) and the node leas
 # How long a DELETE waits before it counts: when this node's own router link drops, Zenoh
 # reports every remote token gone, and the session is replaced (see ZenohNode) within this.
 GONE_GRACE = 0.3           # s
+# Zenoh priority of the stats reports (heartbeats); data travels at Zenoh's default, "data".
+STATS_PRIORITY = "real_time"
 
 
 def payload_kind(payload: bytes) -> str | None:
@@ -585,7 +587,10 @@ async def serve(cfg: NodeConfig, role: str, name: str, build: Callable[[Runtime,
             rt.log.error("%s (--startup-timeout); is `supcov router` running there?", exc)
             return EXIT_NO_ROUTER
         async with z:
-            stats_out = Out(z, rt.keys.stats(role, name))
+            # Heartbeats go ahead of the data (Zenoh queues each priority apart): a receiver whose link is
+            # backlogged with poses still hears who is alive, and hears a final report about when the
+            # token's DELETE (which Zenoh sends ahead of all data) arrives rather than seconds after it.
+            stats_out = Out(z, rt.keys.stats(role, name), priority=STATS_PRIORITY)
             rt.report_now = lambda: stats_out.send(rt.stats(final=False))
             node = build(rt, z)
             reporter = asyncio.create_task(_report(rt, stats_out, stop, z))
