@@ -690,3 +690,59 @@ def test_install_stop_signals_sets_event_in_process():
             sigs.remove()
 
     asyncio.run(run())
+
+
+def _lines(proc: subprocess.Popen):
+    """The child's stdout lines, on a queue filled by a reader thread (so every read has a timeout)."""
+    import queue
+
+    q: queue.Queue[str] = queue.Queue()
+    threading.Thread(target=lambda: [q.put(line) for line in proc.stdout], daemon=True).start()
+    return q
+
+
+@pytest.mark.timeout(120)
+def test_a_report_at_the_stats_priority_overtakes_a_data_backlog_as_a_token_delete_does(router):
+    """Why stats reports (heartbeats, final reports) travel at STATS_PRIORITY (supcov.node): Zenoh queues
+    each priority apart and sends a token's DELETE ahead of all data, so on a link backlogged with data a
+    final report at the default priority reaches its receiver long after the DELETE it preceded (seen at a
+    starved supervisor, docs/performance.md). The receiver is stopped while data piles up for it at the
+    router; then a token goes, a report at the stats priority is put, the receiver resumes: both arrive
+    ahead of data put before them, and a data-priority sample put last still arrives last."""
+    from supcov.node import STATS_PRIORITY
+
+    key = _key("prio")
+    proc = _spawn("order", router.endpoint, key)
+    out = _lines(proc)
+    try:
+        assert out.get(timeout=SPAWN_TIMEOUT).strip() == "ready"
+
+        async def run():
+            async with zio.ZenohNode(router.client_args()) as a:
+                data = a.publisher(f"{key}/data", congestion="drop")
+                hi = a.publisher(f"{key}/hi", priority=STATS_PRIORITY)
+                end = a.publisher(f"{key}/end")
+                for p in (data, hi, end):
+                    assert await p.wait_matched(SPAWN_TIMEOUT), p.key
+                tok = a.declare_token(f"{key}/tok")
+                os.kill(proc.pid, signal.SIGSTOP)
+                try:
+                    filler = bytes(4096)
+                    for i in range(6000):   # 24 MB: far more than the socket buffers and the router's queue
+                        data.put(i.to_bytes(4, "little") + filler)
+                    tok.undeclare()
+                    hi.put(b"hi")
+                finally:
+                    os.kill(proc.pid, signal.SIGCONT)
+                end.put(b"end")
+                return json.loads(await asyncio.to_thread(out.get, True, SPAWN_TIMEOUT))
+
+        order = asyncio.run(run())
+    finally:
+        _reap(proc)
+    assert "hi" in order and "gone" in order and order[-1] == "end", order[-5:]
+    seqs = [int(w[5:]) for w in order if w.startswith("data:")]
+    assert seqs == sorted(seqs) and seqs, "data at one priority keeps its order"
+    for what in ("gone", "hi"):
+        behind = sum(1 for w in order[order.index(what):] if w.startswith("data:"))
+        assert behind > 0, f"{what!r} did not overtake any of the data put before it ({len(seqs)} data arrived)"

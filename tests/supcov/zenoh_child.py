@@ -8,6 +8,8 @@ MODE:
   return  declare subscribers, a liveliness subscriber and a token, then return from main
   raise   the same, then raise inside the session block (close on the error path)
   sync    the same as return, with the synchronous ``with ZenohNode`` form
+  order   (30 s lease) subscribe to KEY/** and watch KEY/**'s liveliness, print "ready", and once KEY/end
+          arrives print the arrival order as one JSON list ("data:<seq>", "hi", "gone"), then exit
 
 The node shape the real processes use: main(conf, ...) apart from argument parsing,
 asyncio main, signals set an event, the session closes in ``finally``.
@@ -27,6 +29,30 @@ def _declare_all(node: zio.ZenohNode, key: str, inbox: zio.Inbox, alive: zio.Liv
     node.watch_liveliness(f"{key}/**", alive.on_appeared, alive.on_gone)
     node.declare_token(key)
     node.publisher(f"{key}/out").put(b"hello")
+
+
+async def order(conf, key: str) -> None:
+    """Record the order in which data samples, the KEY/hi sample and a token's DELETE arrive."""
+    import json
+
+    inbox, alive = zio.Inbox(), zio.LivelinessInbox()
+    async with zio.ZenohNode(conf) as node:
+        node.subscribe(f"{key}/**", inbox.on_sample)
+        node.watch_liveliness(f"{key}/**", alive.on_appeared, alive.on_gone, history=False)
+        print("ready", flush=True)
+        seen: list[tuple[float, str]] = []
+        while True:
+            await inbox.wait(timeout=0.2)
+            for m in inbox.drain():
+                tail = m.key.rsplit("/", 1)[-1]
+                seen.append((m.t, f"data:{int.from_bytes(m.payload[:4], 'little')}" if tail == "data" else tail))
+            for ev in alive.drain():
+                if not ev.alive:
+                    seen.append((ev.t, "gone"))
+            if any(what == "end" for _, what in seen):
+                break
+    # Both bridges stamp on arrival with the same clock: sorted by stamp is the order of arrival.
+    print(json.dumps([what for _, what in sorted(seen, key=lambda x: x[0])]), flush=True)
 
 
 async def amain(conf, mode: str, key: str) -> None:
@@ -51,6 +77,9 @@ async def amain(conf, mode: str, key: str) -> None:
 
 
 def main(conf, mode: str, key: str) -> None:
+    if mode == "order":
+        asyncio.run(order(conf, key))
+        return
     if mode == "sync":
         with zio.ZenohNode(conf) as node:
             _declare_all(node, key, zio.Inbox(), zio.LivelinessInbox())
@@ -62,4 +91,6 @@ def main(conf, mode: str, key: str) -> None:
 
 if __name__ == "__main__":
     _mode, _endpoint, _key = sys.argv[1:4]
-    main(zio.make_config(zio.ZenohArgs(mode="client", connect=[_endpoint])), _mode, _key)
+    # "order" is stopped (SIGSTOP) while a backlog builds up: a long lease keeps its session meanwhile.
+    main(zio.make_config(zio.ZenohArgs(mode="client", connect=[_endpoint],
+                                       **({"lease_ms": 30_000} if _mode == "order" else {}))), _mode, _key)
