@@ -146,8 +146,8 @@ def resolve_node_run(cfg: NodeConfig) -> RunSpec:
 class Out:
     """A publisher that encodes messages and numbers them."""
 
-    def __init__(self, z: ZenohNode, key: str):
-        self.pub = z.publisher(key)
+    def __init__(self, z: ZenohNode, key: str, priority: str | None = None):
+        self.pub = z.publisher(key) if priority is None else z.publisher(key, priority=priority)
         self.seq = 0
 
     def send(self, msg: Any) -> None:
@@ -183,6 +183,8 @@ CLOSED_SILENCE = 2.0       # s; between the stats period (1 s) and the node leas
 # How long a DELETE waits before it counts: when this node's own router link drops, Zenoh
 # reports every remote token gone, and the session is replaced (see ZenohNode) within this.
 GONE_GRACE = 0.3           # s
+# Zenoh priority of the stats reports (heartbeats); data travels at Zenoh's default, "data".
+STATS_PRIORITY = "real_time"
 
 
 def payload_kind(payload: bytes) -> str | None:
@@ -206,7 +208,8 @@ class Alive:
 
     Liveliness alone cannot tell a dead process from a starved one: both lose their token.
     So every watched process's stats reports serve as a heartbeat (each sample on its stats key
-    goes through ``judge(key, payload)``: only a valid report of that process counts, and the
+    goes through ``judge(key, payload, t_arrived)``, which returns the report or a falsy value: only a
+    valid report of that process counts (a report without ``final`` means "still here"), and the
     role's judge counts a bad one like any bad input), and a token's DELETE is
     judged by the silence before it (see ``CLOSED_SILENCE``): a short one means a closed
     session, and the process is :meth:`update`'s "gone" at once; a long one means a late
@@ -214,11 +217,18 @@ class Alive:
     (``lost_timeout=0``: at once, as realtime runs need).  A token that reappears — an
     absent process that caught up, or a gone one that came back (SIGSTOP/SIGCONT) — is
     listed by :meth:`take_returned` so the role can re-admit it and send it what it missed.
+
+    A process that leaves by itself sends a final report first, naming the newest tick it knows
+    (for a run that is over, the world's last clock).  Its DELETE is then judged only once the
+    role has handled a world clock past that tick (``update(k)``): a judge that is behind when the
+    run ends — its last clock still queued — would otherwise take every agent leaving at the end
+    for a loss, at its older time.  If the world goes on past that tick, the process left mid-run
+    (SIGTERM) and is judged as any other.
     """
 
     def __init__(self, z: ZenohNode, keys: Keys, heartbeats: Iterable[str] = (), *, lost_timeout: float = 0.0,
                  clock: Callable[[], float] = time.monotonic, closed_grace: float = 0.0,
-                 judge: Callable[[str, bytes], bool] | None = None):
+                 judge: Callable[[str, bytes, float], Any] | None = None):
         self.prefix = keys.alive("")  # ".../alive/"
         self.clock = clock
         self.inbox = LivelinessInbox(clock=clock)
@@ -234,6 +244,8 @@ class Alive:
         self._gone_at: dict[str, float] = {}
         self.last_heard: dict[str, float] = {}
         self._pending: dict[str, tuple[float, int]] = {}  # DELETE seen (time, session generation)
+        self._final_k: dict[str, tuple[int, float]] = {}  # process → (tick, arrival) of its final report, if newest
+        self.leaving: dict[str, tuple[int, float, float]] = {}  # DELETE after a final report: (tick, t_del, heard)
         self._returned: list[str] = []
         self._z = z
         self._stats_names: dict[str, str] = {}
@@ -250,12 +262,21 @@ class Alive:
     def name(self, key: str) -> str:
         return key[len(self.prefix):] if key.startswith(self.prefix) else key
 
-    def update(self) -> list[str]:
-        """Apply pending events; returns the names newly declared gone."""
+    def update(self, k: int | None = None) -> list[str]:
+        """Apply pending events; returns the names newly declared gone.
+
+        ``k``: the newest world clock tick the role has handled (None: the role is the world, or
+        does not follow the clock; a departure after a final report is then judged at once).
+        """
         for m in self.beats.drain():
             n = self._stats_names.get(m.key)
-            if n is not None and self._judge(m.key, m.payload):
+            got = self._judge(m.key, m.payload, m.t) if n is not None else None
+            if got:
                 self.last_heard[n] = m.t
+                if getattr(got, "final", False):
+                    self._final_k[n] = (got.k, m.t)
+                    continue  # a process saying it leaves is not coming back
+                self._final_k.pop(n, None)
                 if n in self.gone_names and m.t > self._gone_at.get(n, math.inf):
                     # Declared lost by silence while its token lived on, and now it reports again: a
                     # return, as much as a token coming back (a killed process reports nothing more).
@@ -265,10 +286,13 @@ class Alive:
             n = self.name(ev.key)
             if ev.alive:
                 self._pending.pop(n, None)
+                self.leaving.pop(n, None)
+                if ev.t >= self._final_k.get(n, (0, -math.inf))[1]:
+                    self._final_k.pop(n, None)   # a token declared after its final report: running again
                 was_away = n in self.absent or n in self.gone_names
                 self.absent.pop(n, None)
                 self.gone_names.discard(n)
-                self.last_heard[n] = ev.t
+                self.last_heard[n] = max(ev.t, self.last_heard.get(n, -math.inf))
                 self.present.add(n)
                 if was_away:
                     self._returned.append(n)
@@ -284,12 +308,16 @@ class Alive:
             if self._z.stale or self._z.generation != gen:
                 continue  # our own link dropped meanwhile: the replacement session reports afresh
             heard = self.last_heard.get(n, -math.inf)
-            if t_del - heard < CLOSED_SILENCE and self.closed_grace > 0:
-                self.absent[n] = now - self.lost_timeout + self.closed_grace
-            elif t_del - heard < CLOSED_SILENCE or self.lost_timeout <= 0:
-                lost.append(n)
+            if n in self._final_k and k is not None:
+                self.leaving[n] = (self._final_k[n][0], t_del, heard)
             else:
-                self.absent[n] = heard
+                self._judge_delete(n, t_del, heard, now, lost)
+        for n, (k_final, t_del, heard) in list(self.leaving.items()):
+            # The world went on past the tick the process last knew: it left mid-run (SIGTERM, an
+            # error), not because the run was over; that it said so first makes it no less gone.
+            if k is None or k > k_final:
+                del self.leaving[n]
+                self._judge_delete(n, t_del, heard, now, lost)
         for n, heard in list(self.absent.items()):
             if now - heard >= self.lost_timeout:
                 del self.absent[n]
@@ -297,6 +325,15 @@ class Alive:
         for n in lost:
             self.declare_gone(n, now)
         return lost
+
+    def _judge_delete(self, n: str, t_del: float, heard: float, now: float, lost: list[str]) -> None:
+        """A DELETE after ``heard`` (the last sign of life): closed session (lost at once) or late process."""
+        if t_del - heard < CLOSED_SILENCE and self.closed_grace > 0:
+            self.absent[n] = now - self.lost_timeout + self.closed_grace
+        elif t_del - heard < CLOSED_SILENCE or self.lost_timeout <= 0:
+            lost.append(n)
+        else:
+            self.absent[n] = heard
 
     def declare_gone(self, name: str, now: float | None = None) -> None:
         """Record ``name`` as gone (also when the role judged it lost itself, e.g. silent at a barrier)."""
@@ -307,7 +344,7 @@ class Alive:
 
     def waited_for(self, name: str) -> bool:
         """Present, or missing but not (yet) declared gone: a lockstep barrier still waits for it."""
-        return name in self.present or name in self.absent or name in self._pending
+        return name in self.present or name in self.absent or name in self._pending or name in self.leaving
 
     def expect(self, names: Iterable[str]) -> None:
         """After a restart: each of ``names`` not present is judged as silent from now (lost after the timeout)."""
@@ -417,22 +454,27 @@ class Runtime:
         self._last_seq[key] = seq
         return kind, obj
 
-    def heartbeat(self, key: str, payload: bytes) -> bool:
-        """Whether a sample on a watched process's stats key is a sign of life (an :class:`Alive` judge).
+    def heartbeat(self, key: str, payload: bytes, now: float | None = None) -> NodeStats | None:
+        """The report, if a sample on a watched process's stats key is a sign of life (an :class:`Alive` judge).
 
         Only a valid, plausible report of that process on its own key is (the codec refuses a
         report naming another process); anything else is counted like any bad input: by kind and
-        reason in :attr:`invalid_by`, or in :attr:`implausible`.
+        reason in :attr:`invalid_by`, or in :attr:`implausible`.  ``now``: when it arrived (s, monotonic).
         """
-        got = self.take(key, payload)
-        return got is not None and got[0] == "stats"
+        got = self.take(key, payload, now)
+        return got[1] if got is not None and got[0] == "stats" else None
 
-    def take(self, key: str, payload: bytes) -> tuple[str, Any] | None:
+    def take(self, key: str, payload: bytes, now: float | None = None) -> tuple[str, Any] | None:
         """(kind, message) of a sample that decodes and is plausible (:meth:`decode`, :meth:`plausible`);
         None, counted, otherwise.  Every tick is judged against the newest clock before it is used: a
-        forged message with k = 2^53 would otherwise look newer than every real one for the rest of the run."""
+        forged message with k = 2^53 would otherwise look newer than every real one for the rest of the run.
+
+        ``now`` is when the sample arrived (s, monotonic: the inbox's stamp), not when it is handled: a
+        node behind its inbox judges each message, and each clock it accepts, at the time it came, so
+        the clocks still queued do not make true reports from later look "far ahead" (default: now).
+        """
         got = self.decode(key, payload)
-        if got is None or not self.plausible(key, *got):
+        if got is None or not self.plausible(key, *got, now=now):
             return None
         return got
 
@@ -550,7 +592,10 @@ async def serve(cfg: NodeConfig, role: str, name: str, build: Callable[[Runtime,
             rt.log.error("%s (--startup-timeout); is `supcov router` running there?", exc)
             return EXIT_NO_ROUTER
         async with z:
-            stats_out = Out(z, rt.keys.stats(role, name))
+            # Heartbeats go ahead of the data (Zenoh queues each priority apart): a receiver whose link is
+            # backlogged with poses still hears who is alive, and hears a final report about when the
+            # token's DELETE (which Zenoh sends ahead of all data) arrives rather than seconds after it.
+            stats_out = Out(z, rt.keys.stats(role, name), priority=STATS_PRIORITY)
             rt.report_now = lambda: stats_out.send(rt.stats(final=False))
             node = build(rt, z)
             reporter = asyncio.create_task(_report(rt, stats_out, stop, z))
