@@ -32,6 +32,10 @@ from supcov.zenoh_io import Inbox, ZenohNode
 
 # After the world's last clock (or a stop signal), how long to wait for final reports, s.
 DRAIN_TIMEOUT = 5.0
+# After the last final report, how long the bus must stay quiet before the file is finished, s. Final
+# reports travel at a higher Zenoh priority than the data (supcov.node.STATS_PRIORITY), so a process's last
+# pose can still be behind its report on a backlogged link; within DRAIN_TIMEOUT it is waited for.
+SETTLE = 0.25
 
 
 class SegmentProblem(Exception):
@@ -98,6 +102,7 @@ class RecorderNode:
         self.alive = Alive(z, keys)
         self.final_from: set[str] = set()
         self.world_done = False
+        self.last_arrival = time.monotonic()   # of any sample, s (monotonic clock); written on Zenoh's thread
         if rt.cfg.zenoh.certs:
             # Imported here: the ACL plan pulls in the certificate code (cryptography), which only a
             # secure run needs.
@@ -120,6 +125,7 @@ class RecorderNode:
 
     def _on_sample(self, key: str, payload: bytes) -> None:
         """Runs on Zenoh's thread: enqueue only."""
+        self.last_arrival = time.monotonic()
         self.mcap.write(key, payload, time.time_ns())
         if key == self._clock_key or key.startswith(self._stats_prefix):
             self.control.on_sample(key, payload)
@@ -167,6 +173,9 @@ class RecorderNode:
             missing = self.alive.present - {"recorder"} - self.final_from
             if missing:
                 self.rt.log.warning("finishing without final reports from: %s", ", ".join(sorted(missing)))
+            # Data overtaken by the final reports (SETTLE): record until the bus has been quiet that long.
+            while (quiet := time.monotonic() - self.last_arrival) < SETTLE and time.monotonic() < deadline:
+                await asyncio.sleep(SETTLE - quiet)
         finally:
             stats = self.mcap.finish()
             self.rt.dropped += stats.dropped
