@@ -368,6 +368,12 @@ def build_parser(only_role: str | None = None) -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
+    if args and args[0] == "ceiling-role":
+        # A role process of `supcov bench ceiling` (forked from the run's fork server like any role): not a
+        # command of its own for users, so not in the help.
+        from supcov.app.ceiling import role_main
+
+        return role_main(list(args[1:]))
     parser = build_parser(args[0] if args and args[0] in ROLES else None)
     ns = parser.parse_args(argv)
     func: Callable[[argparse.Namespace], int] = ns.func
