@@ -167,8 +167,9 @@ def pattern_problems(real: dict[str, int], plan: dict, counts: dict[str, dict], 
     ceiling run's plan (the keys each process reads); ``counts``: every ceiling process's counts.  Stats
     reports (one a wall second) are left out.  Lockstep: every key's count sent, and received by every
     process that reads it, equals the real one.  Realtime (the agents answer only their newest state, so
-    poses and guidance depend on timing): the world's clocks and states equal the real ones, and every
-    process received every message of its keys that the recorder got.
+    poses and guidance depend on timing): the world's clocks and states equal the real ones and reached
+    every reader, and the recorder got every message put.  Both: every agent answered each state it
+    received with a pose, but those superseded before it answered.
     """
     prefix = f"{plan['root']}/{plan['run_id']}/"
     rel = (lambda key: key[len(prefix):])
@@ -189,7 +190,10 @@ def pattern_problems(real: dict[str, int], plan: dict, counts: dict[str, dict], 
         got = {rel(k): n for k, n in counts.get(ident, {}).get("received", {}).items()}
         reads = set(every) if ident == "recorder" else {rel(k) for k in proc["reads"]} - {r for r in every if _is_stats(r)}
         for r in sorted(reads):
-            if _is_stats(r):
+            # Realtime, a process may end before the last messages of others reach it (the world does not wait
+            # for the poses of its last tick): only the world's clocks and states, which everyone has before the
+            # last clock, and what the recorder (the last to go) got are exact.
+            if _is_stats(r) or (mode != "lockstep" and ident != "recorder" and r not in exact):
                 continue
             want = real.get(r, 0) if r in exact else sent.get(r, 0)
             # The world reads its own clock (to notice foreign ones) and ends right after its last one, done:
@@ -202,6 +206,13 @@ def pattern_problems(real: dict[str, int], plan: dict, counts: dict[str, dict], 
                 continue
             if got.get(r, 0) != want:
                 problems.append(f"{ident} received {got.get(r, 0)} on {r}, expected {want}")
+    for ident, c in counts.items():
+        if _kind(ident) == "agent":
+            # One pose for every state it received, but those a newer state superseded before it answered.
+            states = sum(n for k, n in c.get("received", {}).items() if k.endswith("/state"))
+            poses = sum(n for k, n in c.get("sent", {}).items() if k.endswith("/pose"))
+            if poses + c.get("superseded", 0) != states:
+                problems.append(f"{ident} answered {poses} of {states} states ({c.get('superseded', 0)} superseded)")
     return problems
 
 
@@ -414,3 +425,11 @@ def run_ceiling_bench(agents: list[int] | None = None, realtime_agents: list[int
                                          "repeat": repeat, "host_reference_us": host_us, "load_at_end": _load()},
                                         indent=2, default=str) + "\n", encoding="utf-8")
     return 1 if bad else 0
+
+
+def run_from_args(ns) -> int:
+    """``supcov bench ceiling`` from the bench parser's options (shared with ``bench distributed``; None: this bench's default)."""
+    return run_ceiling_bench(agents=ns.agents, realtime_agents=ns.realtime_agents, repeat=ns.repeat, ticks=ns.ticks,
+                             realtime_seconds=REALTIME_SECONDS if ns.realtime_seconds is None else ns.realtime_seconds,
+                             variants=ns.variants, lockstep=ns.lockstep, realtime=ns.realtime, keep=ns.keep,
+                             timeout=min(ns.run_timeout, 600.0), out=ns.output)

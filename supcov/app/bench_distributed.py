@@ -759,15 +759,16 @@ def add_arguments(p, *, skip: tuple[str, ...] = ()) -> None:
         if flag not in skip:
             p.add_argument(flag, **kw)
 
-    add("--agents", type=int, nargs="+", default=list(DEFAULT_AGENTS),
-        help="distributed: lockstep agent counts (default: 4 16 64)")
-    add("--realtime-agents", type=int, nargs="+", default=list(REALTIME_AGENTS),
-        help="distributed: realtime agent counts (default: 16 64 100)")
+    # Defaults None: `supcov bench ceiling` shares these options with its own defaults (run_from_args resolves them).
+    add("--agents", type=int, nargs="+", default=None,
+        help="distributed, ceiling: lockstep agent counts (default: 4 16 64)")
+    add("--realtime-agents", type=int, nargs="+", default=None,
+        help="distributed: realtime agent counts (default: 16 64 100); ceiling: (default: 64 100)")
     add("--repeat", type=int, default=2, help="lockstep repetitions, medians reported (default 2)")
     add("--ticks", type=int, default=None,
         help="distributed: lockstep ticks per run (default: 300 up to 16 agents, 4800/N beyond, ≥ 60)")
-    add("--realtime-seconds", type=float, default=20.0,
-        help="distributed: realtime run length, simulated = wall s (default 20)")
+    add("--realtime-seconds", type=float, default=None,
+        help="distributed: realtime run length, simulated = wall s (default 20); ceiling: (default 5)")
     add("--dense", action="store_true", help="distributed: keep the 40 m square for every N (crowded)")
     add("--no-lockstep", dest="lockstep", action="store_false", help="distributed: skip the lockstep part")
     add("--no-realtime", dest="realtime", action="store_false", help="distributed: skip the realtime part")
@@ -783,7 +784,9 @@ def add_arguments(p, *, skip: tuple[str, ...] = ()) -> None:
 
 
 def run_from_args(ns) -> int:
-    return run_distributed_bench(agents=ns.agents, repeat=ns.repeat, realtime_seconds=ns.realtime_seconds,
+    rt_seconds = 20.0 if ns.realtime_seconds is None else ns.realtime_seconds
+    return run_distributed_bench(agents=ns.agents, repeat=2 if ns.repeat is None else ns.repeat,
+                                 realtime_seconds=rt_seconds,
                                  realtime_agents=ns.realtime_agents, ticks=ns.ticks, out=ns.output, dense=ns.dense,
                                  timeout=ns.run_timeout, keep=ns.keep, lockstep=ns.lockstep, realtime=ns.realtime,
                                  secure_agents=ns.secure_agents, secure=ns.secure)

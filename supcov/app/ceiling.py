@@ -104,25 +104,30 @@ def tick_of(payload: bytes, k_off: int) -> int:
 
 
 def templates_from_recording(mcap: Path, cycle: int = 8) -> dict[str, dict[str, Any]]:
-    """Per key below the run's prefix (``world/clock``, ``agent/t0/0/pose``, ...): its first recorded payload
-    and up to ``cycle`` payloads spread evenly over the rest of the run, in order.  Exact repeats (a
-    republished message: same sequence number) are left out, and ``count`` says how many distinct ones
-    the run put on the key."""
+    """:func:`templates_from_messages` of a recording (``supcov run``'s ``run.mcap``)."""
     from supcov.mcap_io import read_metadata, read_records
 
     meta = read_metadata(mcap).get("supcov", {})
     prefix = f"{meta.get('root', 'supcov')}/{meta.get('run_id', 'run')}/"
+    return templates_from_messages(((r.key, r.payload) for r in read_records(mcap)), prefix, cycle)
+
+
+def templates_from_messages(messages, prefix: str, cycle: int = 8) -> dict[str, dict[str, Any]]:
+    """Per key below ``prefix`` (``world/clock``, ``agent/t0/0/pose``, ...) of (key, payload) pairs in the order
+    they were put: its first payload and up to ``cycle`` payloads spread evenly over the rest of the run, in
+    order.  Exact repeats (a republished message: same sequence number) are left out, and ``count`` says how
+    many distinct ones the run put on the key."""
     seen: dict[str, set[int]] = {}
     by_key: dict[str, list[bytes]] = {}
-    for r in read_records(mcap):
-        if not r.key.startswith(prefix):
+    for key, payload in messages:
+        if not key.startswith(prefix):
             continue
-        rel = r.key[len(prefix):]
-        seq = msgpack.unpackb(r.payload, raw=False).get("seq")
+        rel = key[len(prefix):]
+        seq = msgpack.unpackb(payload, raw=False).get("seq")
         if seq in seen.setdefault(rel, set()):
             continue
         seen[rel].add(seq)
-        by_key.setdefault(rel, []).append(r.payload)
+        by_key.setdefault(rel, []).append(payload)
     out = {}
     for rel, payloads in by_key.items():
         rest = payloads[1:] or payloads
@@ -279,12 +284,15 @@ class Tokens:
         self.prefix = keys.alive("")
         self.inbox = LivelinessInbox()
         self.present: set[str] = set()
+        self.ever: set[str] = set()   # every name seen present at some time
         z.watch_liveliness(self.prefix + "**", self.inbox.on_appeared, self.inbox.on_gone, history=True)
 
     def update(self) -> set[str]:
         for ev in self.inbox.drain():
             name = ev.key[len(self.prefix):]
             (self.present.add if ev.alive else self.present.discard)(name)
+            if ev.alive:
+                self.ever.add(name)
         return self.present
 
     async def wait_for(self, names: set[str], timeout: float, stop: asyncio.Event) -> bool:
@@ -301,15 +309,16 @@ class Stalled(Exception):
 
 
 class _Progress:
-    def __init__(self):
+    def __init__(self, limit: float = STALL_LIMIT):
         self.since = time.monotonic()
+        self.limit = limit
 
     def made(self) -> None:
         self.since = time.monotonic()
 
     def check(self, what: str) -> None:
-        if time.monotonic() - self.since > STALL_LIMIT:
-            raise Stalled(f"no progress for {STALL_LIMIT:g} s: {what}")
+        if time.monotonic() - self.since > self.limit:
+            raise Stalled(f"no progress for {self.limit:g} s: {what}")
 
 
 async def _pump(inbox, handle, timeout: float = POLL) -> bool:
@@ -362,7 +371,7 @@ class World(Role):
         expected = set(self.plan["alive"]) - {"world"}
         if not await self.tokens.wait_for(expected, self.plan["startup_timeout"], stop):
             return 0 if stop.is_set() else 3
-        progress = _Progress()
+        progress = _Progress(self.plan.get("stall_limit", STALL_LIMIT))
         if self.mode == "lockstep":
             while not stop.is_set():
                 self.publish_tick()
@@ -420,6 +429,7 @@ class Agent(Role):
         self.clocks = 0
         self.newest_state = -1
         self.guidance_k = -2   # newest guidance tick (the first is of tick −1)
+        self.superseded = 0    # states never answered: a newer one came first
         self.answered = -1
         self.done = False
         team, idx = self.me["node"].split("/", 1)[1].split("/")
@@ -428,7 +438,10 @@ class Agent(Role):
     def handle(self, key: str, payload: bytes) -> None:
         obj = self.take(key, payload)
         if key == self.state_key:
-            self.newest_state = max(self.newest_state, self.tick(key, payload, obj))
+            k = self.tick(key, payload, obj)
+            if self.answered < self.newest_state < k:
+                self.superseded += 1   # realtime: a newer state came before this one was answered (as the real agent drops it)
+            self.newest_state = max(self.newest_state, k)
         elif key == self.guidance_key:
             self.guidance_k = max(self.guidance_k, self.tick(key, payload, obj))
         elif key == self.clock_key:
@@ -442,7 +455,7 @@ class Agent(Role):
         return self.mode == "realtime" or self.guidance_k >= self.newest_state - 1
 
     async def run(self, stop: asyncio.Event) -> int:
-        progress = _Progress()
+        progress = _Progress(self.plan.get("stall_limit", STALL_LIMIT))
         while not stop.is_set() and not self.done:
             waiting = self.newest_state > self.answered
             self.inbox.set_quiet(self._quiet_waiting if waiting else self._quiet_idle)
@@ -455,6 +468,9 @@ class Agent(Role):
                 self.mark(k)
             progress.check(f"agent at tick {self.answered + 1}")
         return 0
+
+    def counts(self) -> dict:
+        return {**super().counts(), "superseded": self.superseded}
 
 
 class Supervisor(Role):
@@ -501,7 +517,7 @@ class Supervisor(Role):
         if not await self.tokens.wait_for(expected, self.plan["startup_timeout"], stop):
             return 0 if stop.is_set() else 3
         self.step(-1, first=True)
-        progress = _Progress()
+        progress = _Progress(self.plan.get("stall_limit", STALL_LIMIT))
         if self.mode == "lockstep":
             while not stop.is_set() and not self.done:
                 left = sum(1 for j in self.pose_k.values() if j < self.k)
@@ -572,7 +588,10 @@ class Recorder(Role):
 
     async def run(self, stop: asyncio.Event) -> int:
         self.control.wake_at = math.inf
-        while not stop.is_set() and not (self.world_done and "world" not in self.tokens.update()):
+        while not stop.is_set():
+            present = self.tokens.update()
+            if "world" in self.tokens.ever and "world" not in present:
+                break   # the world ended the run (or failed: then there is nothing more to count either)
             await self.control.wait(timeout=0.5)
             self._handle_control()
         deadline = time.monotonic() + 5.0
@@ -605,7 +624,9 @@ def _set_comm(word: str) -> None:
         pass
 
 
-async def _serve(plan: dict, ident: str) -> int:
+async def _serve(plan: dict, ident: str, cls: type | None = None, *, signals: bool = True) -> int:
+    """One ceiling role from start to end: its session, the role (``cls``: the role's class by default), its
+    stats reports, and its counts written to ``counts/<ident>.json`` of the run folder."""
     from supcov.keys import Keys
     from supcov.scenario import load_scenario
     from supcov.wire import WireContext
@@ -614,14 +635,14 @@ async def _serve(plan: dict, ident: str) -> int:
     keys = Keys(run=plan["run_id"], root=plan["root"])
     ctx = WireContext.from_scenario(load_scenario(plan["scenario"]))
     stop = asyncio.Event()
-    signals = install_stop_signals(asyncio.get_running_loop(), stop)
+    handlers = install_stop_signals(asyncio.get_running_loop(), stop) if signals else None
     role_name = plan["processes"][ident]["node"].split("/", 1)[0]
     try:
         z = ZenohNode(make_config(ZenohArgs(mode="client", connect=[plan["endpoint"]], lease_ms=plan["lease_ms"])))
         if not await z.start_waiting(plan["startup_timeout"], stop=stop):
             return 0
         async with z:
-            role = ROLE_CLASSES[role_name](plan, ident, z, keys, ctx)
+            role = (cls or ROLE_CLASSES[role_name])(plan, ident, z, keys, ctx)
             tick = (lambda: getattr(role, "k", 0))
             reporter = asyncio.create_task(role.report(stop, tick))
             try:
@@ -636,7 +657,8 @@ async def _serve(plan: dict, ident: str) -> int:
             out.write_text(json.dumps(role.counts()), encoding="utf-8")
             return status
     finally:
-        signals.remove()
+        if handlers is not None:
+            handlers.remove()
 
 
 def role_main(argv: list[str]) -> int:

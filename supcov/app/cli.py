@@ -83,6 +83,12 @@ def _cmd_bench(ns: argparse.Namespace) -> int:
         print(f"supcov bench: --output: {problem}", file=sys.stderr)
         return 2
 
+    if ns.repeat is None:   # each benchmark's own default
+        ns.repeat = 1 if ns.what == "ceiling" else 3
+    if ns.what == "ceiling":
+        from supcov.app.bench_ceiling import run_from_args as run_ceiling
+
+        return run_ceiling(ns)
     if ns.what == "coverage":
         return run_coverage_bench(scenarios=ns.scenarios, seeds=ns.seeds, strategies=ns.strategies,
                                   out=ns.output, jobs=ns.jobs)
@@ -96,7 +102,9 @@ def _cmd_bench(ns: argparse.Namespace) -> int:
     if ns.what == "view":
         from supcov.app.bench_view import run_view_bench
 
-        return run_view_bench(agents=ns.agents, ticks=ns.ticks or 600, repeat=ns.repeat)
+        from supcov.app.bench_distributed import DEFAULT_AGENTS
+
+        return run_view_bench(agents=ns.agents or list(DEFAULT_AGENTS), ticks=ns.ticks or 600, repeat=ns.repeat)
     if ns.what == "distributed":
         from supcov.app.bench_distributed import run_from_args
 
@@ -342,13 +350,16 @@ def build_parser(only_role: str | None = None) -> argparse.ArgumentParser:
     from supcov.app.bench import DEFAULT_ROWS
 
     p = sub.add_parser("bench", help="benchmarks (printed side by side, medians over seeds)")
-    p.add_argument("what", choices=["coverage", "speed", "distributed", "view", "restart"],
+    p.add_argument("what", choices=["coverage", "speed", "distributed", "view", "restart", "ceiling"],
                    help="coverage: strategies × scenarios × seeds; speed: in-process speed, the agent step's (2,)-array and float forms side by side, and grid-size scaling; "
                    "distributed: processes over Zenoh against in-process, and realtime deadline misses; view: the "
                    "same lockstep run with and without `--view` and a subscribed Foxglove client; restart: the same "
                    "lockstep run with and without --restart, and each role's checkpoint size and time per tick "
-                   "(the first of --scenarios, default `default`, cut to --ticks, default 600)")
-    p.add_argument("--repeat", type=int, default=3, help="speed, distributed: runs per measurement (default 3)")
+                   "(the first of --scenarios, default `default`, cut to --ticks, default 600); ceiling: the real "
+                   "distributed run beside the same processes whose roles only exchange its messages (--variants "
+                   "null: no codec, codec: decoding and encoding them), ticks/s, misses and CPU per tick side by side")
+    p.add_argument("--repeat", type=int, default=None,
+                   help="speed, distributed, view, restart: runs per measurement (default 3); ceiling: (default 1)")
     p.add_argument("--scenarios", nargs="+", default=None, help="scenario names (default: all shipped)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds (default: 0 1 2)")
     p.add_argument("--strategies", nargs="+", default=None,
@@ -360,8 +371,13 @@ def build_parser(only_role: str | None = None) -> argparse.ArgumentParser:
 
     p.add_argument("--ticks", type=int, default=None,
                    help="ticks per run: distributed, lockstep (default: 300 up to 16 agents, 4800/N beyond, ≥ 60); "
+                   "ceiling, lockstep (default: 300 up to 4 agents, 3200/N beyond, ≥ 60); "
                    "view and restart (default 600); speed, of each domain size and of each agent-step form (default 2000)")
     add_distributed_arguments(p, skip=("--output", "--repeat", "--ticks"))
+    from supcov.app.bench_ceiling import VARIANTS
+
+    p.add_argument("--variants", nargs="+", choices=VARIANTS, default=list(VARIANTS),
+                   help="ceiling: which ceiling runs beside each real one (default: null codec)")
     p.set_defaults(func=_cmd_bench)
     return parser
 
