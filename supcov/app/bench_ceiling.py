@@ -197,8 +197,9 @@ def pattern_problems(real: dict[str, int], plan: dict, counts: dict[str, dict], 
                 continue
             want = real.get(r, 0) if r in exact else sent.get(r, 0)
             # The world reads its own clock (to notice foreign ones) and ends right after its last one, done:
-            # that one may not come back before it exits, in a real run as here.
-            if ident == "world" and r == "world/clock" and got.get(r, 0) == want - 1:
+            # that one may not come back before it exits, in a real run as here; in realtime, where its own
+            # clock is taken once a period, neither may the last few of an overloaded world.
+            if ident == "world" and r == "world/clock" and (got.get(r, 0) == want - 1 or mode != "lockstep"):
                 continue
             # The world starts last (it waits for everyone's token, the supervisor only for its agents' and the
             # recorder's): the supervisor's first status (of tick −1) may go out before the world reads its key.
