@@ -154,4 +154,4 @@ def test_a_null_payload_is_its_template_with_the_tick_time_and_number_in_place(t
         # Only those three fields differ from the template's message; the payload is a few bytes longer.
         _, orig, _ = wire.decode_sample(keys, key, payload, ctx)
         assert wire.encode(dataclasses.replace(obj, t=orig.t, k=orig.k), 0) == wire.encode(orig, 0), key
-        assert 0 < len(out) - len(payload) <= 14, (key, len(out), len(payload))
+        assert 0 < len(out) - len(payload) <= 8, (key, len(out), len(payload))   # k and seq at 5 bytes each
