@@ -770,15 +770,16 @@ def add_arguments(p, *, skip: tuple[str, ...] = ()) -> None:
     add("--realtime-seconds", type=float, default=None,
         help="distributed: realtime run length, simulated = wall s (default 20); ceiling: (default 5)")
     add("--dense", action="store_true", help="distributed: keep the 40 m square for every N (crowded)")
-    add("--no-lockstep", dest="lockstep", action="store_false", help="distributed: skip the lockstep part")
-    add("--no-realtime", dest="realtime", action="store_false", help="distributed: skip the realtime part")
+    add("--no-lockstep", dest="lockstep", action="store_false", help="distributed, ceiling: skip the lockstep part")
+    add("--no-realtime", dest="realtime", action="store_false", help="distributed, ceiling: skip the realtime part")
     add("--secure-agents", type=int, nargs="+", default=list(SECURE_AGENTS),
         help="distributed: agent counts of the secure-against-plain lockstep comparison (default: 4 16)")
     add("--no-secure", dest="secure", action="store_false", help="distributed: skip the secure-against-plain part")
     add("--keep", default=None,
-        help="distributed: keep scenarios and run folders here (default: a temp folder, removed unless a run failed)")
+        help="distributed, ceiling: keep scenarios and run folders here (default: a temp folder, removed unless a "
+        "run failed)")
     add("--run-timeout", type=float, default=1800.0,
-        help="distributed: --timeout of each `supcov run`, s (default 1800)")
+        help="distributed: --timeout of each `supcov run`, s (default 1800); ceiling: of each run, at most 600")
     if "--output" not in skip:
         add_output_file(p, help="also write the results as JSON to FILE")
 

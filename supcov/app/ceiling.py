@@ -601,8 +601,7 @@ class Recorder(Role):
         return 0
 
     def counts(self) -> dict:
-        # What it received is what the recorder of a real run records: drop the key it was counted under
-        # in the shared map (its own stats, never received) and keep the clocks' arrival times.
+        # What it received is what the recorder of a real run records; the clocks' arrival times give the rate.
         return {**super().counts(), "clock_times": self.clock_times}
 
 
