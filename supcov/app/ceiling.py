@@ -177,6 +177,15 @@ class Role:
         self.cpu_first: tuple[int, float] | None = None   # (tick, process CPU s) at this role's first tick
         self.cpu_last: tuple[int, float] | None = None    # and at its newest
 
+    def _listen(self):
+        """An inbox that every key this process reads in the real run feeds (its Zenoh callbacks)."""
+        from supcov.zenoh_io import Inbox
+
+        inbox = Inbox()
+        for key in self.me["reads"]:
+            self.z.subscribe(key, inbox.on_sample)
+        return inbox
+
     # --- puts -------------------------------------------------------------------
     def put(self, key: str, t: float, k: int, *, first: bool = False, done: bool | None = None) -> None:
         """Put ``key``'s template for tick ``k`` (time ``t``): its first payload, or the tick's of its cycle."""
@@ -209,8 +218,11 @@ class Role:
                                      deadline_misses=self.misses, final=final), seq)
 
     async def report(self, stop: asyncio.Event, progress) -> None:
-        """A stats report every second, as every node sends; stop when the launcher (the parent) is gone."""
-        pub = self.z.publisher(self.stats_key)
+        """A stats report every second, as every node sends (at its priority); stop when the launcher (the
+        parent) is gone."""
+        from supcov.node import STATS_PRIORITY
+
+        pub = self.z.publisher(self.stats_key, priority=STATS_PRIORITY)
         self._stats_pub = pub
         parent = self.plan.get("parent_pid")
         while not stop.is_set():
@@ -224,7 +236,9 @@ class Role:
                     stop.set()
 
     def final_stats(self, k: int) -> None:
-        pub = getattr(self, "_stats_pub", None) or self.z.publisher(self.stats_key)
+        from supcov.node import STATS_PRIORITY
+
+        pub = getattr(self, "_stats_pub", None) or self.z.publisher(self.stats_key, priority=STATS_PRIORITY)
         pub.put(self.stats_payload(k * self.dt, k, True))
         self.sent[self.stats_key] = self.sent.get(self.stats_key, 0) + 1
 
@@ -332,12 +346,8 @@ async def _pump(inbox, handle, timeout: float = POLL) -> bool:
 class World(Role):
     def __init__(self, *a):
         super().__init__(*a)
-        from supcov.zenoh_io import Inbox
-
         keys = self.keys
-        self.inbox = Inbox()
-        for key in self.me["reads"]:
-            self.z.subscribe(key, self.inbox.on_sample)
+        self.inbox = self._listen()
         self.inbox.set_quiet(frozenset({keys.clock()}))
         self.tokens = Tokens(self.z, keys)
         self.clock_key = keys.clock()
@@ -412,12 +422,8 @@ def plan_template(plan: dict, keys, key: str) -> Template | None:
 class Agent(Role):
     def __init__(self, *a):
         super().__init__(*a)
-        from supcov.zenoh_io import Inbox
-
         keys = self.keys
-        self.inbox = Inbox()
-        for key in self.me["reads"]:
-            self.z.subscribe(key, self.inbox.on_sample)
+        self.inbox = self._listen()
         self.clock_key = keys.clock()
         self.state_key = next(k for k in self.me["reads"] if k.endswith("/state"))
         self.guidance_key = next(k for k in self.me["reads"] if k.endswith("/guidance"))
@@ -476,12 +482,8 @@ class Agent(Role):
 class Supervisor(Role):
     def __init__(self, *a):
         super().__init__(*a)
-        from supcov.zenoh_io import Inbox
-
         keys = self.keys
-        self.inbox = Inbox()
-        for key in self.me["reads"]:
-            self.z.subscribe(key, self.inbox.on_sample)
+        self.inbox = self._listen()
         self.clock_key = keys.clock()
         if self.mode == "lockstep":
             self.inbox.set_quiet(frozenset({self.clock_key}))

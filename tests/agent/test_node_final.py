@@ -9,6 +9,7 @@ agent lost.
 from __future__ import annotations
 
 import asyncio
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -21,34 +22,8 @@ from supcov.node import NodeConfig, Runtime
 
 TINY = Path(__file__).resolve().parents[1] / "data" / "tiny.toml"
 
-
-class FakePublisher:
-    def __init__(self):
-        self.last = None
-        self.payloads: list[bytes] = []
-
-    def put(self, payload: bytes) -> None:
-        self.payloads.append(payload)
-        self.last = payload
-
-
-class FakeNode:
-    """What the agent node uses of a ZenohNode: declarations (recorded) and republishing."""
-
-    def __init__(self):
-        self.publishers: dict[str, FakePublisher] = {}
-
-    def subscribe(self, key, cb):
-        pass
-
-    def declare_token(self, key):
-        return object()
-
-    def publisher(self, key, **kw):
-        return self.publishers.setdefault(key, FakePublisher())
-
-    def republish(self, keys=None):
-        return 0
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from fake_zenoh import FakeNode  # noqa: E402
 
 
 @pytest.mark.timeout(30)

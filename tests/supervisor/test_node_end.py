@@ -8,6 +8,7 @@ Driven here in-process with the node's own inboxes and a fake clock, in the orde
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from supcov import wire
@@ -18,38 +19,8 @@ from supervisor.node import SupervisorNode
 
 TINY = Path(__file__).resolve().parents[1] / "data" / "tiny.toml"
 
-
-class FakePublisher:
-    def __init__(self):
-        self.last = None
-        self.payloads: list[bytes] = []
-
-    def put(self, payload: bytes) -> None:
-        self.payloads.append(payload)
-        self.last = payload
-
-
-class FakeNode:
-    """What the supervisor node uses of a ZenohNode: declarations (recorded) and the link state."""
-
-    def __init__(self):
-        self.stale, self.generation = False, 0
-        self.publishers: dict[str, FakePublisher] = {}
-
-    def subscribe(self, key, cb):
-        pass
-
-    def watch_liveliness(self, key, on_appeared, on_gone, history=True):
-        pass
-
-    def declare_token(self, key):
-        return object()
-
-    def publisher(self, key, **kw):
-        return self.publishers.setdefault(key, FakePublisher())
-
-    def republish(self, keys=None):
-        return 0
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from fake_zenoh import FakeNode  # noqa: E402
 
 
 class FakeClock:
