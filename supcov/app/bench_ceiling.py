@@ -31,7 +31,6 @@ import os
 import secrets
 import shutil
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -39,7 +38,7 @@ from pathlib import Path
 
 import msgpack
 
-from supcov.app.bench_distributed import (DT, ProcSampler, _f, _load, _med, run_distributed_once, write_scenario)
+from supcov.app.bench_distributed import (DT, _f, _load, _med, run_distributed_once, run_sampled, write_scenario)
 from supcov.app.ceiling import VARIANTS, templates_from_recording
 
 LOCKSTEP_AGENTS = (4, 16, 64)
@@ -99,14 +98,7 @@ def run_ceiling_once(scenario: Path, sc, mode: str, variant: str, ticks: int, te
     argv = [sys.executable, "-m", "supcov.app.ceiling", str(plan_path), f"{timeout:g}"]
     load = os.getloadavg()
     t0 = time.time()
-    with open(run_dir / "launcher.log", "wb") as log:
-        proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
-        with ProcSampler(proc.pid) as sampler:
-            try:
-                status = proc.wait(timeout=timeout + 60)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                status = proc.wait()
+    status, sampler = run_sampled(argv, run_dir / "launcher.log", timeout + 60)
     res = {"mode": mode, "variant": variant, "n": sc.n_agents, "ticks_planned": ticks, "status": status,
            "wall": time.time() - t0, "load": load, "run_dir": str(run_dir), "error": ""}
     counts = {}

@@ -402,6 +402,21 @@ def _children_cpu() -> float:
     return ru.ru_utime + ru.ru_stime
 
 
+def run_sampled(argv: list[str], log_path: Path, timeout: float) -> tuple[int, ProcSampler]:
+    """Run a launcher (``argv``) to its end, its output to ``log_path``, while a ProcSampler reads it and its
+    descendants from /proc; killed after ``timeout`` s (a benchmark never hangs). Its exit status and the
+    sampler."""
+    with open(log_path, "wb") as log:
+        proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        with ProcSampler(proc.pid) as sampler:
+            try:
+                status = proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                status = proc.wait()
+    return status, sampler
+
+
 def run_distributed_once(scenario: Path, n: int, mode: str, out: Path, timeout: float,
                          secure: bool = False) -> RunResult:
     argv = [sys.executable, "-m", "supcov.app.cli", "run", str(scenario), "--time-mode", mode, "--speed", "1",
@@ -409,14 +424,7 @@ def run_distributed_once(scenario: Path, n: int, mode: str, out: Path, timeout: 
     load = os.getloadavg()
     cpu0 = _children_cpu()
     t0 = time.time()
-    with open(out.parent / f"{out.name}.log", "wb") as log:
-        proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
-        with ProcSampler(proc.pid) as sampler:
-            try:
-                status = proc.wait(timeout=timeout + 120)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                status = proc.wait()
+    status, sampler = run_sampled(argv, out.parent / f"{out.name}.log", timeout + 120)
     t1 = time.time()
     res = RunResult(n=n, mode=mode, status=status, wall=t1 - t0, run_dir=str(out), load=load,
                     cpu=_children_cpu() - cpu0, secure=secure)
