@@ -67,7 +67,6 @@ class AgentNode:
         self._partial_since: float | None = None
         self._resumed_at: int | None = None  # tick it resumed at after missing ticks (lockstep)
         self.last_k = -1
-        self.over = False
         self.last_clock: tuple[float, int] | None = None   # (t, k) of the world's last clock, once it came
         self.heard_world: float | None = None  # monotonic time of the world's last clock or state
         self.guidance_timeout = guidance_timeout
@@ -96,8 +95,8 @@ class AgentNode:
             self.pending = obj
         elif kind == "clock":
             self.rt.t, self.rt.k = obj.t, obj.k
-            if obj.done and not self.over:
-                self.over, self.last_clock = True, (obj.t, obj.k)
+            if obj.done and self.last_clock is None:
+                self.last_clock = (obj.t, obj.k)
         elif kind == "guidance":
             # What rides on it first, in the order the engine hands them over: pose, patch, guidance.
             if obj.sup_p is not None:
@@ -231,7 +230,7 @@ class AgentNode:
             self.z.republish()  # the outputs of the restored tick, in case the originals never left
             self.rt.resumed_at(self.last_k + 1)
         last_turn = started
-        while not stop.is_set() and not self.over:
+        while not stop.is_set() and self.last_clock is None:
             self.inbox.set_quiet(self._quiet_idle if self.pending is None else self._quiet_waiting)
             await pump(self.inbox, self.handle)
             now = time.monotonic()

@@ -1160,16 +1160,14 @@ _STATE_IDS_MAX = 65_536
 def _state_ids(team: str, agent: int) -> bytes:
     b = _STATE_IDS.get((team, agent))
     if b is None:
-        b = b"".join(map(_pack_one, ("team", team, "agent", agent)))
+        b = b"".join(map(_pack, ("team", team, "agent", agent)))
         if len(_STATE_IDS) < _STATE_IDS_MAX:
             _STATE_IDS[team, agent] = b
     return b
 
 
-_pack_one = _pack
 
-
-_EMPTY_NBRS = b"".join(map(_pack_one, ("nbrs", {"dtype": DTYPE, "shape": [0, 2], "data": b""})))
+_EMPTY_NBRS = b"".join(map(_pack, ("nbrs", {"dtype": DTYPE, "shape": [0, 2], "data": b""})))
 
 
 def encode_each(msgs: Sequence[Any], seqs: Sequence[int]) -> Iterator[bytes]:
@@ -1183,7 +1181,7 @@ def encode_each(msgs: Sequence[Any], seqs: Sequence[int]) -> Iterator[bytes]:
             if prefix is None and type(k) is int and -1 <= k <= K_MAX:
                 t0, k0 = _fast_f(t), k
                 if t0 is not None and t0 != 0.0:   # ±0 compare equal but differ in bits: no shared prefix
-                    prefix = b"".join(map(_pack_one, ("v", SCHEMA_VERSION, "type", "state", "t", t0, "k", k0, "seq")))
+                    prefix = b"".join(map(_pack, ("v", SCHEMA_VERSION, "type", "state", "t", t0, "k", k0, "seq")))
                     prefix = b"\x8b" + prefix   # a map of 11 entries
             if (prefix is not None and type(t) in _FLOAT_TYPES and t == t0 and type(k) is int and k == k0
                     and type(team) is str and type(agent) is int and 0 <= agent <= SEQ_MAX):
@@ -1193,9 +1191,9 @@ def encode_each(msgs: Sequence[Any], seqs: Sequence[int]) -> Iterator[bytes]:
                         nbrs = _EMPTY_NBRS
                     else:
                         nbrs = _fast_points(nb)
-                        nbrs = None if nbrs is None else _pack_one("nbrs") + _pack_one(nbrs)
+                        nbrs = None if nbrs is None else _pack("nbrs") + _pack(nbrs)
                     if nbrs is not None:
-                        yield b"".join((prefix, _pack_one(seq), _state_ids(team, agent),
+                        yield b"".join((prefix, _pack(seq), _state_ids(team, agent),
                                         _STATE_XYT.pack(b"\xa1x\xcb", x, b"\xa1y\xcb", y, b"\xa5theta\xcb", th), nbrs))
                         continue
         yield encode(msg, seq)
