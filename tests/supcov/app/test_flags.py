@@ -207,8 +207,10 @@ def _launched(*args: str) -> list[list[str]]:
 
 @pytest.mark.timeout(60)
 def test_every_command_line_of_the_deploy_script_parses_with_the_current_spellings(capsys):
-    lines = _launched("router", "world", "record:lab1.mcap", "supervisor:t0", "agent:t0:0", "--", "default", "lab1",
-                      "tcp/127.0.0.1:7447", "--seed", "3", "--time-mode", "realtime", "--speed", "2")
+    # The router alone: on a host with other roles the script stops its router once they are done, which
+    # with `echo` roles can be before the router's own echo has run.
+    run = ("--", "default", "lab1", "tcp/127.0.0.1:7447", "--seed", "3", "--time-mode", "realtime", "--speed", "2")
+    lines = _launched("router", *run) + _launched("world", "record:lab1.mcap", "supervisor:t0", "agent:t0:0", *run)
     assert sorted(argv[0] for argv in lines) == ["agent", "record", "router", "supervisor", "world"]
     for argv in lines:
         ns, err = parse(capsys, argv)
