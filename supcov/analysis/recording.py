@@ -60,13 +60,29 @@ class Recording:
         return (self.end_ns - self.start_ns) / 1e9 if self.start_ns is not None else 0.0
 
     def lost_agents(self) -> list[dict]:
-        """Agents a supervisor declared lost, with the first time it said so."""
-        seen: dict[str, float] = {}
-        for team, sts in self.log.statuses.items():
-            for s in sorted(sts, key=lambda s: s.k):
-                for i in s.lost:
-                    seen.setdefault(f"{team}/{i}", s.t)
-        return [{"agent": a, "t": t} for a, t in sorted(seen.items(), key=lambda x: x[1])]
+        """Every agent a supervisor declared lost, in the order of the first time it did.
+
+        Each entry: ``agent`` (``team/index``), ``t`` (s, simulated: when it was first declared lost),
+        ``spells`` (each time it was lost: ``{"lost": s, "back": s or None}``, ``back`` the time of the
+        first status that no longer lists it, i.e. its supervisor re-admitted it) and ``at_end`` (still
+        listed lost in its team's last status).  Read off the statuses, which every recording has, so an
+        older recording gives the same fields.
+        """
+        out: dict[str, dict] = {}
+        for team in self.log.statuses:
+            listed: set[int] = set()
+            # One status per tick, in tick order (a tick with two different ones has none: one is forged).
+            for s in self.log._team_statuses(team)[0]:
+                now = set(s.lost)
+                for i in sorted(now - listed):
+                    e = out.setdefault(f"{team}/{i}", {"agent": f"{team}/{i}", "t": s.t, "spells": []})
+                    e["spells"].append({"lost": s.t, "back": None})
+                for i in listed - now:
+                    out[f"{team}/{i}"]["spells"][-1]["back"] = s.t
+                listed = now
+        for e in out.values():
+            e["at_end"] = e["spells"][-1]["back"] is None
+        return sorted(out.values(), key=lambda e: (e["t"], e["agent"]))
 
     def health(self) -> dict:
         """Counters summed over every process's newest report (plus what the file itself rejected)."""

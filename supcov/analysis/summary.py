@@ -242,8 +242,33 @@ def summary_table(s: dict) -> str:
         ("sim time / wall time", f"{s['sim_time']:.1f} s / {s['wall_time']:.2f} s"
                                   + (f" ({s['realtime_factor']:.0f}× real time)" if s.get("realtime_factor") else "")),
     ]
-    for key in ("lost_agents", "deadline_misses", "invalid_messages", "implausible_messages", "dropped_messages"):
+    if "lost_agents" in s:
+        rows.append(("lost agents", lost_in_words(s["lost_agents"])))
+    if "lost_at_end" in s:
+        rows.append(("lost at the end", fmt(s["lost_at_end"])))
+    for key in ("deadline_misses", "invalid_messages", "implausible_messages", "dropped_messages"):
         if key in s:
             rows.append((key.replace("_", " "), fmt(s[key])))
     width = max(len(r[0]) for r in rows)
     return "\n".join(f"  {name:<{width}}  {value}" for name, value in rows)
+
+
+def lost_in_words(entries: list) -> str:
+    """``lost_agents`` for people: ``t0/1 (lost 3.2 s, back 9.1 s), t0/3 (lost 12 s)``, or ``none``.
+
+    Also reads the older forms a summary.json may hold: bare names, and ``{"agent", "t"}`` without spells
+    (the first time it was lost, whether it came back unknown).
+    """
+    out = []
+    for e in entries:
+        if not isinstance(e, dict):
+            out.append(str(e))
+            continue
+        spells = e.get("spells")
+        if spells is None:
+            out.append(f"{e.get('agent')} (lost {e['t']:.4g} s)" if "t" in e else str(e.get("agent")))
+            continue
+        said = [f"lost {sp['lost']:.4g} s" + (f", back {sp['back']:.4g} s" if sp.get("back") is not None else "")
+                for sp in spells]
+        out.append(f"{e.get('agent')} ({'; '.join(said)})")
+    return ", ".join(out) if out else "none"

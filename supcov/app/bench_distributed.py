@@ -129,6 +129,7 @@ class RunResult:
     median_tick: float = math.nan    # s, median gap between consecutive clocks
     load: tuple = ()                 # load average (1, 5, 15 min) when the run started
     lost_at_end: int = 0             # agents reported lost at the final time (shutdown order, not a loss)
+    readmitted: int = 0              # agents lost for a while and re-admitted (said, not counted in ``lost``)
     cpu: float = math.nan            # s of CPU (user + system) of the launcher and all it started
     per_role: dict = field(default_factory=dict)  # role → CPU ms per tick (median, max), peak RSS, private and PSS MB
     secure: bool = False
@@ -462,9 +463,8 @@ def run_distributed_once(scenario: Path, n: int, mode: str, out: Path, timeout: 
         # A supervisor still busy when the run ends sees its agents' tokens go as they exit and reports them
         # lost at the final time: that is shutdown, not a loss during the run.
         t_end = (max(ticks) if ticks else 0) * DT - DT / 2
-        res.lost = list(summary.get("launcher_lost", [])) + [a["agent"] for a in summary.get("lost_agents", [])
-                                                              if a["t"] < t_end]
-        res.lost_at_end = sum(1 for a in summary.get("lost_agents", []) if a["t"] >= t_end)
+        lost, res.readmitted, res.lost_at_end = losses_of(summary.get("lost_agents", []), t_end)
+        res.lost = list(summary.get("launcher_lost", [])) + lost
         res.failed = list(summary.get("failed", []))
     else:
         res.deadline_misses = sum(by_role.values())
@@ -501,7 +501,28 @@ def _f(x: float, spec: str) -> str:
 
 
 def _lost_text(r: RunResult) -> str:
-    return f"lost {len(r.lost)}" + (f" (+{r.lost_at_end} reported at the end)" if r.lost_at_end else "")
+    return (f"lost {len(r.lost)}" + (f" (+{r.readmitted} re-admitted)" if r.readmitted else "")
+            + (f" (+{r.lost_at_end} reported at the end)" if r.lost_at_end else ""))
+
+
+def losses_of(lost_agents: list, t_end: float) -> tuple[list[str], int, int]:
+    """A summary's ``lost_agents`` as (lost for good during the run, re-admitted, reported lost only at ``t_end``).
+
+    An agent that came back is no loss of the run; one listed lost from ``t_end`` (s) on is a supervisor
+    seeing its agents leave at the end.  Entries without ``spells`` (older summaries) count as never back.
+    """
+    lost, readmitted, at_end = [], 0, 0
+    for a in lost_agents:
+        spells = a.get("spells") or [{"lost": a["t"], "back": None}]
+        if any(sp.get("back") is not None for sp in spells):
+            readmitted += 1
+        last = spells[-1]
+        if last.get("back") is None:
+            if last["lost"] < t_end:
+                lost.append(a["agent"])
+            else:
+                at_end += 1
+    return lost, readmitted, at_end
 
 
 def default_ticks(n: int) -> int:

@@ -400,7 +400,8 @@ def run_summary(rec: Recording, arr: RunArrays, *, wall_time: float | None = Non
 
     What ``supcov run`` (launch.write_run_outputs) and ``supcov report`` both write; ``extra`` adds fields.
     """
-    fields = {"lost_agents": rec.lost_agents(), **rec.health(), **(extra or {})}
+    lost = rec.lost_agents()
+    fields = {"lost_agents": lost, "lost_at_end": sum(1 for e in lost if e["at_end"]), **rec.health(), **(extra or {})}
     summary = summarise(rec.scenario, arr, strategy=rec.strategy, seed=rec.seed,
                         wall_time=rec.wall_time if wall_time is None else wall_time, mode=rec.mode, extra=fields)
     checks = check_done(rec.scenario, arr, lost_array(rec, arr), mode=rec.mode, missing_ticks=missing_ticks(rec, arr))

@@ -42,7 +42,7 @@ def test_the_fields_a_recording_adds_are_documented_and_nothing_more(tmp_path):
     rec = Recording(path=tmp_path / "x.mcap", scenario=sc, keys=Keys(run="r"), meta={}, log=RunLog(sc))
     # supcov.app.launch's extras, and the mark of a summary `supcov report` wrote for a killed launcher
     # and every team's done checked against the recorded poses (supcov.app.report.run_summary)
-    added = {"lost_agents", *rec.health(), "launcher_lost", "failed", "interrupted", "restarts", "summary_by",
+    added = {"lost_agents", "lost_at_end", *rec.health(), "launcher_lost", "failed", "interrupted", "restarts", "summary_by",
              "done_check"}
     _, recording_adds = documented()
     assert added == recording_adds

@@ -178,6 +178,26 @@ def test_whole_run_with_ramps_tracking_gaps_and_a_lost_agent_agrees_within_the_b
         assert (np.abs(view - sup.field.a) <= ex.tolerance(view)).all()
 
 
+
+def test_summary_of_a_run_with_an_agent_lost_and_readmitted_says_when_and_does_not_fail_it(whole):
+    """The summary `supcov run` and `supcov report` write of the whole run: the agent lost over ticks 160–199
+    is listed with that spell and its return at tick 200, none is lost at the end, the table says so, and
+    the run still reaches its goal (what `supcov run`'s exit status follows: a return is no failure)."""
+    from supcov.analysis.summary import summary_table
+
+    path, eng = whole
+    lost_id, dt = eng.agents[-1], eng.sc.run.dt
+    rec = load_recording(path)
+    s = rpt.run_summary(rec, rec.log.arrays())
+    name = f"{lost_id.team}/{lost_id.agent}"
+    assert s["lost_agents"] == [{"agent": name, "t": pytest.approx(LOSS[0] * dt), "at_end": False,
+                                 "spells": [{"lost": pytest.approx(LOSS[0] * dt), "back": pytest.approx(LOSS[1] * dt)}]}]
+    assert s["lost_at_end"] == 0 and s["goal_reached"] and s["impossible"] == []
+    rows = {ln.strip().split("  ", 1)[0]: ln.strip().split("  ", 1)[1].strip() for ln in summary_table(s).splitlines()
+            if ln.startswith("  lost")}
+    assert rows == {"lost agents": f"{name} (lost {LOSS[0] * dt:.4g} s, back {LOSS[1] * dt:.4g} s)",
+                    "lost at the end": "0"}
+
 BUGS = {
     # sensing at the segment's end for the whole segment: wrong only while γ ramps
     "sense taken at the end": lambda f: lambda g, x0, y0, x1, y1, s0, s1, dt, m, r: f(g, x0, y0, x1, y1, s1, s1, dt,
