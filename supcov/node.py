@@ -182,6 +182,13 @@ class Out:
 CLOSED_SILENCE = 2.0       # s; between the stats period (1 s) and the node lease (3 s)
 # How long a DELETE waits before it counts: when this node's own router link drops, Zenoh
 # reports every remote token gone, and the session is replaced (see ZenohNode) within this.
+# It is also how long a departing process's final report may trail its token's DELETE and still
+# make the departure a leave rather than a loss.  Measured (docs/choices.md, Losing a process): the
+# report is put before the session closes and is never lost with it, but the DELETE, a declaration,
+# may overtake it on the router's link to the judge; it then arrives right behind, on the same link
+# and receiving thread, within 0.5 ms in 240 departures (4.5 ms at the data priority behind a data
+# backlog).  Only a receiving thread stalled this long between two batches while its event loop
+# runs could make a departure a loss; Alive then says so (Alive.late_finals).
 GONE_GRACE = 0.3           # s
 # Zenoh priority of the stats reports (heartbeats); data travels at Zenoh's default, "data".
 STATS_PRIORITY = "real_time"
@@ -246,6 +253,10 @@ class Alive:
         self._pending: dict[str, tuple[float, int]] = {}  # DELETE seen (time, session generation)
         self._final_k: dict[str, tuple[int, float]] = {}  # process → (tick, arrival) of its final report, if newest
         self.leaving: dict[str, tuple[int, float, float]] = {}  # DELETE after a final report: (tick, t_del, heard)
+        # Processes whose final report came only after their DELETE had been judged (a loss): (name, tick of
+        # the report, s between the DELETE and the report).  Said, not undone: the role has acted on the loss.
+        self.late_finals: list[tuple[str, int, float]] = []
+        self._deleted_at: dict[str, float] = {}  # gone by a judged DELETE → when that DELETE arrived
         self._returned: list[str] = []
         self._z = z
         self._stats_names: dict[str, str] = {}
@@ -275,6 +286,12 @@ class Alive:
                 self.last_heard[n] = m.t
                 if getattr(got, "final", False):
                     self._final_k[n] = (got.k, m.t)
+                    t_del = self._deleted_at.pop(n, None)
+                    if t_del is not None and n in self.gone_names and m.t >= t_del:
+                        self.late_finals.append((n, got.k, m.t - t_del))
+                        log.warning("the final report of %s (tick %d) arrived %.3f s after its token's DELETE, "
+                                    "later than the %.1f s the DELETE waits for it: its departure was taken for "
+                                    "a loss", n, got.k, m.t - t_del, GONE_GRACE)
                     continue  # a process saying it leaves is not coming back
                 self._final_k.pop(n, None)
                 if n in self.gone_names and m.t > self._gone_at.get(n, math.inf):
@@ -289,6 +306,7 @@ class Alive:
                 self.leaving.pop(n, None)
                 if ev.t >= self._final_k.get(n, (0, -math.inf))[1]:
                     self._final_k.pop(n, None)   # a token declared after its final report: running again
+                self._deleted_at.pop(n, None)
                 was_away = n in self.absent or n in self.gone_names
                 self.absent.pop(n, None)
                 self.gone_names.discard(n)
@@ -312,6 +330,8 @@ class Alive:
                 self.leaving[n] = (self._final_k[n][0], t_del, heard)
             else:
                 self._judge_delete(n, t_del, heard, now, lost)
+                if n in lost and n not in self._final_k:
+                    self._deleted_at[n] = t_del   # a final report that comes after this is said (late_finals)
         for n, (k_final, t_del, heard) in list(self.leaving.items()):
             # The world went on past the tick the process last knew: it left mid-run (SIGTERM, an
             # error), not because the run was over; that it said so first makes it no less gone.

@@ -324,3 +324,55 @@ def test_without_the_role_s_clock_a_departure_is_judged_as_before():
     alive, keys, clock, _ = make(lost_timeout=0.0)
     _leaves(alive, keys, clock, k_final=3)
     assert alive.update() == ["agent/t0/0"]
+
+
+# ---------------------------------------------------------------------------
+# The DELETE may overtake the final report sent before it (docs/choices.md, Losing a process: measured
+# within 0.5 ms); the DELETE waits GONE_GRACE for it.  The worst orders on each side of that bound.
+
+def _delete_then_wait(alive, keys, clock, wait):
+    """agent t0/0 reports at tick 1; its DELETE arrives; the judge (at tick 2) updates at once and again just
+    before ``wait`` s have passed; then its final report of tick 3 arrives ``wait`` s after the DELETE."""
+    key = keys.alive("agent", "t0", 0)
+    alive.inbox.on_appeared(key)
+    beat(alive, keys, "agent/t0/0", report("agent/t0/0", k=1))
+    assert alive.update(1) == []
+    clock.t += 0.5
+    alive.inbox.on_gone(key)
+    got = alive.update(2)
+    clock.t += wait - 1e-4
+    got += alive.update(2)
+    clock.t += 1e-4
+    beat(alive, keys, "agent/t0/0", report("agent/t0/0", k=3, final=True))
+    return got
+
+
+@pytest.mark.parametrize("lost_timeout", [0.0, 30.0], ids=["realtime", "lockstep"])
+def test_a_final_report_trailing_its_delete_by_just_under_the_grace_still_makes_a_departure(lost_timeout):
+    alive, keys, clock, _ = make(lost_timeout=lost_timeout)
+    assert _delete_then_wait(alive, keys, clock, GONE_GRACE - 1e-3) == []
+    clock.t += 2e-3                          # the grace is over, the report is in: a departure
+    assert alive.update(2) == [] and "agent/t0/0" in alive.leaving
+    assert alive.update(3) == [] and alive.late_finals == [] and "agent/t0/0" not in alive.gone_names
+
+
+@pytest.mark.parametrize("lost_timeout", [0.0, 30.0], ids=["realtime", "lockstep"])
+def test_a_final_report_later_than_the_grace_leaves_the_loss_standing_and_is_said(lost_timeout):
+    """Past the bound the DELETE is judged without the report (a closed session: lost at once); the report
+    that comes after is neither a return nor silent: it is listed in ``late_finals`` with its delay."""
+    alive, keys, clock, _ = make(lost_timeout=lost_timeout)
+    assert _delete_then_wait(alive, keys, clock, GONE_GRACE + 0.1) == ["agent/t0/0"]
+    assert alive.update(2) == [] and alive.take_returned() == []
+    assert [(n, k) for n, k, _ in alive.late_finals] == [("agent/t0/0", 3)]
+    assert alive.late_finals[0][2] == pytest.approx(GONE_GRACE + 0.1)
+    assert "agent/t0/0" in alive.gone_names and not alive.waited_for("agent/t0/0")
+
+
+def test_a_repeat_of_a_final_report_already_judged_is_not_called_late():
+    """Left mid-run after its final report (lost once the world goes on): a repeat of that report is no news."""
+    alive, keys, clock, _ = make(lost_timeout=0.0)
+    _leaves(alive, keys, clock, k_final=3)
+    assert alive.update(4) == ["agent/t0/0"]
+    beat(alive, keys, "agent/t0/0", report("agent/t0/0", k=3, final=True))
+    alive.update(5)
+    assert alive.late_finals == []
