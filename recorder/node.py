@@ -81,8 +81,9 @@ def plan_output(path: Path, run_id: str, cont: bool) -> tuple[Path, dict[str, di
 
 class RecorderNode:
     def __init__(self, rt: Runtime, z: ZenohNode, path: Path, flush_interval: float, compression: str,
-                 cont: bool = False):
+                 cont: bool = False, clock=time.monotonic):
         self.rt, keys = rt, rt.keys
+        self.clock = clock   # s, monotonic: the drain deadline and the settle's quiet (a test passes its own)
         target, segment = plan_output(path, rt.cfg.run_id, cont)
         meta = run_metadata(scenario_name=rt.sc.name, run_id=rt.cfg.run_id, mode=rt.cfg.mode, seed=rt.seed,
                             scenario_toml=rt.sc.source,
@@ -102,7 +103,9 @@ class RecorderNode:
         self.alive = Alive(z, keys)
         self.final_from: set[str] = set()
         self.world_done = False
-        self.last_arrival = time.monotonic()   # of any sample, s (monotonic clock); written on Zenoh's thread
+        self.last_arrival = clock()   # of any sample, s (monotonic clock); written on Zenoh's thread
+        self.settling = asyncio.Event()   # every final report is in (or the drain deadline passed): settling
+        self.settle_looks = 0             # times the settle looked at the quiet again (tests wait on it)
         if rt.cfg.zenoh.certs:
             # Imported here: the ACL plan pulls in the certificate code (cryptography), which only a
             # secure run needs.
@@ -125,7 +128,7 @@ class RecorderNode:
 
     def _on_sample(self, key: str, payload: bytes) -> None:
         """Runs on Zenoh's thread: enqueue only."""
-        self.last_arrival = time.monotonic()
+        self.last_arrival = self.clock()
         self.mcap.write(key, payload, time.time_ns())
         if key == self._clock_key or key.startswith(self._stats_prefix):
             self.control.on_sample(key, payload)
@@ -166,16 +169,19 @@ class RecorderNode:
                 await self.control.wait(timeout=0.5)
                 self._handle_control()
             self.control.wake_at = 1   # now each final report may be the last one awaited
-            deadline = time.monotonic() + DRAIN_TIMEOUT
-            while not self._everyone_reported() and time.monotonic() < deadline:
+            deadline = self.clock() + DRAIN_TIMEOUT
+            while not self._everyone_reported() and self.clock() < deadline:
                 await self.control.wait(timeout=0.1)
                 self._handle_control()
             missing = self.alive.present - {"recorder"} - self.final_from
             if missing:
                 self.rt.log.warning("finishing without final reports from: %s", ", ".join(sorted(missing)))
-            # Data overtaken by the final reports (SETTLE): record until the bus has been quiet that long.
-            while (quiet := time.monotonic() - self.last_arrival) < SETTLE and time.monotonic() < deadline:
-                await asyncio.sleep(SETTLE - quiet)
+            self.settling.set()
+            # Data overtaken by the final reports (SETTLE): record until the bus has been quiet that long, but
+            # never past the drain deadline (a flood, or a stranger putting garbage, cannot hold the file open).
+            while (quiet := self.clock() - self.last_arrival) < SETTLE and self.clock() < deadline:
+                await asyncio.sleep(min(SETTLE - quiet, deadline - self.clock()))
+                self.settle_looks += 1
         finally:
             stats = self.mcap.finish()
             self.rt.dropped += stats.dropped
