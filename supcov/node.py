@@ -190,6 +190,10 @@ CLOSED_SILENCE = 2.0       # s; between the stats period (1 s) and the node leas
 # backlog).  Only a receiving thread stalled this long between two batches while its event loop
 # runs could make a departure a loss; Alive then says so (Alive.late_finals).
 GONE_GRACE = 0.3           # s
+# A judge that did not look for longer than this was stopped or starved (the roles look at least every
+# POLL): what arrived meanwhile may still be on its way to its inboxes (its receiving thread was stopped
+# too), so its next look gives no verdict by time (Alive._note_time_away).
+JUDGE_AWAY = 1.0           # s; the stats period: a shorter gap cannot have hidden a whole report
 # Zenoh priority of the stats reports (heartbeats); data travels at Zenoh's default, "data".
 STATS_PRIORITY = "real_time"
 
@@ -257,6 +261,9 @@ class Alive:
         # the report, s between the DELETE and the report).  Said, not undone: the role has acted on the loss.
         self.late_finals: list[tuple[str, int, float]] = []
         self._deleted_at: dict[str, float] = {}  # gone by a judged DELETE → when that DELETE arrived
+        self._looked: float | None = None   # when update() last ran (s, this clock)
+        self._hold_until = -math.inf        # after this judge's own time away: no verdict by time before this
+        self._held = False                  # the last update gave no verdict for that reason
         self._returned: list[str] = []
         self._z = z
         self._stats_names: dict[str, str] = {}
@@ -279,6 +286,7 @@ class Alive:
         ``k``: the newest world clock tick the role has handled (None: the role is the world, or
         does not follow the clock; a departure after a final report is then judged at once).
         """
+        self._note_time_away()
         for m in self.beats.drain():
             n = self._stats_names.get(m.key)
             got = self._judge(m.key, m.payload, m.t) if n is not None else None
@@ -319,8 +327,9 @@ class Alive:
                 self._pending[n] = (ev.t, self._z.generation)
         now = self.clock()
         lost = []
+        held = self._held = now < self._hold_until
         for n, (t_del, gen) in list(self._pending.items()):
-            if now - t_del < GONE_GRACE:
+            if now - t_del < GONE_GRACE or held:
                 continue
             del self._pending[n]
             if self._z.stale or self._z.generation != gen:
@@ -339,12 +348,26 @@ class Alive:
                 del self.leaving[n]
                 self._judge_delete(n, t_del, heard, now, lost)
         for n, heard in list(self.absent.items()):
-            if now - heard >= self.lost_timeout:
+            if now - heard >= self.lost_timeout and not held:
                 del self.absent[n]
                 lost.append(n)
         for n in lost:
             self.declare_gone(n, now)
         return lost
+
+    def _note_time_away(self) -> None:
+        """If this judge has not looked for over JUDGE_AWAY s (stopped, starved), hold its verdicts by time.
+
+        Its inboxes may not yet hold what arrived meanwhile: an absent process's return, a final report
+        behind a DELETE.  So no DELETE or silence is judged for GONE_GRACE from now, and not before a later
+        look, once the receiving thread has had the role's handling time to deliver the backlog.  A judge
+        always that slow is not held twice in a row: it still judges, every other look.
+        """
+        now = self.clock()
+        away = now - self._looked if self._looked is not None else 0.0
+        self._looked = now
+        if away > JUDGE_AWAY and not self._held:
+            self._hold_until = now + GONE_GRACE
 
     def _judge_delete(self, n: str, t_del: float, heard: float, now: float, lost: list[str]) -> None:
         """A DELETE after ``heard`` (the last sign of life): closed session (lost at once) or late process."""

@@ -14,7 +14,7 @@ import pytest
 from supcov import wire
 from supcov.keys import Keys
 from supcov.messages import NodeStats
-from supcov.node import CLOSED_SILENCE, GONE_GRACE, Alive, NodeConfig, Runtime, stats_key_of
+from supcov.node import CLOSED_SILENCE, GONE_GRACE, JUDGE_AWAY, NODE_LEASE_MS, Alive, NodeConfig, Runtime, stats_key_of
 
 TINY = Path(__file__).resolve().parents[1] / "data" / "tiny.toml"
 
@@ -70,6 +70,16 @@ def beat(alive, keys, name, payload=None):
     alive.beats.on_sample(stats_key_of(keys, name), report(name) if payload is None else payload)
 
 
+def look(alive, clock, seconds: float, k: int | None = None, step: float = 0.25) -> list[str]:
+    """``seconds`` pass with the judge looking every ``step`` s, as the roles do (every node.POLL at least);
+    the names it declared gone meanwhile."""
+    lost, end = [], clock.t + seconds
+    while clock.t < end:
+        clock.t = min(end, clock.t + step)
+        lost += alive.update(k)
+    return lost
+
+
 def test_heartbeats_are_the_stats_keys():
     alive, keys, _, z = make()
     assert z.subscribed == [keys.stats("agent", "t0/0"), keys.stats("supervisor", "t0")]
@@ -92,13 +102,13 @@ def test_a_token_gone_after_a_long_silence_is_late_then_lost_after_the_timeout()
     alive.inbox.on_appeared(keys.alive("agent", "t0", 0))
     beat(alive, keys, "agent/t0/0")
     alive.update()
-    clock.t += CLOSED_SILENCE + 1.0        # a lease expiry: silence before the DELETE
+    heard = clock.t
+    assert look(alive, clock, CLOSED_SILENCE + 1.0) == []    # a lease expiry: silence before the DELETE
     alive.inbox.on_gone(keys.alive("agent", "t0", 0))
     clock.t += GONE_GRACE + 0.01
     assert alive.update() == [] and "agent/t0/0" in alive.absent
-    clock.t += 20.0
-    assert alive.update() == []
-    clock.t += 10.0                        # 30 s since it was last heard
+    assert look(alive, clock, heard + 30.0 - 0.01 - clock.t) == []
+    clock.t = heard + 30.0                 # 30 s since it was last heard
     assert alive.update() == ["agent/t0/0"]
 
 
@@ -106,7 +116,7 @@ def test_realtime_declares_a_late_process_lost_at_once():
     alive, keys, clock, _ = make(lost_timeout=0.0)
     alive.inbox.on_appeared(keys.alive("agent", "t0", 0))
     alive.update()
-    clock.t += 5.0
+    assert look(alive, clock, 5.0) == []
     alive.inbox.on_gone(keys.alive("agent", "t0", 0))
     clock.t += GONE_GRACE + 0.01
     assert alive.update() == ["agent/t0/0"]
@@ -117,7 +127,7 @@ def test_a_token_that_comes_back_is_returned_once_whether_absent_or_lost():
     key = keys.alive("agent", "t0", 0)
     alive.inbox.on_appeared(key)
     alive.update()
-    clock.t += 10.0
+    assert look(alive, clock, 10.0) == []
     alive.inbox.on_gone(key)
     clock.t += GONE_GRACE + 0.01
     assert alive.update() == ["agent/t0/0"]  # silent 10 s > 3 s: lost
@@ -148,15 +158,16 @@ def test_with_a_rejoin_grace_a_closed_session_is_waited_for_then_lost():
     alive.inbox.on_gone(keys.alive("agent", "t0", 0))   # killed: its session closed at once
     clock.t += GONE_GRACE + 0.01
     assert alive.update() == [] and alive.waited_for("agent/t0/0")
-    clock.t += 7.0
-    assert alive.update() == []
+    assert look(alive, clock, 7.0) == []
     alive.inbox.on_appeared(keys.alive("agent", "t0", 0))  # restarted within the grace
     assert alive.update() == [] and alive.take_returned() == ["agent/t0/0"]
     clock.t += 0.5
     alive.inbox.on_gone(keys.alive("agent", "t0", 0))   # killed again, and this time not back
     clock.t += GONE_GRACE + 0.01
     assert alive.update() == []
-    clock.t += 8.0                                      # the grace counts from when the loss was seen
+    seen = clock.t
+    assert look(alive, clock, 8.0 - 0.01) == []
+    clock.t = seen + 8.0                                # the grace counts from when the loss was seen
     assert alive.update() == ["agent/t0/0"]
 
 
@@ -376,3 +387,93 @@ def test_a_repeat_of_a_final_report_already_judged_is_not_called_late():
     beat(alive, keys, "agent/t0/0", report("agent/t0/0", k=3, final=True))
     alive.update(5)
     assert alive.late_finals == []
+
+
+# ---------------------------------------------------------------------------
+# A judge that was itself stopped (SIGSTOP) or starved: what arrived meanwhile is still on its way to its
+# inboxes when its loop runs again, so the silence it saw meanwhile is no one's but its own.
+
+JUST_UNDER_LEASE = NODE_LEASE_MS / 1000 - 0.1   # s: its session survives, nothing tells it it was away
+
+
+def _absent_until_just_before_the_timeout(alive, keys, clock, lost_timeout):
+    """agent t0/0 goes silent, its token expires (absent), and the judge looks every 0.25 s until 1 s before
+    the lost timeout; returns when it was last heard."""
+    key = keys.alive("agent", "t0", 0)
+    alive.inbox.on_appeared(key)
+    beat(alive, keys, "agent/t0/0")
+    alive.update()
+    heard = clock.t
+    clock.t += CLOSED_SILENCE + 1.0
+    alive.inbox.on_gone(key)
+    while clock.t < heard + lost_timeout - 1.0:
+        clock.t += 0.25
+        assert alive.update() == []
+    assert "agent/t0/0" in alive.absent
+    return heard
+
+
+def test_a_judge_stopped_just_under_its_lease_does_not_take_an_absent_process_that_came_back_for_lost():
+    alive, keys, clock, _ = make(lost_timeout=30.0)
+    _absent_until_just_before_the_timeout(alive, keys, clock, 30.0)
+    clock.t += JUST_UNDER_LEASE       # the judge stopped; meanwhile the agent came back, its token and report
+    assert alive.update() == []       # still in the judge's socket when its loop runs again
+    alive.inbox.on_appeared(keys.alive("agent", "t0", 0))
+    beat(alive, keys, "agent/t0/0")
+    clock.t += 0.01
+    assert alive.update() == []
+    assert "agent/t0/0" in alive.present and not alive.gone
+    assert alive.take_returned() == ["agent/t0/0"]   # back from absent (the role sends it what it missed)
+
+
+def test_a_judge_back_from_a_stop_still_declares_a_silent_process_lost_after_the_grace():
+    """Nothing arrives after the judge's return: the process that stays silent is lost, but not before the
+    judge has looked again GONE_GRACE after its return."""
+    alive, keys, clock, _ = make(lost_timeout=30.0)
+    _absent_until_just_before_the_timeout(alive, keys, clock, 30.0)
+    clock.t += JUST_UNDER_LEASE
+    back = clock.t
+    assert alive.update() == []
+    while clock.t + 0.05 < back + GONE_GRACE:
+        clock.t += 0.05
+        assert alive.update() == [], f"lost {clock.t - back:.2f} s after the judge came back"
+    clock.t = back + GONE_GRACE
+    assert alive.update() == ["agent/t0/0"]
+
+
+def test_a_judge_that_is_always_slow_still_judges_every_other_look():
+    """Looks always more than JUDGE_AWAY apart (a starved judge, not a stopped one): a killed process is
+    still declared lost, at the second look after its DELETE at the latest."""
+    alive, keys, clock, _ = make(lost_timeout=30.0)
+    key = keys.alive("agent", "t0", 0)
+    alive.inbox.on_appeared(key)
+    beat(alive, keys, "agent/t0/0")
+    alive.update()
+    for _ in range(3):
+        clock.t += JUDGE_AWAY + 0.5
+        alive.update()                        # looks of a slow judge
+    beat(alive, keys, "agent/t0/0")
+    alive.inbox.on_gone(key)                  # killed right after a report: a closed session
+    verdicts = []
+    for _ in range(2):
+        clock.t += JUDGE_AWAY + 0.5
+        verdicts += alive.update()
+    assert verdicts == ["agent/t0/0"]
+
+
+def test_a_judge_stopped_right_after_a_delete_waits_the_grace_for_the_final_report_after_it_comes_back():
+    """The DELETE reached the judge's inbox just before it stopped, the final report only after: the judge
+    gives the report GONE_GRACE from its return, not from the DELETE's arrival."""
+    alive, keys, clock, _ = make(lost_timeout=0.0)
+    key = keys.alive("agent", "t0", 0)
+    alive.inbox.on_appeared(key)
+    beat(alive, keys, "agent/t0/0", report("agent/t0/0", k=1))
+    assert alive.update(1) == []
+    clock.t += 0.5
+    alive.inbox.on_gone(key)
+    clock.t += JUST_UNDER_LEASE
+    assert alive.update(2) == []              # the report is still in the socket
+    clock.t += 0.01
+    beat(alive, keys, "agent/t0/0", report("agent/t0/0", k=3, final=True))
+    clock.t += GONE_GRACE
+    assert alive.update(2) == [] and "agent/t0/0" in alive.leaving and alive.late_finals == []
