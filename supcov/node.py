@@ -355,6 +355,12 @@ class Alive:
             self.declare_gone(n, now)
         return lost
 
+    @property
+    def holding(self) -> bool:
+        """The last :meth:`update` gave no verdict by time: this judge was away (stopped, starved) just before.
+        A role's own timeouts (the world's barrier) wait with it."""
+        return self._held
+
     def _note_time_away(self) -> None:
         """If this judge has not looked for over JUDGE_AWAY s (stopped, starved), hold its verdicts by time.
 

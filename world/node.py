@@ -286,7 +286,9 @@ class WorldNode:
                     self.rt.misses += 1
                     self.rt.log.warning("tick %d stalled for %.0f s, waiting for: %s", self.core.k, stall.waited,
                                         ", ".join(self._missing()))
-                if stall.waited > cfg.lost_timeout:
+                # Not right after this world was itself away (stopped, starved): the commands it waits for
+                # may be in its socket still, and its stall counted its own time away (Alive.holding).
+                if stall.waited > cfg.lost_timeout and not self.alive.holding:
                     self._declare_silent_lost()
             if self.finished or self.core.k >= self.limit:
                 return True

@@ -6,6 +6,7 @@ import dataclasses
 import time
 
 import numpy as np
+import pytest
 
 from supcov import wire
 from supcov.messages import AgentCmd, AgentPose
@@ -76,3 +77,85 @@ def test_the_world_takes_each_command_from_its_agents_pose_and_refuses_a_pose_wi
     node.handle(Message(key, wire.encode(_pose(rt, 1, dataclasses.replace(fast, k=1, t=rt.sc.run.dt)), 2),
                         time.monotonic()))
     assert node.core.cmd_k[n] == 1 and node.core.cmd[n][0] == rt.sc.robot.v_max
+
+
+class _Clock:
+    def __init__(self):
+        self.t = 1000.0
+
+    def __call__(self):
+        return self.t
+
+
+@pytest.mark.parametrize("arrives", [True, False], ids=["command-in-the-socket", "agent-silent"])
+@pytest.mark.timeout(60)
+def test_a_world_stopped_just_under_its_lease_at_a_barrier_does_not_declare_an_agent_whose_command_waits(
+        monkeypatch, arrives):
+    """Lockstep barrier, agent t0/1's command missing for just under --lost-timeout, then the world itself is
+    stopped for just under its lease (its stall clock jumps past the timeout). The command sent meanwhile is
+    still in its socket on the first looks back: the agent is not declared lost then, and the tick completes
+    once the command is in; an agent that stays silent is declared lost a look or two later."""
+    import asyncio
+
+    import world.node as wn
+    from supcov.node import GONE_GRACE, NODE_LEASE_MS, Stall, pump
+
+    clock = _Clock()
+    monkeypatch.setattr(wn, "Stall", lambda after, once=False: Stall(after, once=once, clock=clock))
+    monkeypatch.setattr(wn, "pump", lambda inbox, handle: pump(inbox, handle, 0.001))  # the test moves the clock
+    rt = Runtime(NodeConfig(scenario=TINY, lost_timeout=30.0), "world")
+    node = WorldNode(rt, _Session())
+    node.alive.clock = clock
+    late = node.core.index[("t0", 1)]
+    looks = asyncio.Queue()
+    check = node._check_liveliness
+
+    def looked():
+        check()
+        looks.put_nowait(clock.t)
+
+    node._check_liveliness = looked
+
+    async def go():
+        stop = asyncio.Event()
+
+        def commands_in_but_t0_1():
+            for aid in node.core.ids:
+                if aid != ("t0", 1):
+                    node.core.cmd_k[node.core.index[aid]] = node.core.k
+            for t in node.teams:
+                node.status[t] = _status(t, node.core.k)
+
+        task = asyncio.create_task(node._lockstep(stop))
+        await asyncio.wait_for(looks.get(), 30)          # tick 0 published, the barrier waits
+        commands_in_but_t0_1()
+        while clock.t < 1000.0 + 30.0 - 1.0:             # the world looks every 0.25 s, t0/1 silent
+            clock.t += 0.25
+            await asyncio.wait_for(looks.get(), 30)
+        assert not node.core.lost[late] and node.core.k == 0
+        clock.t += NODE_LEASE_MS / 1000 - 0.1            # the world stopped just under its lease
+        await asyncio.wait_for(looks.get(), 30)
+        assert not node.core.lost[late], "declared lost on the world's first look back"
+        if arrives:
+            node.core.cmd_k[late] = 0                    # the command the socket held, handled now
+            while node.core.k == 0:
+                await asyncio.wait_for(looks.get(), 30)
+            assert not node.core.lost[late]
+        else:
+            back = clock.t
+            while clock.t < back + GONE_GRACE:
+                assert not node.core.lost[late], f"lost {clock.t - back:.2f} s after the world came back"
+                clock.t += 0.05
+                await asyncio.wait_for(looks.get(), 30)
+            await asyncio.wait_for(looks.get(), 30)
+            assert node.core.lost[late]
+        stop.set()
+        await asyncio.wait_for(task, 30)
+
+    asyncio.run(go())
+
+
+def _status(team: str, k: int):
+    from supcov.messages import Status
+
+    return Status(t=0.0, k=k, team=team, covered_fraction=0.0, e=1.0, modes={}, done=False, lost=[])
