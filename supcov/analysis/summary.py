@@ -243,9 +243,10 @@ def summary_table(s: dict) -> str:
                                   + (f" ({s['realtime_factor']:.0f}× real time)" if s.get("realtime_factor") else "")),
     ]
     if "lost_agents" in s:
-        rows.append(("lost agents", lost_in_words(s["lost_agents"])))
-    if "lost_at_end" in s:
-        rows.append(("lost at the end", fmt(s["lost_at_end"])))
+        said = lost_in_words(s["lost_agents"])
+        if s["lost_agents"] and "lost_at_end" in s:
+            said += f"; still lost at the end: {s['lost_at_end']}"
+        rows.append(("lost agents", said))
     for key in ("deadline_misses", "invalid_messages", "implausible_messages", "dropped_messages"):
         if key in s:
             rows.append((key.replace("_", " "), fmt(s[key])))

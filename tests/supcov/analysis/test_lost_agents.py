@@ -77,7 +77,7 @@ def test_a_tick_with_two_different_statuses_is_not_read_as_a_loss_or_a_return():
     assert got == [{"agent": f"{a}/1", "t": 0.5, "spells": [{"lost": 0.5, "back": None}], "at_end": True}]
 
 
-def test_the_table_says_when_each_agent_was_lost_and_back_and_how_many_are_lost_at_the_end():
+def test_the_table_says_when_each_agent_was_lost_and_back_and_how_many_are_still_lost_at_the_end():
     entries = [{"agent": "t0/1", "t": 1.0, "spells": [{"lost": 1.0, "back": 3.0}, {"lost": 6.0, "back": None}],
                 "at_end": True},
                {"agent": "t0/2", "t": 2.5, "spells": [{"lost": 2.5, "back": 4.25}], "at_end": False}]
@@ -89,8 +89,9 @@ def test_the_table_says_when_each_agent_was_lost_and_back_and_how_many_are_lost_
          "p99_du_dt": 0.5, "sim_time": 10.0, "wall_time": 1.0, "realtime_factor": 10.0,
          "lost_agents": entries, "lost_at_end": 1}
     rows = dict(ln.strip().split("  ", 1) for ln in summary_table(s).splitlines())
-    assert rows["lost agents"].strip() == lost_in_words(entries)
-    assert rows["lost at the end"].strip() == "1"
+    assert rows["lost agents"].strip() == lost_in_words(entries) + "; still lost at the end: 1"
+    assert dict(ln.strip().split("  ", 1) for ln in summary_table({**s, "lost_agents": []}).splitlines()
+                )["lost agents"].strip() == "none"
 
 
 def test_older_summaries_still_read():

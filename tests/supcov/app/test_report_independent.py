@@ -195,8 +195,8 @@ def test_summary_of_a_run_with_an_agent_lost_and_readmitted_says_when_and_does_n
     assert s["lost_at_end"] == 0 and s["goal_reached"] and s["impossible"] == []
     rows = {ln.strip().split("  ", 1)[0]: ln.strip().split("  ", 1)[1].strip() for ln in summary_table(s).splitlines()
             if ln.startswith("  lost")}
-    assert rows == {"lost agents": f"{name} (lost {LOSS[0] * dt:.4g} s, back {LOSS[1] * dt:.4g} s)",
-                    "lost at the end": "0"}
+    assert rows == {"lost agents": f"{name} (lost {LOSS[0] * dt:.4g} s, back {LOSS[1] * dt:.4g} s); "
+                                   "still lost at the end: 0"}
 
 BUGS = {
     # sensing at the segment's end for the whole segment: wrong only while γ ramps
