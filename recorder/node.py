@@ -24,6 +24,7 @@ from pathlib import Path
 
 from supcov import __version__
 from supcov.flags import add_output_file
+from supcov.keys import published_keys
 from supcov.mcap_io import McapError, McapRecorder, read_metadata, run_metadata
 from supcov.mcap_io.segments import later_segments, next_segment
 from supcov.node import (Alive, NodeConfig, Runtime, add_node_arguments, node_config_from_namespace, run_role)
@@ -91,8 +92,10 @@ class RecorderNode:
                                    "scenario_digest": rt.sc.digest()})
         meta.update(segment)
         # A later segment is created exclusively: two recorders racing for one name never overwrite.
+        # The run's own keys always get a channel; a stranger's (recorded too on a plain bus) only a bounded few.
+        own = published_keys(keys, [(t.name, t.size) for t in rt.sc.teams])
         self.mcap = McapRecorder(target, meta, flush_interval_s=flush_interval, compression=compression,
-                                 overwrite=not segment)
+                                 overwrite=not segment, own_keys=own)
         self.mcap.start()
         if segment:
             rt.log.info("continuing %s: writing segment %s to %s", path, segment["segment"]["index"], target)

@@ -82,6 +82,21 @@ class Keys:
         return "/".join([f"{self.prefix}/alive", role, *map(str, ids)])
 
 
+def published_keys(keys: Keys, teams: list[tuple[str, int]]) -> list[str]:
+    """Every key the processes of a run with these (team, size) pairs publish (no Zenoh, no certificates).
+
+    The same keys as :func:`supcov.security.acl.recorded_keys` of the run's ACL plan (a test keeps the two
+    equal), for a plain-bus recorder, which records strangers' keys too but must keep room for these.
+    """
+    out = [keys.clock(), keys.stats("world"), keys.stats("recorder")]
+    for t, n in teams:
+        out += [keys.supervisor_pose(t), keys.status(t), keys.coverage(t), keys.claims(t), keys.stats("supervisor", t)]
+        for i in range(n):
+            out += [keys.state(t, i), keys.pose(t, i), keys.guidance(t, i), keys.patch(t, i),
+                    keys.stats("agent", f"{t}/{i}")]
+    return out
+
+
 # ---------------------------------------------------------------------------
 # The grammar back: which kind of message (and whose) a key carries.
 

@@ -21,7 +21,7 @@ import shutil
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, replace
 from importlib.util import find_spec
 from pathlib import Path
@@ -78,10 +78,17 @@ class McapRecorder:
         this (bytes).
     :param max_queue: messages waiting for the writer thread; beyond this
         :meth:`write` drops and counts (it never blocks the caller).
-    :param max_queue_bytes: payload bytes waiting for the writer thread (the one being
-        written included); beyond this :meth:`write` drops and counts too.  The message
+    :param max_queue_bytes: payload and key bytes waiting for the writer thread (the one
+        being written included); beyond this :meth:`write` drops and counts too.  The message
         bound alone let a flood of large payloads (up to the wire's 64 MiB each) hold
-        100,000 × 64 MiB in memory.
+        100,000 × 64 MiB in memory; keys count too, as Zenoh delivers keys of up to about 64 KB.
+    :param own_keys: the run's own keys (every key its processes publish), or None.  Given,
+        any other key (a plain-bus recorder records a stranger's keys too) gets a channel only
+        while fewer than ``max_foreign_channels`` such keys, of at most ``max_foreign_topic_bytes``
+        characters in all, have one; its messages are dropped and counted otherwise.  So
+        strangers' keys can neither take the channels (MCAP allows 65,535) the run's own keys
+        need nor make the recorder hold, and write into the file's summary, 65,535 topics of
+        64 KB.  None: every key alike, up to the MCAP limit.
     :param min_free_bytes: free space (bytes) the recording leaves on its file system:
         once less is free (checked when the file is created and after every flush, on the
         writer thread), :meth:`write` drops and counts every further message, and an error is
@@ -112,6 +119,9 @@ class McapRecorder:
         fsync: bool = True,
         overwrite: bool = False,
         on_flush: Callable[[FlushInfo], None] | None = None,
+        own_keys: Iterable[str] | None = None,
+        max_foreign_channels: int = 1024,
+        max_foreign_topic_bytes: int = 1024 * 1024,
     ) -> None:
         if compression not in _COMPRESSION:
             raise ValueError(f"compression must be one of {sorted(_COMPRESSION)}, got {compression!r}")
@@ -129,6 +139,10 @@ class McapRecorder:
             raise ValueError(f"max_queue_bytes must be an int > 0, got {max_queue_bytes!r}")
         if not isinstance(min_free_bytes, int) or min_free_bytes < 0:
             raise ValueError(f"min_free_bytes must be an int >= 0, got {min_free_bytes!r}")
+        for name, v in (("max_foreign_channels", max_foreign_channels),
+                        ("max_foreign_topic_bytes", max_foreign_topic_bytes)):
+            if not isinstance(v, int) or v < 0:
+                raise ValueError(f"{name} must be an int >= 0, got {v!r}")
 
         self.path = Path(path)
         self.metadata = _check_metadata(metadata or {})
@@ -165,6 +179,13 @@ class McapRecorder:
         # Touched by the writer thread only (reads from other threads are snapshots).
         self._channels: dict[str, int] = {}
         self._next_seq: dict[str, int] = {}
+        self._own = None if own_keys is None else frozenset(own_keys)
+        self.max_foreign_channels = max_foreign_channels
+        self.max_foreign_topic_bytes = max_foreign_topic_bytes
+        self._foreign_channels = 0
+        self._foreign_topic_bytes = 0   # characters of the foreign channels' topics
+        self._refused_channels: set[str] = set()   # reasons already logged (once each: a log line per message
+                                                   # of a flood of new keys, each up to 64 KB, would fill the disk)
         self._written = 0
         self._payload_bytes = 0
         self._durable = 0
@@ -243,14 +264,15 @@ class McapRecorder:
             if self._state != _RUNNING or self._error is not None or self._disk_low:
                 self._dropped += 1
                 return False
-            if self._bytes_accepted - self._bytes_done + len(payload) > self.max_queue_bytes:
+            size = len(payload) + len(key)
+            if self._bytes_accepted - self._bytes_done + size > self.max_queue_bytes:
                 self._dropped += 1
                 return False
             if len(self._queue) >= self.max_queue:
                 self._dropped += 1
                 return False
             self._queue.append(item)
-            self._bytes_accepted += len(payload)
+            self._bytes_accepted += size
             if len(self._queue) == self.BATCH:
                 self._wake.set()
         return True
@@ -339,7 +361,7 @@ class McapRecorder:
                     in_flight = 1
                     self._add(item)
                     in_flight = 0
-                    self._bytes_done += len(item[1])
+                    self._bytes_done += len(item[1]) + len(item[0])
                     if oldest is None:
                         oldest = max(item[5], last_flush)
                     if time.monotonic() - oldest >= interval:
@@ -364,10 +386,18 @@ class McapRecorder:
         assert writer is not None
         cid = self._channels.get(key)
         if cid is None:
+            foreign = self._own is not None and key not in self._own
             if len(self._channels) >= _MAX_CHANNELS:
-                self._count_drops(1)
-                log.warning("MCAP recorder: more than %d keys, dropping %s", _MAX_CHANNELS, key)
+                self._refuse_channel(key, f"more than {_MAX_CHANNELS} keys")
                 return
+            if foreign and (self._foreign_channels >= self.max_foreign_channels
+                            or self._foreign_topic_bytes + len(key) > self.max_foreign_topic_bytes):
+                self._refuse_channel(key, f"more than {self.max_foreign_channels} keys (or "
+                                          f"{self.max_foreign_topic_bytes} characters of them) that are not the run's")
+                return
+            if foreign:
+                self._foreign_channels += 1
+                self._foreign_topic_bytes += len(key)
             # Channels are created lazily; the channel record lands in the same chunk as the first
             # message, so a recovered file never has a message without its channel.
             cid = writer.register_channel(key, MESSAGE_ENCODING)
@@ -384,6 +414,13 @@ class McapRecorder:
         self._since_check += len(payload)
         if self._since_check >= self.DISK_CHECK_BYTES:
             self._check_disk()
+
+    def _refuse_channel(self, key: str, why: str) -> None:
+        """A message on a new key that gets no channel: dropped and counted; each reason logged once."""
+        self._count_drops(1)
+        if why not in self._refused_channels:
+            self._refused_channels.add(why)
+            log.warning("MCAP recorder: %s; dropping the messages of further new ones (first: %.80s)", why, key)
 
     def _flush(self) -> None:
         assert self._writer is not None and self._file is not None

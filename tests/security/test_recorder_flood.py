@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import sys
 import threading
+from pathlib import Path
 
 import pytest
 
 from supcov.mcap_io import McapRecorder, read_records
 
 MIB = 1024 * 1024
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.timeout(60)
@@ -74,3 +77,97 @@ def test_a_recording_stops_before_the_disk_is_full_and_counts_what_it_drops(tmp_
         assert not rec2.write("supcov/disk/x", b"x", 1)
     assert rec2.stats.dropped == 1 and rec2.stats.finished
     assert list(read_records(path2)) == []
+
+
+# --- strangers' keys ---------------------------------------------------------------------------------------
+# A plain-bus recorder records every key of the run, a stranger's too (supcov/<run>/** is one wildcard), and
+# Zenoh delivers keys of up to about 64 KB (measured with eclipse-zenoh 1.10: 60,000 characters arrived; a
+# put beyond the 64 KB batch panicked the publisher's own session).
+
+def _recorder_node(tmp_path):
+    """The recorder role on tests/data/tiny.toml with a fake Zenoh node: _on_sample is Zenoh's callback."""
+    sys.path.insert(0, str(REPO / "tests"))
+    from fake_zenoh import FakeNode
+
+    from recorder.node import RecorderNode
+    from supcov.node import NodeConfig, Runtime
+
+    class Node(FakeNode):
+        def subscribe(self, key, cb, **kw):
+            pass
+
+    rt = Runtime(NodeConfig(scenario=str(REPO / "tests" / "data" / "tiny.toml"), run_id="r", mode="lockstep"),
+                 "recorder")
+    return RecorderNode(rt, Node(), tmp_path / "run.mcap", 0.5, "zstd")
+
+
+@pytest.mark.timeout(120)
+def test_strangers_keys_take_neither_the_runs_channels_nor_unbounded_memory(tmp_path, monkeypatch):
+    """Before: every new key got a channel until MCAP's 65,535, first come first served, so a stranger's flood
+    of distinct keys (65,000 puts a second of short keys from one Python client) took them all and every key
+    of the run not yet seen was dropped; and keys of 8,000 characters put for 6 s on a live run of tiny (26,792
+    puts) took the recorder from 75 to 316 MB and the file to 122 MiB (the summary holds every topic), so
+    65,535 of 64 KB would hold 4 GB.  Now the run's own keys always get a channel; the others at most 1,024
+    channels and 1 MiB of topics, the rest dropped and counted.  (The MCAP limit is lowered here to 3,000 keys,
+    so that the test fills it in a second.)"""
+    import supcov.mcap_io.writer as writer_mod
+    from supcov.keys import Keys, published_keys
+
+    monkeypatch.setattr(writer_mod, "_MAX_CHANNELS", 3000)
+    node = _recorder_node(tmp_path)
+    own = published_keys(Keys(run="r"), [("t0", 3)])
+    try:
+        for n in range(3000):   # first come: a stranger's keys before most of the run's (late ones, e.g. stats)
+            node._on_sample(f"supcov/r/junk/{n}", b"")
+        for n in range(40):     # long ones: 40 × 60 kB
+            node._on_sample(f"supcov/r/long/{n}/" + "a" * 60_000, b"")
+        for key in own:
+            node._on_sample(key, b"\x80")
+    finally:
+        stats = node.mcap.finish()
+    topics = [r.key for r in read_records(tmp_path / "run.mcap")]
+    assert set(own) <= set(topics), sorted(set(own) - set(topics))[:5]
+    foreign = [t for t in topics if t not in own]
+    assert len(foreign) <= 1024 and sum(map(len, foreign)) <= MIB, (len(foreign), sum(map(len, foreign)))
+    assert stats.dropped == 3040 - len(foreign) and stats.error is None
+
+
+@pytest.mark.timeout(60)
+def test_queued_key_bytes_count_against_the_queue_bound(tmp_path):
+    """Before: only payload bytes counted, so empty payloads on 60 kB keys queued 100,000 × 60 kB = 6 GB behind
+    a slow writer.  Now a queued message's key counts as its payload does."""
+    path = tmp_path / "keys.mcap"
+    rec = McapRecorder(path, {"supcov": {"run_id": "keys"}}, fsync=False, max_queue_bytes=MIB)
+    entered, release = threading.Event(), threading.Event()
+    add = rec._add
+
+    def slow_add(item):
+        entered.set()
+        assert release.wait(30), "the test never released the writer"
+        add(item)
+
+    rec._add = slow_add
+    rec.start()
+    try:
+        key = "supcov/keys/" + "k" * (300 * 1024)
+        assert rec.write(key, b"", 1)
+        assert entered.wait(30), "the writer thread never took the first message"
+        accepted = [rec.write(key, b"", 2 + n) for n in range(9)]
+    finally:
+        release.set()
+        stats = rec.finish()
+    assert accepted == [True, True] + [False] * 7
+    assert stats.dropped == 7 and stats.error is None
+
+
+@pytest.mark.parametrize("scenario", ["tiny.toml", "tiny-two-teams.toml"])
+def test_the_runs_own_keys_are_the_keys_its_acl_lets_its_processes_publish(scenario):
+    """published_keys (the plain-bus recorder's reserved channels) and the secure run's ACL plan name the same
+    keys: a key the plan grants but published_keys lacked would compete with strangers' keys for a channel."""
+    from supcov.keys import Keys, published_keys
+    from supcov.scenario import load_scenario
+    from supcov.security.acl import plan, recorded_keys, team_sizes
+
+    sc, keys = load_scenario(str(REPO / "tests" / "data" / scenario)), Keys(run="r")
+    ours = published_keys(keys, team_sizes(sc))
+    assert sorted(ours) == sorted(recorded_keys(plan(team_sizes(sc), keys))) and len(set(ours)) == len(ours)
