@@ -22,11 +22,10 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Protocol
 
-import msgpack
 
 from supcov import wire
 from supcov.flags import TIME_MODES, add_time_mode, non_negative_int
-from supcov.invalid import counter_key, reason_of
+from supcov.invalid import PEEK_ITEMS, counter_key, peek, reason_of
 from supcov.keys import DEFAULT_ROOT, Keys, kind_of_key
 from supcov.plausible import Clockwatch, tick_rate
 from supcov.messages import NodeStats
@@ -187,13 +186,13 @@ GONE_GRACE = 0.3           # s
 STATS_PRIORITY = "real_time"
 
 
-def payload_kind(payload: bytes) -> str | None:
-    """The ``type`` a msgpack payload claims, or None (for diagnostics only: nothing is trusted)."""
-    try:
-        m = msgpack.unpackb(payload, raw=False)
-    except Exception:  # noqa: BLE001 - any junk
-        return None
-    kind = m.get("type") if isinstance(m, dict) else None
+def payload_kind(payload: bytes, max_items: int = PEEK_ITEMS) -> str | None:
+    """The ``type`` a msgpack payload claims, or None (for diagnostics only: nothing is trusted).
+
+    Looked at within the codec's limits (:func:`supcov.invalid.peek`): a refused payload is a stranger's.
+    """
+    m = peek(payload, max_items)
+    kind = m.get("type") if m is not None else None
     return kind if isinstance(kind, str) and kind in wire.KINDS else None
 
 
@@ -435,9 +434,10 @@ class Runtime:
             kind, obj, seq = wire.decode_sample(self.keys, key, payload, self.ctx)
         except WireError as exc:
             self.invalid += 1
-            other = payload_kind(payload)
+            other = payload_kind(payload, self.ctx.max_items)
             info = kind_of_key(self.keys, key)
-            name = counter_key(info and info.kind, reason_of(info.kind, payload) if info else "field")
+            name = counter_key(info and info.kind,
+                               reason_of(info.kind, payload, self.ctx.max_items) if info else "field")
             self.invalid_by[name] = self.invalid_by.get(name, 0) + 1
             if other is not None and info is not None and other != info.kind:
                 self.misdelivered += 1

@@ -49,7 +49,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-import msgpack
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
@@ -58,6 +57,7 @@ from supcov.analysis.figures import accumulate
 from supcov.analysis.log import RunArrays, RunLog
 from supcov.analysis.recording import scenario_from_metadata
 from supcov.field import q_of_a
+from supcov.invalid import peek
 from supcov.mcap_io import (
     LIBRARY,
     FileOrderReader,
@@ -428,10 +428,8 @@ def _tick_is_scene(payload: bytes, stride: int) -> bool:
     so the codec still counts them)."""
     if stride <= 1:
         return True
-    try:
-        k = msgpack.unpackb(payload, raw=False).get("k")
-    except Exception:  # noqa: BLE001 - the real decode reports it
-        return True
+    m = peek(payload)   # within the codec's limits: a stranger's recorded garbage is not unpacked whole
+    k = m.get("k") if m is not None else None
     return not isinstance(k, int) or k % stride == 0 or k < 0
 
 

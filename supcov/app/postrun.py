@@ -107,14 +107,13 @@ def info_dict(path: str | os.PathLike[str]) -> dict[str, Any]:
 
 
 def payload_seq(payload: bytes) -> int | None:
-    """The publisher's sequence number of a supcov payload (a msgpack map with ``seq``), or None."""
-    import msgpack
+    """The publisher's sequence number of a supcov payload (a msgpack map with ``seq``), or None.
 
-    try:
-        m = msgpack.unpackb(payload, raw=False, strict_map_key=False)
-    except Exception:  # noqa: BLE001 - garbage on the bus was recorded too; it has no sequence
-        return None
-    seq = m.get("seq") if isinstance(m, dict) else None
+    Garbage on the bus was recorded too: looked at within the codec's limits (supcov.invalid.peek)."""
+    from supcov.invalid import peek
+
+    m = peek(payload)
+    seq = m.get("seq") if m is not None else None
     return seq if isinstance(seq, int) and not isinstance(seq, bool) and seq >= 0 else None
 
 
