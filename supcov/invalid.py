@@ -27,8 +27,29 @@ REASONS = ("undecodable", "version", "type", "field")
 PEEK_ITEMS = wire.MAX_LIST
 
 
-class _TooMany(Exception):
-    pass
+_LIMITS = dict(raw=False, strict_map_key=True, use_list=True, max_str_len=wire.MAX_STR, max_bin_len=wire.MAX_PAYLOAD,
+               max_array_len=wire.MAX_LIST, max_map_len=wire.MAX_MAP, max_ext_len=0)
+
+
+class _Count:
+    """Items (list elements + map entries) left; msgpack's hooks spend them as it builds each container."""
+
+    __slots__ = ("left",)
+
+    def __init__(self, items: int):
+        self.left = items
+
+    def lists(self, items: list) -> list:
+        self.left -= len(items)
+        if self.left < 0:
+            raise ValueError("too many items")
+        return items
+
+    def pairs(self, items: list) -> dict:
+        self.left -= len(items)
+        if self.left < 0:
+            raise ValueError("too many items")
+        return dict(items)
 
 
 def peek(payload: bytes, max_items: int = PEEK_ITEMS) -> dict | None:
@@ -41,29 +62,19 @@ def peek(payload: bytes, max_items: int = PEEK_ITEMS) -> dict | None:
     1.2 GB).  With the same limits the codec applies, a payload it could not unpack is None here too.
     """
     try:
-        if len(payload) > wire.MAX_PAYLOAD:
-            return None
+        size = len(payload)
     except TypeError:
         return None
-    left = [max_items]
-
-    def spend(n: int) -> None:
-        left[0] -= n
-        if left[0] < 0:
-            raise _TooMany
-
-    def lists(items: list) -> list:
-        spend(len(items))
-        return items
-
-    def pairs(items: list) -> dict:
-        spend(len(items))
-        return dict(items)
-
+    if size > wire.MAX_PAYLOAD:
+        return None
     try:
-        m = msgpack.unpackb(payload, raw=False, strict_map_key=True, use_list=True, list_hook=lists,
-                            object_pairs_hook=pairs, max_str_len=wire.MAX_STR, max_bin_len=wire.MAX_PAYLOAD,
-                            max_array_len=wire.MAX_LIST, max_map_len=wire.MAX_MAP, max_ext_len=0)
+        if size <= max_items:
+            # Every list element and map entry starts at a byte of its own: the count cannot be overrun, and
+            # msgpack alone is a quarter of the cost with the hooks (a recording's every payload may come here).
+            m = msgpack.unpackb(payload, **_LIMITS)
+        else:
+            count = _Count(max_items)
+            m = msgpack.unpackb(payload, list_hook=count.lists, object_pairs_hook=count.pairs, **_LIMITS)
     except Exception:  # noqa: BLE001 - any junk, or more items than allowed
         return None
     return m if isinstance(m, dict) else None
