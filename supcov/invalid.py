@@ -5,7 +5,7 @@ text; a node's stats count *what* arrived: ``invalid_by["pose/field"]`` is the n
 on pose keys that were messages of the right kind and version with a refused field.  The class is
 found by looking at the payload again, in the codec's order, never by parsing error texts:
 
-* ``undecodable`` — not msgpack, too large, or not a map;
+* ``undecodable`` — not msgpack, too large (in bytes or in items, as the codec counts them), or not a map;
 * ``version`` — no integer schema version, or another version than this codec's;
 * ``type`` — another message type than the key's (a junk name, or a transport fault delivering
   another kind);
@@ -22,15 +22,69 @@ from supcov import wire
 REASONS = ("undecodable", "version", "type", "field")
 
 
-def reason_of(kind: str, payload: bytes) -> str:
-    """The class of a payload on a key of message ``kind`` that the codec rejected (one of :data:`REASONS`)."""
+# Items (list elements + map entries) a refused payload may make :func:`peek` build when the caller does not
+# say its run's budget (``WireContext.max_items``): as many as one array may hold.
+PEEK_ITEMS = wire.MAX_LIST
+
+
+_LIMITS = dict(raw=False, strict_map_key=True, use_list=True, max_str_len=wire.MAX_STR, max_bin_len=wire.MAX_PAYLOAD,
+               max_array_len=wire.MAX_LIST, max_map_len=wire.MAX_MAP, max_ext_len=0)
+
+
+class _Count:
+    """Items (list elements + map entries) left; msgpack's hooks spend them as it builds each container."""
+
+    __slots__ = ("left",)
+
+    def __init__(self, items: int):
+        self.left = items
+
+    def lists(self, items: list) -> list:
+        self.left -= len(items)
+        if self.left < 0:
+            raise ValueError("too many items")
+        return items
+
+    def pairs(self, items: list) -> dict:
+        self.left -= len(items)
+        if self.left < 0:
+            raise ValueError("too many items")
+        return dict(items)
+
+
+def peek(payload: bytes, max_items: int = PEEK_ITEMS) -> dict | None:
+    """A refused payload's top-level map, unpacked within the codec's limits, or None (not one msgpack map).
+
+    Never the payload unpacked whole: the codec counts items (``wire._Budget``) because a 64 MiB payload
+    of tiny lists would become gigabytes of Python objects, and looking at a refused one again without
+    that count undid it (measured: one 8 MiB payload of empty lists on the clock key, refused by the
+    codec at once, cost an agent 7.2 s of CPU and 582 MB more memory to classify; 16 MiB 13.5 s and
+    1.2 GB).  With the same limits the codec applies, a payload it could not unpack is None here too.
+    """
     try:
-        if len(payload) > wire.MAX_PAYLOAD:
-            return "undecodable"
-        m = msgpack.unpackb(payload, raw=False, strict_map_key=False)
-    except Exception:  # noqa: BLE001 - any junk
-        return "undecodable"
-    if not isinstance(m, dict):
+        size = len(payload)
+    except TypeError:
+        return None
+    if size > wire.MAX_PAYLOAD:
+        return None
+    try:
+        if size <= max_items:
+            # Every list element and map entry starts at a byte of its own: the count cannot be overrun, and
+            # msgpack alone is a quarter of the cost with the hooks (a recording's every payload may come here).
+            m = msgpack.unpackb(payload, **_LIMITS)
+        else:
+            count = _Count(max_items)
+            m = msgpack.unpackb(payload, list_hook=count.lists, object_pairs_hook=count.pairs, **_LIMITS)
+    except Exception:  # noqa: BLE001 - any junk, or more items than allowed
+        return None
+    return m if isinstance(m, dict) else None
+
+
+def reason_of(kind: str, payload: bytes, max_items: int = PEEK_ITEMS) -> str:
+    """The class of a payload on a key of message ``kind`` that the codec rejected (one of :data:`REASONS`);
+    ``max_items``: the run's item budget (``WireContext.max_items``), see :func:`peek`."""
+    m = peek(payload, max_items)
+    if m is None:
         return "undecodable"
     v = m.get("v")
     if type(v) is not int or v != wire.SCHEMA_VERSION:
