@@ -255,12 +255,15 @@ class Alive:
         self.last_heard: dict[str, float] = {}
         self._pending: dict[str, tuple[float, int]] = {}  # DELETE seen (time, session generation)
         self._final_k: dict[str, tuple[int, float]] = {}  # process → (tick, arrival) of its final report, if newest
+        self._newest_k: dict[str, int] = {}  # process → the newest tick any of its valid reports named
         self.leaving: dict[str, tuple[int, float, float]] = {}  # DELETE after a final report: (tick, t_del, heard)
         # Processes whose final report came only after their DELETE had been judged (a loss): (name, tick of
         # the report, s between the DELETE and the report).  Said, not undone: the role has acted on the loss.
         self.late_finals: list[tuple[str, int, float]] = []
         self._deleted_at: dict[str, float] = {}  # gone by a judged DELETE → when that DELETE arrived
         self._looked: float | None = None   # when update() last ran (s, this clock)
+        self._awake = 0.0                   # s this judge has been looking regularly (gaps of at most JUDGE_AWAY)
+        self._leaving_since: dict[str, float] = {}  # leaving process → self._awake when it became leaving
         self._hold_until = -math.inf        # after this judge's own time away: no verdict by time before this
         self._held = False                  # the last update gave no verdict for that reason
         self._returned: list[str] = []
@@ -291,8 +294,11 @@ class Alive:
             got = self._judge(m.key, m.payload, m.t) if n is not None else None
             if got:
                 self.last_heard[n] = m.t
+                # A process's reports name ever newer ticks, its final one the newest it knows: a report
+                # naming an older tick than one before it (a stranger's, on a plain bus) cannot lower it.
+                k_said = self._newest_k[n] = max(got.k, self._newest_k.get(n, got.k))
                 if getattr(got, "final", False):
-                    self._final_k[n] = (got.k, m.t)
+                    self._final_k[n] = (k_said, m.t)
                     t_del = self._deleted_at.pop(n, None)
                     if t_del is not None and n in self.gone_names and m.t >= t_del:
                         self.late_finals.append((n, got.k, m.t - t_del))
@@ -311,6 +317,7 @@ class Alive:
             if ev.alive:
                 self._pending.pop(n, None)
                 self.leaving.pop(n, None)
+                self._leaving_since.pop(n, None)
                 if ev.t >= self._final_k.get(n, (0, -math.inf))[1]:
                     self._final_k.pop(n, None)   # a token declared after its final report: running again
                 self._deleted_at.pop(n, None)
@@ -336,6 +343,7 @@ class Alive:
             heard = self.last_heard.get(n, -math.inf)
             if n in self._final_k and k is not None:
                 self.leaving[n] = (self._final_k[n][0], t_del, heard)
+                self._leaving_since[n] = self._awake
             else:
                 self._judge_delete(n, t_del, heard, now, lost)
                 if n in lost and n not in self._final_k:
@@ -343,8 +351,16 @@ class Alive:
         for n, (k_final, t_del, heard) in list(self.leaving.items()):
             # The world went on past the tick the process last knew: it left mid-run (SIGTERM, an
             # error), not because the run was over; that it said so first makes it no less gone.
-            if k is None or k > k_final:
+            # In lockstep the clock may also never get there: the tick may be a stranger's (a final
+            # report is as easy to forge as any), and the world waits at its barrier for this judge,
+            # which would wait for the departed process.  So a departure the clock has not passed
+            # while this judge looked on for lost_timeout is judged then, as a late process's silence
+            # is.  Only time awake counts: a judge starved behind the run's last clock is not waiting
+            # at a barrier, and must not take the agents that left at the end for losses.
+            stood = self._awake - self._leaving_since.get(n, self._awake)
+            if k is None or k > k_final or (self.lost_timeout > 0 and stood >= self.lost_timeout):
                 del self.leaving[n]
+                self._leaving_since.pop(n, None)
                 self._judge_delete(n, t_del, heard, now, lost)
         for n, heard in list(self.absent.items()):
             if now - heard >= self.lost_timeout and not held:
@@ -371,6 +387,8 @@ class Alive:
         now = self.clock()
         away = now - self._looked if self._looked is not None else 0.0
         self._looked = now
+        if away <= JUDGE_AWAY:
+            self._awake += away
         if away > JUDGE_AWAY and not self._held:
             self._hold_until = now + GONE_GRACE
 

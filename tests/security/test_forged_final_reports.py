@@ -3,9 +3,9 @@
 A process that leaves by itself sends a final report naming the newest tick it knows, and Alive judges its
 token's DELETE only once the role has handled a clock past that tick (so a judge still behind the run's
 last clock does not take the agents leaving at the end for losses).  On a plain bus anyone can put that
-report on an agent's stats key: the judge takes its tick as given.  These tests hold the two holes found
-(docs/hostile-bus.md, "Still open"); the fix belongs to the liveness code, so they are marked xfail(strict):
-once it is fixed they pass, strict turns that into a failure, and the marker goes.
+report on an agent's stats key.  Two holes were found this way (docs/hostile-bus.md, red-team findings):
+a forged later tick kept a killed agent waited for at a lockstep barrier for ever, and a forged tick 0
+undid a behind judge's wait.  Each test runs a control (no forgery) beside the forged case.
 """
 
 from __future__ import annotations
@@ -59,17 +59,15 @@ def _report(rt, k: int, final: bool, seq: int) -> None:
     return rt_key, wire.encode(st, seq)
 
 
-OPEN_LATER = pytest.mark.xfail(strict=True, reason="open: Alive takes a stranger's final report's tick at its word")
-OPEN_ZERO = pytest.mark.xfail(strict=True, reason="open: a stats report of tick 0 at t = 0 is plausible anywhere, final too")
 
-
-@pytest.mark.parametrize("forged", [False, pytest.param(True, marks=OPEN_LATER)], ids=["control", "forged"])
-def test_a_forged_final_report_of_a_later_tick_keeps_a_killed_agent_waited_for(forged):
+@pytest.mark.parametrize("forged", [False, True], ids=["control", "forged"])
+def test_a_forged_final_report_of_a_later_tick_keeps_a_killed_agent_waited_for_no_longer_than_a_silent_one(forged):
     """The agent reports at tick 100 (its own, ordinary report); a stranger puts a final report naming tick 120
     (20 ticks ahead: plausible at a lockstep supervisor); the agent is then SIGKILLed (its session closes, no
-    final report of its own).  A killed process is lost at once; here it is 'leaving' and waited for at the
-    lockstep barrier for as long as the clock stays short of tick 120 — for ever, since the world waits for
-    this supervisor's status of tick 100, which waits for the dead agent's pose."""
+    final report of its own).  A killed process is lost at once; here it is 'leaving', waited for at the
+    lockstep barrier while the clock stays short of tick 120, which it never passes (the world waits for
+    this supervisor's status of tick 100, which waits for the dead agent's pose).  So the wait is bounded
+    as a silent agent's is: lost once --lost-timeout (30 s) has passed since its DELETE."""
     rt, alive, clock = _supervisor(100)
     alive.beats.on_sample(*_report(rt, 100, False, 1))
     assert alive.update(100) == []
@@ -79,14 +77,18 @@ def test_a_forged_final_report_of_a_later_tick_keeps_a_killed_agent_waited_for(f
     clock.t += 0.1
     alive.inbox.on_gone(rt.keys.alive("agent", "t0", 1))                      # SIGKILL
     clock.t += GONE_GRACE + 0.01
+    t_kill = clock.t - GONE_GRACE - 0.01
     lost = alive.update(100)
-    for _ in range(10):                    # a minute later, the clock still at tick 100
-        clock.t += 6.0
+    while not lost and clock.t < t_kill + 60:   # the clock still at tick 100; the judge looks as the roles do
+        clock.t += 0.25
         lost += alive.update(100)
+    if forged:
+        # lost_timeout of the judge's looking on, counted from when the DELETE was judged (after the grace)
+        assert alive.lost_timeout <= clock.t - t_kill <= alive.lost_timeout + GONE_GRACE + 0.25 + 0.01
     assert lost == [AGENT] and not alive.waited_for(AGENT)
 
 
-@pytest.mark.parametrize("forged", [False, pytest.param(True, marks=OPEN_ZERO)], ids=["control", "forged"])
+@pytest.mark.parametrize("forged", [False, True], ids=["control", "forged"])
 @pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "realtime"])
 def test_a_forged_final_report_of_tick_0_undoes_the_wait_of_a_judge_behind_the_last_clock(lockstep, forged):
     """The run ends at tick 200: the agent's own final report names it and it leaves.  This judge is behind
