@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from supcov import wire
+from supcov.wire import schemas
 from supcov.keys import Keys
 from supcov.messages import (EMPTY2, AgentCmd, AgentPose, AgentState, Claims, Clock, CoverageIncrement, Guidance,
                              Patch, Status, SupervisorPose)
@@ -69,7 +70,7 @@ def _key_template(kind: str) -> str:
     keys = Keys(run="RUN")
     if kind == "stats":  # keyed by role and process name, not by message ids
         return keys.stats("ROLE").replace("RUN", "<run>").replace("ROLE", "<role>") + "[/<team>[/<agent>]]"
-    ids = wire._BY_KIND[kind].ids
+    ids = schemas._BY_KIND[kind].ids
     args = {(): (), ("team",): ("TEAM",), ("team", "agent"): ("TEAM", 987654)}[ids]
     key = getattr(keys, kind)(*args)
     return key.replace("RUN", "<run>").replace("TEAM", "<team>").replace("987654", "<agent>")

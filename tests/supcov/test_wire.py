@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from supcov import wire
+from supcov.wire import checks, declarative, fast_decode, fast_encode, schemas, unpack
 from supcov.keys import Keys
 from supcov.messages import (EMPTY2, AgentCmd, AgentPose, AgentState, Claims, Clock, CoverageIncrement, Guidance,
                              NodeStats, Patch, Status, SupervisorPose)
@@ -301,9 +302,9 @@ def test_round_trip_of_a_real_run():
             key = engine.keys.pose(msg.team, msg.agent)
         assert wire.key_for(engine.keys, msg) == key
         data = wire.encode(msg, next_seq.get(key, 0))
-        if type(msg) in wire._FAST_ENC:  # the cores' own messages take the encoder's fast path, with its bytes
-            assert wire._FAST_ENC[type(msg)](msg, next_seq.get(key, 0)) == data
-            assert wire._encode(wire._BY_CLASS[type(msg)], msg, next_seq.get(key, 0)) == data
+        if type(msg) in fast_encode._FAST_ENC:  # the cores' own messages take the encoder's fast path, with its bytes
+            assert fast_encode._FAST_ENC[type(msg)](msg, next_seq.get(key, 0)) == data
+            assert declarative._encode(schemas._BY_CLASS[type(msg)], msg, next_seq.get(key, 0)) == data
         kind, back, seq = wire.decode_sample(engine.keys, key, data, ctx)
         assert seq == next_seq.get(key, 0)
         assert_same(msg, back, kind)
@@ -571,13 +572,13 @@ def _mutate(msg, **changes):
                           "speed": 1.0}}, "guidance.ref.pts.shape"),
     ("guidance", {"ref": {"kind": "polyline", "pts": {"dtype": "<f8", "shape": [1, 2], "data": bytes(16)},
                           "t0": 0.0, "speed": 0.0}}, "guidance.ref.speed: must be > 0"),
-    ("coverage", {"team": "blue-2", "win": [[0, 0, wire._put_array(np.ones((1, 1)), "", 2)]] * 3},
+    ("coverage", {"team": "blue-2", "win": [[0, 0, checks._put_array(np.ones((1, 1)), "", 2)]] * 3},
      "coverage.win: has 3 elements"),
     ("coverage", {"win": [[0, 0]]}, "coverage.win[0]"),
-    ("coverage", {"win": [[0, 59, wire._put_array(np.ones((1, 2)), "", 2)]]}, "coverage.win[0].a.shape"),
-    ("coverage", {"win": [[-1, 0, wire._put_array(np.ones((1, 1)), "", 2)]]}, "coverage.win[0].i0"),
+    ("coverage", {"win": [[0, 59, checks._put_array(np.ones((1, 2)), "", 2)]]}, "coverage.win[0].a.shape"),
+    ("coverage", {"win": [[-1, 0, checks._put_array(np.ones((1, 1)), "", 2)]]}, "coverage.win[0].i0"),
     ("coverage", {"win": [(0, 0, 5)]}, "coverage.win[0].a"),
-    ("claims", {"team": "blue-2", "covering": wire._put_array(np.ones((3, 2)), "", 2)}, "claims.covering.shape"),
+    ("claims", {"team": "blue-2", "covering": checks._put_array(np.ones((3, 2)), "", 2)}, "claims.covering.shape"),
 ])
 def test_out_of_range_and_unknown_ids(kind, changes, needle):
     reject(kind, _mutate(FIRST[kind], **changes), needle)
@@ -653,8 +654,8 @@ def test_memory_bombs():
 
 
 def _unpack_with_budget(data, ctx):
-    """What wire._unpack did for every payload before small ones skipped the count: the budget on each list and
-    map, and the duplicate-key check; counted here independently of wire._Budget."""
+    """What unpack._unpack did for every payload before small ones skipped the count: the budget on each list and
+    map, and the duplicate-key check; counted here independently of unpack._Budget."""
     left = [ctx.max_items]
 
     def spend(n):
@@ -708,7 +709,7 @@ def test_a_payload_of_at_most_max_items_bytes_unpacks_as_with_the_budget(tree):
     for ctx in (_SMALL_CTX, CTX):
         want = _unpack_with_budget(data, ctx)
         try:
-            got = wire._unpack(data, ctx, "pose")
+            got = unpack._unpack(data, ctx, "pose")
         except WireError as e:
             got = ("refused", "payload has a map with a duplicate key" if "duplicate" in str(e) else
                    "over budget" if "list elements" in str(e) else "msgpack")
@@ -719,8 +720,8 @@ def test_the_item_budget_still_counts_above_max_items_bytes():
     nils = pack([[None] * 15] * (_SMALL_CTX.max_items // 15 + 1))   # > max_items one-byte items
     assert len(nils) > _SMALL_CTX.max_items
     with pytest.raises(WireError, match="list elements and map entries"):
-        wire._unpack(nils, _SMALL_CTX, "pose")
-    assert wire._unpack(nils, CTX, "pose") == msgpack.unpackb(nils)   # within a bigger run's budget
+        unpack._unpack(nils, _SMALL_CTX, "pose")
+    assert unpack._unpack(nils, CTX, "pose") == msgpack.unpackb(nils)   # within a bigger run's budget
 
 
 def test_context_from_scenario():
@@ -743,7 +744,7 @@ def test_context_from_scenario():
 def _key(keys: Keys, kind: str, team="red", agent=2) -> str:
     if kind == "stats":
         return keys.stats("agent", f"{team}/{agent}")
-    args = {(): (), ("team",): (team,), ("team", "agent"): (team, agent)}[wire._BY_KIND[kind].ids]
+    args = {(): (), ("team",): (team,), ("team", "agent"): (team, agent)}[schemas._BY_KIND[kind].ids]
     return getattr(keys, kind)(*args)
 
 
@@ -751,7 +752,7 @@ def _key(keys: Keys, kind: str, team="red", agent=2) -> str:
 def test_kind_of_key_inverts_keys(kind):
     for keys in (KEYS, Keys(run="r-2", root="lab/supcov")):
         info = wire.kind_of_key(keys, _key(keys, kind, "blue-2", 1))
-        ids = wire._BY_KIND[kind].ids
+        ids = schemas._BY_KIND[kind].ids
         assert info == (kind, "blue-2" if ids else None, 1 if "agent" in ids else None)
         assert info.kind == kind
     msg = FIRST[kind]
@@ -809,7 +810,7 @@ def test_error_messages_stay_short():
     m["team"] = ["x" * 200] * 100
     err = reject("pose", pack(m), "pose.team")
     assert len(str(err)) < 200
-    assert wire._what(_Colour.RED) == "a _Colour"
+    assert checks._what(_Colour.RED) == "a _Colour"
 
 
 def test_guidance_carries_the_supervisor_pose_whole_or_not_at_all():
@@ -880,12 +881,12 @@ def test_the_engines_messages_on_the_wire_carry_each_command_on_its_pose():
 
 
 # --- fast paths of the hot kinds ----------------------------------------------------------------------------
-# wire._FAST decodes a valid clock, state, guidance or pose without the per-field calls and hands anything it
+# fast_decode._FAST decodes a valid clock, state, guidance or pose without the per-field calls and hands anything it
 # does not accept as it is to the declarative path.  Two properties: on every valid sample it is the path
 # taken and gives the declarative path's message bit for bit; on mutated payloads it never accepts what the
 # declarative path refuses, nor gives another message than it.
 
-HOT = [m for m in SAMPLES if wire.kind_of(m) in wire._FAST]
+HOT = [m for m in SAMPLES if wire.kind_of(m) in fast_decode._FAST]
 _NAN8, _INF8 = struct.pack("<d", math.nan), struct.pack("<d", math.inf)
 HOSTILE = [None, True, False, 0, 1, -1, 2, 5, 60, 2 ** 53, 2 ** 53 + 1, 2 ** 63, -0.0, 0.0, 0.5, 1.0, 1.5, -1e300,
            math.nan, math.inf, -math.inf, "", "red", "blue-2", "green", "<f8", "<f4", "state", "pose", b"",
@@ -913,7 +914,7 @@ def _at(m, path):
 
 def _generic(kind, m):
     try:
-        return wire._decode_map(wire._BY_KIND[kind], m, CTX)
+        return declarative._decode_map(schemas._BY_KIND[kind], m, CTX)
     except WireError as e:
         return e
 
@@ -923,9 +924,9 @@ def _generic(kind, m):
 def test_a_valid_hot_message_takes_the_fast_path_and_equals_the_declarative_decoding(n):
     msg = HOT[n]
     kind, m = wire.kind_of(msg), _map_of(msg)
-    fast = wire._FAST[kind](m, CTX)
+    fast = fast_decode._FAST[kind](m, CTX)
     assert fast is not None, f"the fast path refused a valid {kind}"
-    generic = wire._decode_map(wire._BY_KIND[kind], m, CTX)
+    generic = declarative._decode_map(schemas._BY_KIND[kind], m, CTX)
     assert fast[1] == generic[1] == 7
     assert_same(generic[0], fast[0])
     assert_same(msg, fast[0])
@@ -934,8 +935,8 @@ def test_a_valid_hot_message_takes_the_fast_path_and_equals_the_declarative_deco
 def _check_fast_against_generic(kind, m):
     generic = _generic(kind, m)
     try:
-        fast = wire._FAST[kind](m, CTX)
-    except Exception:  # noqa: BLE001 - allowed: wire._decode then takes the declarative path
+        fast = fast_decode._FAST[kind](m, CTX)
+    except Exception:  # noqa: BLE001 - allowed: codec._decode then takes the declarative path
         fast = None
     if fast is not None:
         assert not isinstance(generic, WireError), f"fast path accepted what the codec refuses: {generic}"
@@ -1009,18 +1010,18 @@ def test_the_fast_path_never_accepts_what_the_declarative_path_refuses_nor_decod
 
 
 # --- encoder fast paths ------------------------------------------------------------------------------------
-# wire._FAST_ENC encodes a state, a pose or a guidance whose attributes have the types the cores make without the field
+# fast_encode._FAST_ENC encodes a state, a pose or a guidance whose attributes have the types the cores make without the field
 # codecs, and hands anything else to them.  Two properties: on messages as the cores make them it is the path
 # taken and gives the declarative encoder's bytes; on any attribute set to an awkward or wrong value,
 # wire.encode gives the declarative encoder's bytes or its error, word for word.
 
-HOT_ENC = [m for m in SAMPLES if type(m) in wire._FAST_ENC]
-_SPEC_OF = {cls: wire._BY_CLASS[cls] for cls in wire._FAST_ENC}
+HOT_ENC = [m for m in SAMPLES if type(m) in fast_encode._FAST_ENC]
+_SPEC_OF = {cls: schemas._BY_CLASS[cls] for cls in fast_encode._FAST_ENC}
 
 
 def _declarative(obj, seq):
     try:
-        return wire._encode(_SPEC_OF[type(obj)], obj, seq)
+        return declarative._encode(_SPEC_OF[type(obj)], obj, seq)
     except Exception as e:  # noqa: BLE001 - compared by type and text with the public path's
         return (type(e), str(e))
 
@@ -1038,7 +1039,7 @@ def _check_encoders(obj, seq) -> bool:
     want = _declarative(obj, seq)
     assert _public(obj, seq) == want
     try:
-        fast = wire._FAST_ENC[type(obj)](obj, seq)
+        fast = fast_encode._FAST_ENC[type(obj)](obj, seq)
     except Exception:  # noqa: BLE001 - allowed: wire.encode then takes the declarative path
         fast = None
     if fast is not None:
@@ -1108,9 +1109,9 @@ TAKEN_ENC = [m for m in HOT_ENC if not isinstance(getattr(m, "reference", None),
 def test_a_hot_message_as_the_cores_make_it_takes_the_encoder_fast_path_with_the_declarative_bytes(n):
     msg = TAKEN_ENC[n]
     for seq in (0, 7, 2 ** 31, wire.SEQ_MAX):
-        fast = wire._FAST_ENC[type(msg)](msg, seq)
+        fast = fast_encode._FAST_ENC[type(msg)](msg, seq)
         assert fast is not None, f"the fast path refused a valid {wire.kind_of(msg)}"
-        assert fast == wire._encode(_SPEC_OF[type(msg)], msg, seq) == wire.encode(msg, seq)
+        assert fast == declarative._encode(_SPEC_OF[type(msg)], msg, seq) == wire.encode(msg, seq)
 
 
 @pytest.mark.timeout(120)
