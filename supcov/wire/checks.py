@@ -16,8 +16,6 @@ import numpy as np
 
 from supcov.wire.context import _ITEMSIZE, DTYPE, WireContext, WireError
 
-# ---------------------------------------------------------------------------
-# Leaf checks shared by the field codecs.  ``where`` is the field path, e.g. "pose.lhat".
 
 def _what(v: Any) -> str:
     """A short description of a received value for messages (never the repr of something huge)."""

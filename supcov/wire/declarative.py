@@ -10,11 +10,9 @@ import msgpack
 
 from supcov.wire.checks import _check_keys, _get_int, _put_int, _what
 from supcov.wire.context import SCHEMA_VERSION, SEQ_MAX, WireContext, WireError
-from supcov.wire.fields import _Dec
+from supcov.wire.fields import _Decoding
 from supcov.wire.schemas import _Spec
 
-# ---------------------------------------------------------------------------
-# Encoding and decoding.
 
 def _encode(spec: _Spec, obj: Any, seq: int) -> bytes:
     if not isinstance(obj, spec.cls):
@@ -57,7 +55,7 @@ def _decode_map(spec: _Spec, m: Any, ctx: WireContext) -> tuple[Any, int]:
         m = {**spec.optional, **m}
     _check_keys(m, spec.keys, kind)
     seq = _get_int(m["seq"], f"{kind}.seq", 0, SEQ_MAX)
-    st = _Dec(ctx)
+    st = _Decoding(ctx)
     values = {f.attr: f.dec(m[f.name], where, st) for f, where in zip(spec.fields, spec.paths)}
     obj = spec.cls(**values)
     if spec.finish is not None:

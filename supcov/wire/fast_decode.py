@@ -1,5 +1,15 @@
 """The decoder's fast paths: a valid clock, state, guidance or pose from its unpacked map without the per-field
-calls, or None to leave the map to the declarative decoder."""
+calls, or None to leave the map to the declarative decoder.
+
+An agent decodes a clock, its state and its guidance every tick, and the world and a supervisor decode every
+agent's pose; the declarative decoder (:mod:`supcov.wire.declarative`) costs 14–58 µs a message, mostly in
+the per-field calls (msgpack itself is about a tenth).  A fast path takes the unpacked map of a *valid*
+message of its kind and builds the message with the same checks written inline; on anything it does not
+accept as it is — a wrong type, a value out of range, a missing or extra field, any exception — it returns
+None, and the declarative decoder decodes the map again, refusing it with its own error or accepting it.  So
+a fast path can only make a valid message cheaper: which payloads are refused, and with which error, is the
+declarative decoder's alone (tests/supcov/test_wire.py checks both on mutated payloads).
+"""
 
 from __future__ import annotations
 
@@ -13,18 +23,6 @@ from supcov.wire.checks import _ARRAY_KEYS
 from supcov.wire.context import _ITEMSIZE, DTYPE, K_MAX, SCHEMA_VERSION, SEQ_MAX, WireContext, WireError
 from supcov.wire.fields import _MODES, _PATCH_KEYS, _finish_guidance, _finish_pose, _get_ref
 from supcov.wire.schemas import _BY_KIND
-
-# ---------------------------------------------------------------------------
-# Fast paths of the hot kinds.
-#
-# An agent decodes a clock, its state and its guidance every tick, and the world and a supervisor decode
-# every agent's pose; the declarative path (supcov.wire.declarative) costs 14–58 µs a message, mostly in the per-field calls
-# (msgpack itself is about a tenth).  A fast path takes the unpacked map of a *valid* message of its kind
-# and builds the message with the same checks written inline; on anything it does not accept as it is —
-# a wrong type, a value out of range, a missing or extra field, any exception — it returns None, and the
-# declarative path decodes the map again, refusing it with its own error or accepting it.  So a fast path
-# can only make a valid message cheaper: which payloads are refused, and with which error, is the
-# declarative path's alone (tests/supcov/test_wire_fast.py checks both on mutated payloads).
 
 _isfinite = math.isfinite
 
@@ -68,6 +66,7 @@ def _fast_ids(m: dict, kind: str, ctx: WireContext) -> bool:
 
 
 def _fast_clock(m: dict, ctx: WireContext) -> tuple[Clock, int] | None:
+    # The envelope checks of _fast_ids written out again: a call more costs a clock 4 %.
     if m.keys() != _CLOCK_KEYS:
         return None
     v, seq, t, k, dt, done = m["v"], m["seq"], m["t"], m["k"], m["dt"], m["done"]

@@ -1,6 +1,17 @@
 """The encoder's fast paths: a state, pose or guidance as the cores make it to the declarative encoder's bytes
 without the per-field calls, or None to leave it to the declarative encoder; and one tick's states packed
-from shared pieces (:func:`supcov.wire.encode_each`)."""
+from shared pieces (:func:`supcov.wire.encode_each`).
+
+The world encodes every agent's state each tick, an agent its pose and a supervisor every agent's guidance;
+through the field kinds (:mod:`supcov.wire.fields`) a state costs about 20 µs, most of it the per-field
+calls.  A fast path reads the message's attributes, takes them only when they already have the exact types
+the cores make (a Python or numpy float64, a Python int, a native float64 ndarray, a Mode), applies the
+field kinds' checks inline and builds the same map in the same order for msgpack; anything else — another
+type, a value out of range, a non-finite float, any exception — returns None and the field kinds encode the
+message (or refuse it with their own error).  So the bytes are the declarative encoder's by construction,
+and which messages are refused is its decision alone (tests/supcov/test_wire.py compares the two on drawn
+and edge values).
+"""
 
 from __future__ import annotations
 
@@ -18,18 +29,6 @@ from supcov.transition import Mode
 from supcov.wire.context import DTYPE, K_MAX, SCHEMA_VERSION, SEQ_MAX
 
 _isfinite = math.isfinite
-
-# ---------------------------------------------------------------------------
-# Encoder fast paths of the hot kinds.
-#
-# The world encodes every agent's state each tick, an agent its pose and a supervisor every agent's guidance; through the field codecs (supcov.wire.fields) a
-# state costs about 20 µs, most of it the per-field calls.  A fast path reads the message's attributes,
-# takes them only when they already have the exact types the cores make (a Python or numpy float64, a
-# Python int, a native float64 ndarray, a Mode), applies the field codecs' checks inline and builds the
-# same map in the same order for msgpack; anything else — another type, a value out of range, a
-# non-finite float, any exception — returns None and the field codecs encode the message (or refuse it
-# with their own error).  So the bytes are the declarative encoder's by construction, and which messages
-# are refused is its decision alone (tests/supcov/test_wire.py compares the two on drawn and edge values).
 
 _F8 = np.dtype(DTYPE)
 _local = threading.local()   # one msgpack Packer per thread: packb builds one per call
@@ -73,18 +72,19 @@ def _fast_points(a: Any) -> dict | None:
     # values (then the field codecs decide), and costs a fifth of np.isfinite(a).all() at this size.
     if n and not (_isfinite(sum(a.ravel().tolist())) if n <= 32 else _np_isfinite(a).all()):
         return None
-    return {"dtype": DTYPE, "shape": list(a.shape), "data": a.tobytes()}
+    return {"dtype": DTYPE, "shape": list(a.shape), "data": a.tobytes()}   # _put_array's map, built inline
 
 
-def _fast_tk(obj: Any, seq: Any) -> bool:
-    """Envelope ints of the message: seq in [0, SEQ_MAX], k in [−1, K_MAX], exact ints."""
-    k = obj.k
-    return type(seq) is int and 0 <= seq <= SEQ_MAX and type(k) is int and -1 <= k <= K_MAX
+def _fast_ids(obj: Any, seq: Any) -> bool:
+    """Envelope ints and ids of the message, as exact types: seq in [0, SEQ_MAX], k in [−1, K_MAX], a str team
+    and an agent in [0, SEQ_MAX] (the decoder checks both against the run)."""
+    k, agent = obj.k, obj.agent
+    return (type(seq) is int and 0 <= seq <= SEQ_MAX and type(k) is int and -1 <= k <= K_MAX
+            and type(obj.team) is str and type(agent) is int and 0 <= agent <= SEQ_MAX)
 
 
 def _fast_enc_state(obj: AgentState, seq: int) -> bytes | None:
-    team, agent = obj.team, obj.agent
-    if not _fast_tk(obj, seq) or type(team) is not str or type(agent) is not int or not 0 <= agent <= SEQ_MAX:
+    if not _fast_ids(obj, seq):
         return None
     t, x, y, th = _fast_f(obj.t), _fast_f(obj.x), _fast_f(obj.y), _fast_f(obj.theta)
     if t is None or x is None or y is None or th is None:
@@ -92,15 +92,13 @@ def _fast_enc_state(obj: AgentState, seq: int) -> bytes | None:
     nbrs = _fast_points(obj.neighbours)
     if nbrs is None:
         return None
-    return _pack({"v": SCHEMA_VERSION, "type": "state", "t": t, "k": obj.k, "seq": seq, "team": team,
-                  "agent": agent, "x": x, "y": y, "theta": th, "nbrs": nbrs})
+    return _pack({"v": SCHEMA_VERSION, "type": "state", "t": t, "k": obj.k, "seq": seq, "team": obj.team,
+                  "agent": obj.agent, "x": x, "y": y, "theta": th, "nbrs": nbrs})
 
 
 def _fast_enc_pose(obj: AgentPose, seq: int) -> bytes | None:
-    team, agent, mode, lhat, cmd = obj.team, obj.agent, obj.mode, obj.lhat, obj.cmd
-    if not _fast_tk(obj, seq) or type(team) is not str or type(agent) is not int or not 0 <= agent <= SEQ_MAX:
-        return None
-    if type(mode) is not Mode:
+    mode, lhat, cmd = obj.mode, obj.lhat, obj.cmd
+    if not _fast_ids(obj, seq) or type(mode) is not Mode:
         return None
     t, th, gamma, sense = _fast_f(obj.t), _fast_f(obj.theta), _fast_f(obj.gamma), _fast_f(obj.sense)
     if t is None or th is None or gamma is None or sense is None or not (0.0 <= gamma <= 1.0 and 0.0 <= sense <= 1.0):
@@ -122,8 +120,8 @@ def _fast_enc_pose(obj: AgentPose, seq: int) -> bytes | None:
         if cv is None or cw is None:
             return None
         cmd = [cv, cw]
-    return _pack({"v": SCHEMA_VERSION, "type": "pose", "t": t, "k": obj.k, "seq": seq, "team": team,
-                  "agent": agent, "p": p, "theta": th, "mode": int(mode), "gamma": gamma, "sense": sense, "u": u,
+    return _pack({"v": SCHEMA_VERSION, "type": "pose", "t": t, "k": obj.k, "seq": seq, "team": obj.team,
+                  "agent": obj.agent, "p": p, "theta": th, "mode": int(mode), "gamma": gamma, "sense": sense, "u": u,
                   "lhat": lhat, "cmd": cmd})
 
 
@@ -149,9 +147,8 @@ def _fast_pair_enc(p: Any) -> list[float] | None:
 
 
 def _fast_enc_guidance(obj: Guidance, seq: int) -> bytes | None:
-    team, agent, mode, patch_k, ref, sp, sv, patch = (obj.team, obj.agent, obj.mode, obj.patch_k, obj.reference,
-                                                      obj.sup_p, obj.sup_v, obj.patch)
-    if not _fast_tk(obj, seq) or type(team) is not str or type(agent) is not int or not 0 <= agent <= SEQ_MAX:
+    mode, patch_k, ref, sp, sv, patch = obj.mode, obj.patch_k, obj.reference, obj.sup_p, obj.sup_v, obj.patch
+    if not _fast_ids(obj, seq):
         return None
     if type(mode) is not Mode or type(patch_k) is not int or not -1 <= patch_k <= K_MAX:
         return None
@@ -182,8 +179,8 @@ def _fast_enc_guidance(obj: Guidance, seq: int) -> bytes | None:
         if type(a) is not _ndarray or a.dtype != _F8 or a.ndim != 2 or not _np_isfinite(a).all():
             return None
         patch = {"epoch": epoch, "i0": i0, "j0": j0, "a": {"dtype": DTYPE, "shape": list(a.shape), "data": a.tobytes()}}
-    return _pack({"v": SCHEMA_VERSION, "type": "guidance", "t": t, "k": obj.k, "seq": seq, "team": team,
-                  "agent": agent, "mode": int(mode), "t_sw": t_sw, "ref": ref, "patch_k": patch_k, "sp": sp, "sv": sv,
+    return _pack({"v": SCHEMA_VERSION, "type": "guidance", "t": t, "k": obj.k, "seq": seq, "team": obj.team,
+                  "agent": obj.agent, "mode": int(mode), "t_sw": t_sw, "ref": ref, "patch_k": patch_k, "sp": sp, "sv": sv,
                   "patch": patch})
 
 

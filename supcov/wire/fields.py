@@ -1,9 +1,9 @@
 """The field kinds: one :class:`_Field` per wire field, with its encoder, its decoder, and its type and unit
 as docs/messages.md tables them; also the encoding of the references a guidance carries.
 
-A field's encoder takes the message attribute and the field path and returns the wire value; its decoder takes
-the received value, the path and the payload's :class:`_Dec` (context, and ids decoded so far: a team before
-its agent) and returns the attribute.  Units are SI (m, s, rad) unless the field says otherwise.
+A field's encoder takes the message attribute and the field path and returns the wire value; its decoder
+takes the received value, the path and the payload's :class:`_Decoding` (context, and ids decoded so far: a
+team before its agent) and returns the attribute.  Each field names its unit (m, s, rad, m/s, tick, cell).
 """
 
 from __future__ import annotations
@@ -22,10 +22,8 @@ from supcov.wire.checks import (_as_float, _check_keys, _get_array, _get_block, 
                                 _get_vec2, _put_array, _put_float, _put_int, _put_vec2, _what)
 from supcov.wire.context import MAX_POLYLINE_POINTS, SEQ_MAX, WireContext, WireError
 
-# ---------------------------------------------------------------------------
-# Field codecs: one _Field per wire field; a message kind is a tuple of them.
 
-class _Dec:
+class _Decoding:
     """Decoding state of one payload: the context and what was decoded so far (team before agent)."""
 
     __slots__ = ("ctx", "got")
@@ -44,7 +42,7 @@ class _Field:
     label: str   # type as written in docs/messages.md ("?" = may be nil)
     unit: str    # as written in docs/messages.md ("-" = none)
     enc: Callable[[Any, str], Any]
-    dec: Callable[[Any, str, _Dec], Any]
+    dec: Callable[[Any, str, _Decoding], Any]
 
 
 def _float(name: str, unit: str, attr: str | None = None, positive: bool = False,
@@ -235,10 +233,7 @@ def _attached_cmd() -> _Field:
         return [_put_float(c.v, f"{where}.speed"), _put_float(c.omega, f"{where}.omega")]
 
     def dec(v, where, st):
-        if v is None:
-            return None
-        _get_list(v, where, 2, 2)
-        return _get_float(v[0], f"{where}[0]"), _get_float(v[1], f"{where}[1]")
+        return None if v is None else _get_vec2(v, where)
     return _Field("cmd", "cmd", "[v,ω]?", "m/s,rad/s", enc, dec)
 
 
@@ -254,7 +249,7 @@ def _finish_guidance(g: Guidance) -> None:
         g.patch = Patch(t=g.t, k=g.k, team=g.team, agent=g.agent, epoch=epoch, i0=i0, j0=j0, a=a)
 
 
-def _points(name: str, unit: str, max_rows: Callable[[_Dec], int], attr: str | None = None) -> _Field:
+def _points(name: str, unit: str, max_rows: Callable[[_Decoding], int], attr: str | None = None) -> _Field:
     """An (n, 2) array of points, n ≤ max_rows(state)."""
     return _Field(name, attr or name, "f8[n,2]", unit, lambda x, where: _put_array(x, where, 2, 2),
                   lambda v, where, st: _get_array(v, where, ((0, max_rows(st)), (2, 2))))
@@ -355,7 +350,7 @@ def _put_ref(r: Any, where: str) -> dict | None:
     raise WireError(f"{where}: must be MinJerk, Polyline or None, got {_what(r)}")
 
 
-def _get_ref(v: Any, where: str, st: _Dec) -> MinJerk | Polyline | None:
+def _get_ref(v: Any, where: str, st: _Decoding) -> MinJerk | Polyline | None:
     if v is None:
         return None
     if type(v) is not dict:

@@ -8,6 +8,7 @@ from typing import Any
 from supcov.keys import Keys
 from supcov.messages import AgentCmd, AgentPose
 
+
 class OnTheWire:
     """The in-process engine's bus messages as the processes put them on the wire (recordings made from it).
 

@@ -1,5 +1,6 @@
 """The message kinds: each kind's class, key ids and field list, from which both the declarative encoder and
-decoder work and :func:`schema` tables what docs/messages.md must say."""
+decoder work and :func:`schema` tables what docs/messages.md must say.  A kind's name is also the name of
+its :class:`supcov.keys.Keys` method."""
 
 from __future__ import annotations
 
@@ -12,11 +13,9 @@ from supcov.messages import (ROLES, AgentPose, AgentState, Claims, Clock, Covera
                              Patch, Status, SupervisorPose)
 from supcov.wire.context import K_MAX, SEQ_MAX
 from supcov.wire.fields import (_agent, _agent_list, _attached_cmd, _attached_patch, _bool, _cell, _choice, _counts,
-                                _Dec, _Field, _finish_guidance, _finish_pose, _float, _float_or_nil, _int, _mode,
-                                _mode_counts, _name, _patch_values, _points, _ref, _sup_pose, _team, _vec2, _windows)
-
-# ---------------------------------------------------------------------------
-# The message kinds.  The kind string is also the name of its supcov.keys.Keys method.
+                                _Decoding, _Field, _finish_guidance, _finish_pose, _float, _float_or_nil, _int,
+                                _mode, _mode_counts, _name, _patch_values, _points, _ref, _sup_pose, _team, _vec2,
+                                _windows)
 
 _T = _float("t", "s")
 _T_OR_NEVER = _float_or_nil("t", "s", "t", -math.inf)
@@ -43,7 +42,7 @@ class _Spec:
         object.__setattr__(self, "paths", tuple(f"{self.kind}.{f.name}" for f in self.fields))
 
 
-def _nbrs_max(st: _Dec) -> int:
+def _nbrs_max(st: _Decoding) -> int:
     return st.ctx.n_agents
 
 
@@ -71,7 +70,8 @@ _SPECS: tuple[_Spec, ...] = (
         _bool("done"), _agent_list("lost", "lost"))),
     _Spec("coverage", CoverageIncrement, ("team",), (_T, _K, _team(), _windows())),
     _Spec("claims", Claims, ("team",), (
-        _T, _K, _team(), _points("targets", "m", _Dec.team_size), _points("covering", "m", _Dec.team_size))),
+        _T, _K, _team(), _points("targets", "m", _Decoding.team_size),
+        _points("covering", "m", _Decoding.team_size))),
     _Spec("stats", NodeStats, (), (
         _T, _K, _choice("role", ROLES), _name("name"), _int("invalid", 0, SEQ_MAX), _int("dropped", 0, SEQ_MAX),
         _int("misses", 0, SEQ_MAX, attr="deadline_misses"), _int("implausible", 0, SEQ_MAX), _bool("final"),

@@ -10,6 +10,7 @@ import msgpack
 from supcov.wire.checks import _what
 from supcov.wire.context import MAX_LIST, MAX_MAP, MAX_PAYLOAD, MAX_STR, WireContext, WireError
 
+
 class _Budget:
     """Counts list elements and map entries while msgpack builds them; also refuses duplicate map keys."""
 
@@ -29,18 +30,16 @@ class _Budget:
 
     def pairs_hook(self, pairs: list) -> dict:
         self._spend(len(pairs))
-        m = dict(pairs)
-        if len(m) != len(pairs):
-            raise WireError("payload has a map with a duplicate key")
-        return m
+        return _no_duplicate_keys(pairs)
 
 
 def _no_duplicate_keys(pairs: list) -> dict:
-    """``_Budget.pairs_hook`` without the count (see :func:`_unpack`)."""
+    """A map from msgpack's (key, value) pairs, refused if a key comes twice (a dict would keep the last)."""
     m = dict(pairs)
     if len(m) != len(pairs):
         raise WireError("payload has a map with a duplicate key")
     return m
+
 
 
 def _unpack(data: Any, ctx: WireContext, kind: str) -> Any:
@@ -55,6 +54,7 @@ def _unpack(data: Any, ctx: WireContext, kind: str) -> Any:
             # Every list element and map entry starts at a byte of its own, so a payload of at most max_items
             # bytes cannot overrun the budget: only the duplicate-key check is left (a pose, a state with a few
             # neighbours, a clock: one Python call per map instead of one per list and map, and no _Budget).
+            # The limits are spelled out in both calls: passed as **kwargs they cost unpackb ~0.9 µs a call.
             return msgpack.unpackb(data, raw=False, strict_map_key=True, use_list=True,
                                    object_pairs_hook=_no_duplicate_keys,
                                    max_str_len=MAX_STR, max_bin_len=MAX_PAYLOAD, max_array_len=MAX_LIST,
