@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from supcov import wire
-from supcov.wire import checks, declarative, fast_decode, fast_encode, schemas, unpack
+from supcov.wire import checks, codec, declarative, fast_decode, fast_encode, schemas, unpack
 from supcov.keys import Keys
 from supcov.messages import (EMPTY2, AgentCmd, AgentPose, AgentState, Claims, Clock, CoverageIncrement, Guidance,
                              NodeStats, Patch, Status, SupervisorPose)
@@ -1208,9 +1208,15 @@ def test_every_tick_of_engine_runs_encodes_together_as_one_by_one_and_takes_the_
         seqs = [int(x) for x in rng.choice([0, 1, 127, 128, 255, 256, 65535, 65536, 2 ** 32 - 1, 2 ** 32,
                                             wire.SEQ_MAX], len(sts))]
         assert _each(sts, seqs) == _one_by_one(sts, seqs)
-    # Past tick 0 (whose t = 0.0 is not shared) a tick's states never go through wire.encode one by one.
+    # Past tick 0 (whose t = 0.0 is not shared) a tick's states never go through wire.encode one by one.  The
+    # one-by-one encoder is patched where encode_each looks it up (supcov.wire.codec), and a clock, which has
+    # no shared path, shows the patch is seen.
     calls = []
-    monkeypatch.setattr(wire, "encode", lambda m, s: calls.append(m))
+    monkeypatch.setattr(codec, "encode", lambda m, s: calls.append(m))
+    clock = Clock(t=1.0, k=1, dt=0.05)
+    list(wire.encode_each([clock], [0]))
+    assert calls == [clock]
+    calls.clear()
     for (name, k), sts in ticks.items():
         if k > 0:
             list(wire.encode_each(sts, range(len(sts))))
