@@ -10,7 +10,7 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from supcov import scenario as scn
+from supcov.scenario import checks, derived
 from supcov.grid import points_in_polygon
 from supcov.app.bench_distributed import scenario_text
 from supcov.scenario import ScenarioError, load_scenario, make_grid, make_importance, parse_scenario
@@ -35,7 +35,7 @@ def whole_grid_importance(sc, grid):
 def test_importance_in_blocks_is_the_whole_grid_importance_bit_for_bit(name):
     sc = load_scenario(name)
     grid = make_grid(sc)
-    assert grid.ny > scn._ROWS  # more than one block of rows
+    assert grid.ny > derived._ROWS  # more than one block of rows
     got, want = make_importance(sc, grid), whole_grid_importance(sc, grid)
     assert got.shape == want.shape and got.tobytes() == want.tobytes()
     if name == "irregular":  # the polygon, hole and bump masks are in play
@@ -78,7 +78,7 @@ def test_a_bump_that_makes_importance_negative_names_the_first_lowest_cell():
     phi += deep.weight * np.exp(-((c - np.asarray(deep.center)) ** 2).sum(axis=-1) / (2.0 * deep.sigma ** 2))
     n = np.unravel_index(np.argmin(phi), phi.shape)
     with pytest.raises(ScenarioError) as e:
-        scn._check_importance(bad)
+        checks._check_importance(bad)
     msg = str(e.value)
     assert msg.startswith("[domain.importance.bumps[0]] weight: -5")
     assert f"φ = {phi[n]:.3g} < 0" in msg and f"at ({c[n][0]:g}, {c[n][1]:g}) m" in msg

@@ -106,11 +106,12 @@ def test_a_forked_role_stops_by_itself_when_the_server_and_so_the_launcher_are_g
 
 def test_a_preloaded_scenario_is_parsed_once_and_only_for_the_same_text(tmp_path):
     from supcov import scenario as scn
+    from supcov.scenario import loading
 
     path = tmp_path / "s.toml"
     path.write_text(Path(TINY).read_text())
     fresh = scn.load_scenario(str(path))
-    assert scn.load_scenario(str(path)) is not fresh and not scn._PRELOADED   # no cache unless preloaded
+    assert scn.load_scenario(str(path)) is not fresh and not loading._PRELOADED   # no cache unless preloaded
     try:
         kept = scn.preload_scenario(str(path))
         assert kept == fresh and scn.load_scenario(str(path)) is kept
@@ -118,4 +119,4 @@ def test_a_preloaded_scenario_is_parsed_once_and_only_for_the_same_text(tmp_path
         again = scn.load_scenario(str(path))
         assert again is not kept and again.source.endswith("# changed\n")
     finally:
-        scn._PRELOADED.clear()
+        loading._PRELOADED.clear()
