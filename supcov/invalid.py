@@ -55,7 +55,7 @@ class _Count:
 def peek(payload: bytes, max_items: int = PEEK_ITEMS) -> dict | None:
     """A refused payload's top-level map, unpacked within the codec's limits, or None (not one msgpack map).
 
-    Never the payload unpacked whole: the codec counts items (``wire._Budget``) because a 64 MiB payload
+    Never the payload unpacked whole: the codec counts items (``supcov.wire.unpack._Budget``) because a 64 MiB payload
     of tiny lists would become gigabytes of Python objects, and looking at a refused one again without
     that count undid it (measured: one 8 MiB payload of empty lists on the clock key, refused by the
     codec at once, cost an agent 7.2 s of CPU and 582 MB more memory to classify; 16 MiB 13.5 s and

@@ -1,10 +1,10 @@
 """A stranger's bytes against the codec's fast paths: byte-level differential fuzzing.
 
 ``wire.decode`` takes two shortcuts a declarative decoder does not: a payload of at most
-``ctx.max_items`` bytes is unpacked without counting its items (``wire._unpack``), and a map that looks
-like a valid clock, state, guidance or pose is built by ``wire._FAST`` without the field codecs.  Both
+``ctx.max_items`` bytes is unpacked without counting its items (``unpack._unpack``), and a map that looks
+like a valid clock, state, guidance or pose is built by ``fast_decode._FAST`` without the field codecs.  Both
 must be invisible: for any bytes, ``wire.decode`` gives what the declarative decoder gives (the items
-counted by ``wire._Budget`` on every payload, then ``wire._decode_map``) — the same message bit for bit,
+counted by ``unpack._Budget`` on every payload, then ``wire_declarative._decode_map``) — the same message bit for bit,
 or a ``WireError`` with the same text.
 
 tests/supcov/test_wire.py mutates *unpacked maps* and packs them again; the hostile payloads here are
@@ -29,6 +29,7 @@ from supcov.messages import EMPTY2, AgentCmd, AgentPose, AgentState, Clock, Guid
 from supcov.reference import MinJerk, Polyline
 from supcov.transition import Mode
 from supcov.wire import WireContext, WireError
+from supcov.wire import declarative as wire_declarative, fast_decode, schemas, unpack
 
 # max_items = 256 + 16·3 = 304 bytes: poses, clocks and small states take the uncounted unpack, guidances
 # with a patch and states with many neighbours the counted one.
@@ -63,10 +64,10 @@ PAYLOADS = [(wire.kind_of(m), wire.encode(m, 7)) for m in SAMPLES]
 
 def declarative(kind: str, data: bytes, ctx: WireContext):
     """What the codec decides without its shortcuts: every payload's items counted, the field codecs."""
-    spec = wire._BY_KIND[kind]
+    spec = schemas._BY_KIND[kind]
     if len(data) > wire.MAX_PAYLOAD:
         return WireError(f"{kind}: payload of {len(data)} bytes exceeds the {wire.MAX_PAYLOAD}-byte limit")
-    budget = wire._Budget(ctx.max_items)
+    budget = unpack._Budget(ctx.max_items)
     try:
         m = msgpack.unpackb(data, raw=False, strict_map_key=True, use_list=True, list_hook=budget.list_hook,
                             object_pairs_hook=budget.pairs_hook, max_str_len=wire.MAX_STR,
@@ -74,10 +75,10 @@ def declarative(kind: str, data: bytes, ctx: WireContext):
                             max_ext_len=0)
     except WireError as exc:
         return WireError(f"{kind}: {exc}")
-    except Exception as exc:  # noqa: BLE001 - as wire._unpack words it
+    except Exception as exc:  # noqa: BLE001 - as unpack._unpack words it
         return WireError(f"{kind}: not a valid msgpack payload ({type(exc).__name__}: {str(exc)[:120]})")
     try:
-        return wire._decode_map(spec, m, ctx)
+        return wire_declarative._decode_map(spec, m, ctx)
     except WireError as exc:
         return exc
 
@@ -256,6 +257,6 @@ def test_a_float32_or_a_wide_int_on_the_wire_decodes_to_the_same_message_through
     pairs = [(k, _f32(0.5) if k == b"\xa5gamma" else v) for k, v in _pairs(payload)]
     pairs = [(k, b"\xcf" + struct.pack(">Q", 50) if k == b"\xa1k" else v) for k, v in pairs]
     m = msgpack.unpackb(_map(pairs), raw=False)
-    assert wire._FAST[kind](m, CTX) is not None
+    assert fast_decode._FAST[kind](m, CTX) is not None
     got, seq = wire.decode(kind, _map(pairs), CTX)
     assert (got.gamma, got.k, seq) == (0.5, 50, 7)

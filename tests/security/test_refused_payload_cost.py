@@ -1,6 +1,6 @@
 """A refused payload costs a receiver no more to count than to refuse.
 
-The codec counts a payload's items while msgpack builds them (wire._Budget), so that a payload of many tiny
+The codec counts a payload's items while msgpack builds them (supcov.wire.unpack._Budget), so that a payload of many tiny
 lists or maps is refused before it becomes gigabytes of Python objects.  A node then classifies the refused
 payload for its per-kind counters (supcov.invalid) and for the cross-key check (supcov.node.payload_kind):
 that second look unpacked it whole, without the count.  Measured before the fix: one 8 MiB payload of empty
