@@ -56,13 +56,28 @@ def test_a_recording_stops_before_the_disk_is_full_and_counts_what_it_drops(tmp_
     path = tmp_path / "disk.mcap"
     rec = McapRecorder(path, {"supcov": {"run_id": "disk"}}, fsync=False, flush_interval_s=0.05,
                        on_flush=lambda info: flushed.set())
+    # The writer thread is held inside the first message until the disk has turned "low": otherwise its
+    # first flush (and disk check) comes 0.05 s after that message whether or not this thread has run
+    # meanwhile, and a test thread descheduled that long saw the later writes accepted.
+    entered, release = threading.Event(), threading.Event()
+    add = rec._add
+
+    def held_add(item):
+        entered.set()
+        assert release.wait(30), "the test never released the writer"
+        add(item)
+
+    rec._add = held_add
     rec.start()
     try:
         assert rec.write("supcov/disk/x", b"first", 1)
+        assert entered.wait(30), "the writer thread never took the first message"
         rec.min_free_bytes = total + 1   # the disk is now "low", as it would be after a flood
+        release.set()
         assert flushed.wait(30), "no flush"
         later = [rec.write("supcov/disk/x", b"x" * 100, 2 + n) for n in range(5)]
     finally:
+        release.set()
         stats = rec.finish()
     assert later == [False] * 5
     assert stats.dropped == 5 and stats.finished and stats.error is None
