@@ -714,7 +714,7 @@ class Ticker:
 
     Created at the start of the loop (the first period ends ``period`` s later).
     :meth:`wait_period` hands everything that arrives until the period's deadline to
-    ``handle``; :meth:`overran` counts the periods the caller overran and, when it was more
+    ``handle`` (and, when called after the deadline, what is queued by then); :meth:`overran` counts the periods the caller overran and, when it was more
     than one, starts afresh from now rather than run a burst of late periods back to back.
     """
 
@@ -727,6 +727,12 @@ class Ticker:
         self.deadline += self.period
         while (left := self.deadline - self._loop.time()) > 0:
             await pump(inbox, handle, left)
+        # A caller back after the deadline (it overran its period, or its process got no CPU) still
+        # takes what is queued: those messages came in time, it is the caller that is late. Without
+        # this a starved world found its deadline passed, handled none of the commands waiting in its
+        # inbox, counted every agent as a miss and dropped their commands as stale the period after.
+        for m in inbox.drain():
+            handle(m)
 
     def overran(self) -> int:
         """Whole periods lost since the deadline (0 when on time or less than one period late)."""

@@ -70,12 +70,41 @@ def test_ticker_waits_out_each_period_and_handles_what_arrives_meanwhile():
         got = []
         t = Ticker(0.05)
         start = t.deadline
-        loop.call_later(0.01, inbox.on_sample, "a", b"1")
+        arrived: list[float] = []   # when the loop ran the arrival (loop clock)
+
+        def arrive() -> None:
+            arrived.append(loop.time())
+            inbox.on_sample("a", b"1")
+
+        loop.call_later(0.01, arrive)
         await t.wait_period(inbox, got.append)
         assert loop.time() >= start + 0.05            # never returns before the period's end
-        assert [m.key for m in got] == ["a"]
+        # Whatever arrived by the time the period is waited out is handed over, once. Judged on whether
+        # the loop really ran the 0.01 s arrival: a test thread descheduled for the whole period (beside
+        # CPU hogs) is back after its deadline before the loop ever ran it, and then nothing had come yet.
+        assert [m.key for m in got] == ["a"] * len(arrived)
         await t.wait_period(inbox, got.append)
         assert loop.time() >= start + 0.10 and t.deadline == pytest.approx(start + 0.10)
+        assert [m.key for m in got] == ["a"] * len(arrived)
+
+    asyncio.run(main())
+
+
+@pytest.mark.timeout(30)
+def test_a_caller_back_after_its_deadline_still_gets_what_is_queued():
+    """A world that overran its period (or got no CPU) must still take the commands that came meanwhile:
+    before, wait_period returned at once past its deadline, so they were counted as misses and then
+    dropped as stale."""
+    async def main():
+        loop = asyncio.get_running_loop()
+        inbox = Inbox()
+        got = []
+        t = Ticker(0.05)
+        inbox.on_sample("cmd", b"1")              # came in time, while the caller was busy
+        t.deadline = loop.time() - 0.2            # the caller is back 0.15 s after this period's end
+        await t.wait_period(inbox, got.append)
+        assert [m.key for m in got] == ["cmd"]
+        assert t.overran() >= 2                   # and its lateness is still counted as before
 
     asyncio.run(main())
 
