@@ -602,8 +602,10 @@ def test_sigkilled_token_holder_is_seen_gone_within_1s(router):
             proc = _spawn("hold", router.endpoint, key)
             try:
                 await _next_event(alive, key, True, SPAWN_TIMEOUT)
-                t_kill = time.monotonic()
                 os.kill(proc.pid, signal.SIGKILL)
+                # Read after the kill: a test thread descheduled between the two lines would otherwise
+                # add its own stall to the time the watcher took.
+                t_kill = time.monotonic()
                 gone = await _next_event(alive, key, False, 5)
                 assert gone.t - t_kill < 1.0
             finally:
@@ -623,11 +625,13 @@ def test_frozen_token_holder_is_seen_gone_after_its_short_lease(router):
             proc = _spawn("hold", router.endpoint, key)
             try:
                 await _next_event(alive, key, True, SPAWN_TIMEOUT)
-                t_stop = time.monotonic()
+                # The stop happened between these two readings: the lower bound is judged from the first,
+                # the upper from the second, so a stall of this thread around the kill moves neither.
+                before = time.monotonic()
                 os.kill(proc.pid, signal.SIGSTOP)
+                after = time.monotonic()
                 gone = await _next_event(alive, key, False, 8)
-                dt = gone.t - t_stop
-                assert 0.5 < dt < 4.0, dt  # Zenoh's default lease would be 10 s
+                assert gone.t - before > 0.5 and gone.t - after < 4.0, (gone.t - before, gone.t - after)  # default lease: 10 s
             finally:
                 _reap(proc)  # SIGKILL works on a stopped process
 

@@ -280,8 +280,8 @@ def test_sigkilled_agent_is_detected_and_the_run_completes(tmp_path):
     run = LiveRun(tmp_path, _quick_scenario(tmp_path), "--no-restart")
     run.wait_sim_time(5.0)
     victim = run.info["children"]["agent/t0/1"]
-    killed_at = time.time_ns()
     os.kill(victim, signal.SIGKILL)
+    killed_at = time.time_ns()   # after the kill: a stall of this thread in between is not the supervisor's
     code, out, err = run.finish()
     assert code == 0, err[-3000:]
     assert "agent/t0/1 killed by SIGKILL" in err
@@ -480,14 +480,18 @@ def test_sigkilled_recorder_loses_at_most_one_flush_interval(tmp_path):
 
     run = LiveRun(tmp_path, TINY, "--no-restart")
     run.wait_sim_time(5.0)
+    # The kill lands between these two readings: what was lost is judged from the first, nothing recorded
+    # after it from the second, so a stall of this thread around the kill moves neither.
+    before = time.time_ns()
     os.kill(run.info["children"]["recorder"], signal.SIGKILL)
-    killed_at = time.time_ns()
+    after = time.time_ns()
     code, out, err = run.finish(timeout=60)
     assert code == 1 and "recorder killed by SIGKILL" in err
     path = run.dir / "run.mcap"
     assert not is_finished(path)
     last = max(r.log_time_ns for r in read_records(path))
-    assert 0 <= (killed_at - last) / 1e9 <= 1.0, "more than a second of traffic was lost"
+    assert last <= after, "a message recorded after the kill"
+    assert (before - last) / 1e9 <= 1.0, "more than a second of traffic was lost"
     arr = load_recording(path).log.arrays()
     # Poses up to the last flush, of every agent.  The newest recorded tick may be cut in the middle
     # (the kill lands between two agents' poses of one tick): the one before it is whole.
