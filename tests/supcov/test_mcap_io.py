@@ -414,14 +414,17 @@ def killed_recording(tmp_path_factory):
             if line.startswith("flush"):
                 flushes += 1
                 durable = int(line.split()[1])
-        t_kill_ns = time.time_ns()
+        # The kill lands between these two readings (a stall of this thread in between is not the recorder's).
+        t_before_ns = time.time_ns()
         proc.send_signal(signal.SIGKILL)
+        t_after_ns = time.time_ns()
         assert proc.wait(timeout=WAIT_S) == -signal.SIGKILL
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    return {"path": path, "t_kill_ns": t_kill_ns, "durable": durable, "interval_s": interval, "rate_hz": rate}
+    return {"path": path, "t_before_ns": t_before_ns, "t_after_ns": t_after_ns, "durable": durable,
+            "interval_s": interval, "rate_hz": rate}
 
 
 def test_sigkilled_recorder_loses_at_most_the_last_interval(killed_recording):
@@ -435,8 +438,11 @@ def test_sigkilled_recorder_loses_at_most_the_last_interval(killed_recording):
     assert len(recs) >= k["durable"] > 0
     # The lost window: wall time between the kill and the last recovered message.  The bound is
     # the flush interval plus one flush and scheduling noise (generous for a loaded 2-core box).
-    lost_s = (k["t_kill_ns"] - max(r.log_time_ns for r in recs)) / 1e9
-    assert 0 <= lost_s <= k["interval_s"] + 1.0, lost_s
+    # Judged from the reading before the kill; nothing can have been recorded after the one after it.
+    last = max(r.log_time_ns for r in recs)
+    assert last <= k["t_after_ns"], "a message recorded after the kill"
+    lost_s = (k["t_before_ns"] - last) / 1e9
+    assert lost_s <= k["interval_s"] + 1.0, lost_s
     md = read_metadata(path)
     assert md["supcov"]["run_id"] == "k1" and "recorder" not in md  # finish() never ran
     info = mcap_info(path)
