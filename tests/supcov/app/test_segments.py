@@ -381,9 +381,11 @@ def _wait(cond, timeout: float = WAIT_S) -> bool:
 
 # Fields only the launcher knows (its own wall clock, the processes it watched), or that differ by design.
 LAUNCHER_ONLY = {"wall_time", "realtime_factor", "launcher_lost", "failed", "interrupted", "restarts", "summary_by"}
-# Counters of one run's transport, not of the method: a lockstep node that sees no progress for a second
-# puts its outputs again, and its receivers drop the repeats (seen in CI: one drop in one of two runs).
-RUN_SPECIFIC = {"dropped_messages"}
+# Counters of one run's transport and load, not of the method: a lockstep node that sees no progress for a
+# second puts its outputs again, and its receivers drop the repeats (seen in CI: one drop in one of two runs);
+# a lockstep tick that waits longer than the stall warning (5 s, a starved machine) is a deadline miss of
+# that run only (docs/messages.md). The rebuild of the same run below still compares both.
+RUN_SPECIFIC = {"dropped_messages", "deadline_misses"}
 
 
 @pytest.mark.timeout(400)
