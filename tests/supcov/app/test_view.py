@@ -90,7 +90,11 @@ def test_view_values_match_the_recording(live):
     # Team status: every tick, each equal to what the supervisor published (the recording holds it).
     recorded = {s.k: s for s in rec.log.statuses["t0"]}
     statuses = [m for _, m in by_topic["/status/t0"]]
-    assert len(statuses) > 0.9 * len(recorded) and statuses[-1]["done"]
+    # Counted from the first status the client got: the run does not wait for the view, whose process and
+    # client can be up seconds after the first tick on a loaded machine (the whole of tiny takes ~17 s
+    # beside 4 CPU hogs, and the first status seen was tick 24 or 52 there); from then on, every tick.
+    since = [k for k in recorded if k >= statuses[0]["k"]]
+    assert len(statuses) > 0.9 * len(since) and statuses[-1]["done"]
     for m in statuses:
         r = recorded[m["k"]]
         assert (m["covered_fraction"], m["e"], m["t"]) == (r.covered_fraction, r.e, r.t)
