@@ -80,9 +80,15 @@ def recording(tmp_path_factory) -> tuple[Path, list]:
     return path, make_recording(path)
 
 
+# The test router lives in the pytest process: it announces a long lease so that a starved pytest process
+# does not make its clients (a recorder or replay child) drop the link and lose what was in flight, which a
+# router frozen past a 1 s lease does (tests/supcov/test_crosskey.py); every delivery test here counts all.
+ROUTER_LEASE_MS = 60_000
+
+
 @pytest.fixture
 def router():
-    with zio.open_router() as r:
+    with zio.open_router(args=zio.ZenohArgs(lease_ms=ROUTER_LEASE_MS)) as r:
         yield r
 
 

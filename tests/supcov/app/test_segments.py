@@ -313,7 +313,9 @@ def test_a_restarted_recorder_continues_the_recording_and_the_gap_is_counted(tmp
                 sent[key].append(k)
                 seq[key] += 1
 
-    with open_router() as router:
+    # The router (in this process) announces a long lease too: a starved pytest process must not make the
+    # recorder child drop its link and lose poses that are not the gap's (see test_replay.ROUTER_LEASE_MS).
+    with open_router(args=ZenohArgs(lease_ms=60_000)) as router:
         def recorder() -> subprocess.Popen:
             return subprocess.Popen([*CLI, "record", str(TINY), "--run-id", run_id, "--connect", router.endpoint,
                                      "--output", str(out), "--continue", "--flush-interval", "0.1"],
