@@ -313,7 +313,9 @@ def test_a_restarted_recorder_continues_the_recording_and_the_gap_is_counted(tmp
                 sent[key].append(k)
                 seq[key] += 1
 
-    with open_router() as router:
+    # The router (in this process) announces a long lease too: a starved pytest process must not make the
+    # recorder child drop its link and lose poses that are not the gap's (see test_replay.ROUTER_LEASE_MS).
+    with open_router(args=ZenohArgs(lease_ms=60_000)) as router:
         def recorder() -> subprocess.Popen:
             return subprocess.Popen([*CLI, "record", str(TINY), "--run-id", run_id, "--connect", router.endpoint,
                                      "--output", str(out), "--continue", "--flush-interval", "0.1"],
@@ -381,9 +383,11 @@ def _wait(cond, timeout: float = WAIT_S) -> bool:
 
 # Fields only the launcher knows (its own wall clock, the processes it watched), or that differ by design.
 LAUNCHER_ONLY = {"wall_time", "realtime_factor", "launcher_lost", "failed", "interrupted", "restarts", "summary_by"}
-# Counters of one run's transport, not of the method: a lockstep node that sees no progress for a second
-# puts its outputs again, and its receivers drop the repeats (seen in CI: one drop in one of two runs).
-RUN_SPECIFIC = {"dropped_messages"}
+# Counters of one run's transport and load, not of the method: a lockstep node that sees no progress for a
+# second puts its outputs again, and its receivers drop the repeats (seen in CI: one drop in one of two runs);
+# a lockstep tick that waits longer than the stall warning (5 s, a starved machine) is a deadline miss of
+# that run only (docs/messages.md). The rebuild of the same run below still compares both.
+RUN_SPECIFIC = {"dropped_messages", "deadline_misses"}
 
 
 @pytest.mark.timeout(400)
