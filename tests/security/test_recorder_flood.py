@@ -14,6 +14,24 @@ MIB = 1024 * 1024
 REPO = Path(__file__).resolve().parents[2]
 
 
+def hold_writer(rec: McapRecorder) -> tuple[threading.Event, threading.Event]:
+    """Hold ``rec``'s writer thread inside its first message, as a slow disk or a long compression would.
+
+    Returns (entered, release): ``entered`` is set once the writer holds a message; it goes on when the test
+    sets ``release``.  Call before ``rec.start()``.
+    """
+    entered, release = threading.Event(), threading.Event()
+    add = rec._add
+
+    def held_add(item):
+        entered.set()
+        assert release.wait(30), "the test never released the writer"
+        add(item)
+
+    rec._add = held_add
+    return entered, release
+
+
 @pytest.mark.timeout(60)
 def test_queued_payload_bytes_are_bounded_and_the_excess_is_dropped_and_counted(tmp_path):
     """Before: only the message count (100,000) bounded the writer's queue, so a stranger's flood of payloads
@@ -23,15 +41,7 @@ def test_queued_payload_bytes_are_bounded_and_the_excess_is_dropped_and_counted(
     rec = McapRecorder(path, {"supcov": {"run_id": "flood"}}, fsync=False, max_queue_bytes=MIB)
     # Hold the writer thread inside its first message, as a slow disk or a long compression would: what is
     # queued meanwhile, that message included, is what the bound is about.
-    entered, release = threading.Event(), threading.Event()
-    add = rec._add
-
-    def slow_add(item):
-        entered.set()
-        assert release.wait(30), "the test never released the writer"
-        add(item)
-
-    rec._add = slow_add
+    entered, release = hold_writer(rec)
     rec.start()
     try:
         payload = bytes(300 * 1024)
@@ -62,15 +72,7 @@ def test_a_recording_stops_before_the_disk_is_full_and_counts_what_it_drops(tmp_
     # The writer thread is held inside the first message until the disk has turned "low": otherwise its
     # first flush (and disk check) comes 0.05 s after that message whether or not this thread has run
     # meanwhile, and a test thread descheduled that long saw the later writes accepted.
-    entered, release = threading.Event(), threading.Event()
-    add = rec._add
-
-    def held_add(item):
-        entered.set()
-        assert release.wait(30), "the test never released the writer"
-        add(item)
-
-    rec._add = held_add
+    entered, release = hold_writer(rec)
     rec.start()
     try:
         assert rec.write("supcov/disk/x", b"first", 1)
@@ -153,15 +155,7 @@ def test_queued_key_bytes_count_against_the_queue_bound(tmp_path):
     a slow writer.  Now a queued message's key counts as its payload does."""
     path = tmp_path / "keys.mcap"
     rec = McapRecorder(path, {"supcov": {"run_id": "keys"}}, fsync=False, max_queue_bytes=MIB)
-    entered, release = threading.Event(), threading.Event()
-    add = rec._add
-
-    def slow_add(item):
-        entered.set()
-        assert release.wait(30), "the test never released the writer"
-        add(item)
-
-    rec._add = slow_add
+    entered, release = hold_writer(rec)
     rec.start()
     try:
         key = "supcov/keys/" + "k" * (300 * 1024)
