@@ -22,6 +22,7 @@ import pytest
 
 from supcov import wire
 from supcov.analysis.recording import load_recording
+from supcov.app.launch import SILENT_AFTER
 from supcov.mcap_io import read_records
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -103,6 +104,44 @@ def test_agent_declared_lost_then_continued_is_readmitted(tmp_path):
 # ---------------------------------------------------------------------------
 # The launcher never hangs.
 
+_ROW = re.compile(r"^    (\S+): (?:never reported|at tick (\d+) \(t=[-\d.]+ s\), last heard ([\d.]+) s ago)"
+                  r"(?:  <- (behind|silent))?$")
+
+
+def _waiting_report_rows(err: str) -> dict[str, dict]:
+    """The stall report's rows: name → tick (None: never reported), silence in s (None: never), flag (or None)."""
+    rows = {}
+    for ln in err.splitlines():
+        m = _ROW.match(ln)
+        if m:
+            never = m.group(2) is None
+            rows[m.group(1)] = {"k": None if never else int(m.group(2)),
+                                "silent": None if never else float(m.group(3)),
+                                "flag": "silent" if never else m.group(4)}
+    return rows
+
+
+def _assert_flagged_are_silent(err: str, processes, frozen: str) -> None:
+    """The stall report flags ``frozen`` (behind or silent), and a live process only if the launcher really
+    had not heard it for SILENT_AFTER; the unflagged ones are at the tick the world completed.
+
+    On a loaded machine a live process can go that long unheard (3 s leases were seen to expire at load
+    ~19), so "only the frozen one is flagged" would judge the machine, not the detector.
+    """
+    rows = _waiting_report_rows(err)
+    assert set(rows) == set(processes), err[-3000:]
+    assert rows[frozen]["flag"], err[-3000:]
+    stuck = int(re.search(r"the run is stuck at tick (\d+)", err).group(1))
+    for name, row in rows.items():
+        if name == frozen:
+            continue
+        if row["flag"]:
+            # The report prints the silence to 0.1 s: one just past 2.5 s may read "2.5".
+            assert row["silent"] is None or row["silent"] >= SILENT_AFTER, (name, err[-3000:])
+        else:
+            assert row["k"] == stuck - 1, (name, err[-3000:])
+
+
 def _freeze_supervisor_until_the_run_ends(run: LiveRun) -> tuple[int, str, float]:
     """SIGSTOP the supervisor 2 s into the run and wait for the launcher to end it; (status, stderr, when stopped)."""
     run.wait_sim_time(2.0)
@@ -125,9 +164,7 @@ def test_stall_detector_fails_the_run_and_names_who_is_behind(tmp_path):
     code, err, stopped = _freeze_supervisor_until_the_run_ends(run)
     assert code == 1, err[-3000:]
     assert "no tick completed" in err, err[-3000:]
-    # The stopped supervisor is the one flagged (behind or silent), and only it.
-    flagged = [ln.split(":")[0].strip() for ln in err.splitlines() if "<- behind" in ln or "<- silent" in ln]
-    assert flagged == ["supervisor/t0"], err[-3000:]
+    _assert_flagged_are_silent(err, run.info["children"], frozen="supervisor/t0")
     assert time.monotonic() - stopped < 6 + 60, "the stall was not reported within its timeout (plus shutdown)"
 
 
