@@ -15,15 +15,47 @@ Two things decide the wall time of the suite on 2 cores, neither of them what a 
   worker that gets one of the module's tests.  Such modules say ``pytestmark =
   pytest.mark.xdist_group(...)`` and the suite runs with ``--dist loadgroup`` (pyproject.toml), so
   each is built once.
+
+It also gives each xdist worker its own range of TCP ports (``SUPCOV_PORTS``, see
+``supcov.zenoh_io.free_tcp_port``), below the kernel's ephemeral range: a port a test picks for a
+listener that a child binds later can then be taken meanwhile neither by the other worker nor by any
+kernel-picked port (a connection's, or a router's that ``open_router`` picks).
 """
 
 from __future__ import annotations
 
+import os
 import signal
 
 import pytest
 
 SLOW_WEIGHT = 10_000  # a `slow` full run outweighs any timeout (s)
+
+# Per process running tests (the xdist controller, "master", and workers gw0, gw1, ...) a block of
+# PORT_BLOCK ports from PORT_BASE on, all below Linux's default ephemeral range (32768-60999).
+PORT_BASE, PORT_BLOCK, PORT_BLOCKS = 10_000, 4_000, 5
+
+
+def worker_port_range(worker: str | None) -> str | None:
+    """The ``SUPCOV_PORTS`` range of an xdist worker id (None or "master": no xdist); None past the blocks."""
+    if worker in (None, "", "master"):
+        block = 0
+    elif worker.startswith("gw") and worker[2:].isdigit():
+        block = 1 + int(worker[2:])
+    else:
+        return None
+    if block >= PORT_BLOCKS:
+        return None
+    lo = PORT_BASE + block * PORT_BLOCK
+    return f"{lo}-{lo + PORT_BLOCK - 1}"
+
+
+# Set when the worker loads this file, before any test picks a port; children inherit it (harmless:
+# open_router does not use the range; a child that picks ports (`supcov bench view`) draws from it too,
+# from its own random start, and skips any port bound meanwhile).
+_ports = worker_port_range(os.environ.get("PYTEST_XDIST_WORKER"))
+if _ports is not None:
+    os.environ["SUPCOV_PORTS"] = _ports
 
 
 def _weight(item: pytest.Item) -> float:

@@ -10,6 +10,8 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import os
+import random
 import socket
 import threading
 from dataclasses import dataclass
@@ -121,16 +123,60 @@ async def open_session_waiting(
 
 
 
-def free_tcp_port(host: str = LOOPBACK) -> int:
-    """A TCP port that was free on ``host`` a moment ago (bind port 0, read it, close).
+# A range "LO-HI" of ports that free_tcp_port() takes its ports from (the test suite gives each pytest-xdist
+# worker its own, below the kernel's ephemeral range: tests/conftest.py). Unset: any free port.
+PORTS_ENV = "SUPCOV_PORTS"
+_range_next: dict[tuple[int, int], int] = {}   # per range, the offset of the next port to try
+_range_lock = threading.Lock()
 
-    Another process (a parallel pytest-xdist worker, or any outgoing connection, which
-    draws from the same ephemeral range) may take it before you bind it: callers that
-    bind should retry, as :func:`open_router` does when it picks the port itself.
-    """
+
+def _ephemeral_port(host: str) -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind((host, 0))
         return s.getsockname()[1]
+
+
+def _port_range() -> tuple[int, int] | None:
+    raw = os.environ.get(PORTS_ENV, "").strip()
+    if not raw:
+        return None
+    try:
+        lo, hi = (int(x) for x in raw.split("-"))
+    except ValueError:
+        raise ZenohIOError(f"{PORTS_ENV}={raw!r}: expected a port range LO-HI") from None
+    if not 1 <= lo <= hi <= 65535:
+        raise ZenohIOError(f"{PORTS_ENV}={raw!r}: expected 1 <= LO <= HI <= 65535")
+    return lo, hi
+
+
+def free_tcp_port(host: str = LOOPBACK) -> int:
+    """A TCP port that was free on ``host`` a moment ago, for a listener bound later (often by a child).
+
+    Without ``SUPCOV_PORTS`` it is one the kernel picks (bind port 0, read it, close): another
+    process may take it before you bind it, since every bind to port 0 on the machine draws
+    from the same ephemeral range; callers that bind should retry, as :func:`open_router`
+    does.  With ``SUPCOV_PORTS=LO-HI`` the ports come from that range, in turn from a random
+    start, skipping any that cannot be bound now: a process never hands out the same port
+    twice until it has gone round the range, and processes given disjoint ranges outside
+    the ephemeral one (the test suite's xdist workers) never pick each other's.
+    """
+    rng = _port_range()
+    if rng is None:
+        return _ephemeral_port(host)
+    lo, hi = rng
+    n = hi - lo + 1
+    with _range_lock:
+        start = _range_next.setdefault(rng, random.randrange(n))
+        for i in range(n):
+            port = lo + (start + i) % n
+            with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+                try:
+                    s.bind((host, port))
+                except OSError:
+                    continue
+            _range_next[rng] = (start + i + 1) % n
+            return port
+    raise ZenohIOError(f"no free TCP port on {host} in {PORTS_ENV}={lo}-{hi}")
 
 
 @dataclass
@@ -174,7 +220,9 @@ def open_router(
     tries = 1 if port is not None else max(1, attempts)
     last: Exception | None = None
     for _ in range(tries):
-        p = port if port is not None else free_tcp_port(host)
+        # It binds at once and retries if the port was taken: a kernel-picked one will do, and ports of the
+        # SUPCOV_PORTS range stay for listeners bound later.
+        p = port if port is not None else _ephemeral_port(host)
         endpoint = f"{'tls' if base.certs else 'tcp'}/{host}:{p}"
         ra = ZenohArgs(
             mode="router",

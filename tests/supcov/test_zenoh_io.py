@@ -197,15 +197,54 @@ def test_free_tcp_port_is_bindable():
         s.bind((zio.LOOPBACK, port))
 
 
+def test_free_tcp_port_takes_its_range_in_turn_and_skips_a_bound_port(monkeypatch):
+    # Eight ports, one of them bound here, between the workers' ranges (tests/conftest.py: up to 29999) and
+    # the ephemeral ones (32768 on), where nothing of the suite's picks; eight of this process's own.
+    lo = 30_000 + (os.getpid() % 340) * 8
+    hi = lo + 7
+    monkeypatch.setenv(zio_session.PORTS_ENV, f"{lo}-{hi}")
+    monkeypatch.setattr(zio_session, "_range_next", {})
+    with socket.socket() as held:
+        held.bind((zio.LOOPBACK, lo + 3))
+        held.listen()
+        got = [zio.free_tcp_port() for _ in range(7)]
+        again = zio.free_tcp_port()
+    # Every free port of the range once before any twice, never the bound one, and then round again.
+    assert sorted(got) == [p for p in range(lo, hi + 1) if p != lo + 3], got
+    assert again == got[0]
+
+
+@pytest.mark.parametrize("raw", ["10000", "a-b", "0-10", "20-10", "1-70000"])
+def test_a_bad_port_range_gives_one_clear_error(monkeypatch, raw):
+    monkeypatch.setenv(zio_session.PORTS_ENV, raw)
+    with pytest.raises(zio.ZenohIOError, match=f"{zio_session.PORTS_ENV}="):
+        zio.free_tcp_port()
+
+
+def test_each_xdist_worker_picks_ports_of_its_own_below_the_ephemeral_range():
+    # tests/conftest.py as pytest loaded it (--import-mode=importlib: not importable by name)
+    worker_port_range = next(m.worker_port_range for m in list(sys.modules.values())
+                             if getattr(m, "__file__", None) == str(Path(__file__).parents[1] / "conftest.py"))
+    with open("/proc/sys/net/ipv4/ip_local_port_range") as f:
+        ephemeral_lo = int(f.read().split()[0])
+    ranges = [worker_port_range(w) for w in (None, "gw0", "gw1", "gw2", "gw3")]
+    spans = sorted(tuple(int(x) for x in r.split("-")) for r in ranges)
+    assert all(lo <= hi < ephemeral_lo for lo, hi in spans), spans
+    assert all(a[1] < b[0] for a, b in zip(spans, spans[1:])), spans   # disjoint
+    assert worker_port_range("gw99") is None
+    # The range this process got is the one for its worker.
+    assert os.environ[zio_session.PORTS_ENV] == worker_port_range(os.environ.get("PYTEST_XDIST_WORKER"))
+
+
 def test_open_router_retries_when_its_port_was_taken(monkeypatch):
     squatter = socket.socket()
     squatter.bind((zio.LOOPBACK, 0))
     squatter.listen()
     taken = squatter.getsockname()[1]
-    real = zio.free_tcp_port
+    real = zio_session._ephemeral_port
     ports = iter([taken])
-    # open_router looks the name up in the module that defines it
-    monkeypatch.setattr(zio_session, "free_tcp_port", lambda host=zio.LOOPBACK: next(ports, None) or real(host))
+    # open_router picks with the kernel (it binds at once), looked up in the module that defines it
+    monkeypatch.setattr(zio_session, "_ephemeral_port", lambda host=zio.LOOPBACK: next(ports, None) or real(host))
     try:
         with zio.open_router() as r:
             assert r.port != taken
