@@ -18,6 +18,7 @@ from __future__ import annotations
 import msgpack
 
 from supcov import wire
+from supcov.wire.unpack import _Budget
 
 REASONS = ("undecodable", "version", "type", "field")
 
@@ -29,27 +30,6 @@ PEEK_ITEMS = wire.MAX_LIST
 
 _LIMITS = dict(raw=False, strict_map_key=True, use_list=True, max_str_len=wire.MAX_STR, max_bin_len=wire.MAX_PAYLOAD,
                max_array_len=wire.MAX_LIST, max_map_len=wire.MAX_MAP, max_ext_len=0)
-
-
-class _Count:
-    """Items (list elements + map entries) left; msgpack's hooks spend them as it builds each container."""
-
-    __slots__ = ("left",)
-
-    def __init__(self, items: int):
-        self.left = items
-
-    def lists(self, items: list) -> list:
-        self.left -= len(items)
-        if self.left < 0:
-            raise ValueError("too many items")
-        return items
-
-    def pairs(self, items: list) -> dict:
-        self.left -= len(items)
-        if self.left < 0:
-            raise ValueError("too many items")
-        return dict(items)
 
 
 def peek(payload: bytes, max_items: int = PEEK_ITEMS) -> dict | None:
@@ -73,8 +53,9 @@ def peek(payload: bytes, max_items: int = PEEK_ITEMS) -> dict | None:
             # msgpack alone is a quarter of the cost with the hooks (a recording's every payload may come here).
             m = msgpack.unpackb(payload, **_LIMITS)
         else:
-            count = _Count(max_items)
-            m = msgpack.unpackb(payload, list_hook=count.lists, object_pairs_hook=count.pairs, **_LIMITS)
+            # The codec's item count; a map keeps its last duplicate key (the codec refused those already).
+            count = _Budget(max_items, build=dict)
+            m = msgpack.unpackb(payload, list_hook=count.list_hook, object_pairs_hook=count.pairs_hook, **_LIMITS)
     except Exception:  # noqa: BLE001 - any junk, or more items than allowed
         return None
     return m if isinstance(m, dict) else None

@@ -12,12 +12,14 @@ from supcov.wire.context import MAX_LIST, MAX_MAP, MAX_PAYLOAD, MAX_STR, WireCon
 
 
 class _Budget:
-    """Counts list elements and map entries while msgpack builds them; also refuses duplicate map keys."""
+    """Counts list elements and map entries while msgpack builds them; ``build`` makes each map from its
+    (key, value) pairs: by default refusing duplicate keys, as the codec does."""
 
-    __slots__ = ("left",)
+    __slots__ = ("left", "build")
 
-    def __init__(self, items: int):
+    def __init__(self, items: int, build=None):
         self.left = items
+        self.build = build or _no_duplicate_keys
 
     def _spend(self, n: int) -> None:
         self.left -= n
@@ -30,7 +32,7 @@ class _Budget:
 
     def pairs_hook(self, pairs: list) -> dict:
         self._spend(len(pairs))
-        return _no_duplicate_keys(pairs)
+        return self.build(pairs)
 
 
 def _no_duplicate_keys(pairs: list) -> dict:
